@@ -66,7 +66,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
     /// A fresh run: lane `k` uses `seeds[k]` for its env streams (the agent has its own).
     pub fn new(
         config: TrainConfig,
-        agent: Box<dyn Agent>,
+        mut agent: Box<dyn Agent>,
         env: E,
         seeds: &[u64],
     ) -> Result<Self, RobustError> {
@@ -75,9 +75,10 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
         let obs_dim = env.observation_dim();
         let mut envs = vec![env.clone(); seeds.len()];
         let mut obs = Vec::with_capacity(seeds.len() * obs_dim);
-        for (env, &seed) in envs.iter_mut().zip(seeds) {
+        for (lane, (env, &seed)) in envs.iter_mut().zip(seeds).enumerate() {
             let reset_seed = stream(seed, "env/train").random::<u64>();
             obs.extend_from_slice(env.reset(Some(reset_seed)));
+            agent.begin_episode(lane);
         }
         let eval_seeds = seeds
             .iter()
@@ -193,6 +194,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
             self.agent.remember(lane, &transition);
             if done {
                 obs.copy_from_slice(env.reset(None));
+                self.agent.begin_episode(lane);
             } else {
                 obs.copy_from_slice(&self.next_obs);
             }

@@ -16,7 +16,8 @@ use crate::replay::Transition;
 ///
 /// The loop calls, per env step: [`Agent::act`] with one observation per lane, then
 /// [`Agent::remember`] for each lane's transition (now, or later under delayed feedback), then
-/// [`Agent::end_env_step`], which trains when the strategy's cadence says so. Any strategy can
+/// [`Agent::end_env_step`], which trains when the strategy's cadence says so; after every reset
+/// of a lane's training env, [`Agent::begin_episode`]. Any strategy can
 /// be a protagonist or an adversary: the agent knows nothing of who else acts.
 pub trait Agent: Send {
     /// Short strategy name, as in configs (`"dqn"`, `"lmcdqn"`).
@@ -39,6 +40,10 @@ pub trait Agent: Send {
     fn act_greedy(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         self.learner_mut().greedy(obs, actions)
     }
+    /// A new training episode of `lane` starts (the loop calls this after every training
+    /// reset, the first included). Strategies that explore per episode (Bootstrapped DQN's
+    /// head) redraw here; the default does nothing.
+    fn begin_episode(&mut self, _lane: usize) {}
     /// Stores one transition of `lane` in its replay.
     fn remember(&mut self, lane: usize, transition: &Transition) {
         self.learner_mut().remember(lane, transition);
