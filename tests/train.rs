@@ -2,9 +2,9 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-use common::{final_return, real, train};
+use common::{alone_evals, batched_evals, final_return, real, train, uninterrupted_and_resumed};
 
 /// Short N = 10 runs used by several tests.
 const SHORT: &[&str] = &[
@@ -48,29 +48,11 @@ fn a_seed_in_a_batch_equals_the_seed_alone() {
         "train.eval_every=500",
     ];
     let tmp = tempfile::tempdir().unwrap();
-    let group = tmp.path().join("group");
-    train(
-        "nchain/lmcdqn.toml",
-        &group,
-        &[&args[..], &["--seeds", "1..3"]].concat(),
-    );
-    let batched: Vec<Vec<u8>> = (1..=3)
-        .map(|seed| {
-            std::fs::read(group.join(format!("nchain-lmcdqn-seed{seed}/evals.csv"))).unwrap()
-        })
-        .collect();
+    let config = "nchain/lmcdqn.toml";
+    let batched = batched_evals(config, "nchain-lmcdqn", &tmp.path().join("group"), &args, 1..=3);
     for seed in [2, 3] {
-        let alone = tmp.path().join(format!("alone{seed}"));
-        train(
-            "nchain/lmcdqn.toml",
-            &alone,
-            &[&args[..], &["--seed", &seed.to_string()]].concat(),
-        );
-        assert_eq!(
-            std::fs::read(alone.join("evals.csv")).unwrap(),
-            batched[seed - 1],
-            "seed {seed}"
-        );
+        let alone = alone_evals(config, &tmp.path().join(format!("alone{seed}")), &args, seed);
+        assert_eq!(alone, batched[seed as usize - 1], "seed {seed}");
     }
     assert!(
         batched[0] != batched[1] || batched[1] != batched[2],
@@ -89,47 +71,8 @@ fn a_killed_run_resumes_to_the_same_evals() {
         "--set",
         "train.checkpoint_every=2000",
     ];
-    let full = tmp.path().join("full");
-    train("nchain/lmcdqn.toml", &full, &args);
-
-    let cut = tmp.path().join("cut");
-    let mut child = real()
-        .arg("train")
-        .arg("--config")
-        .arg(common::config("nchain/lmcdqn.toml"))
-        .arg("--out")
-        .arg(&cut)
-        .args(args)
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while !cut.join("checkpoint.bin").exists() {
-        assert!(Instant::now() < deadline, "no checkpoint written");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    assert!(
-        !cut.join("summary.json").exists(),
-        "the run was stopped before its end"
-    );
-    let rows_before =
-        std::fs::read_to_string(cut.join("evals.csv")).map_or(0, |s| s.lines().count());
-    assert!(rows_before < 13, "killed early: {rows_before} rows");
-
-    let status = real()
-        .arg("train")
-        .arg("--resume")
-        .arg(&cut)
-        .stderr(std::process::Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success());
-    assert_eq!(
-        std::fs::read(full.join("evals.csv")).unwrap(),
-        std::fs::read(cut.join("evals.csv")).unwrap()
-    );
+    let (full, resumed) = uninterrupted_and_resumed("nchain/lmcdqn.toml", tmp.path(), &args);
+    assert_eq!(full, resumed);
 }
 
 #[test]

@@ -48,3 +48,68 @@ pub fn final_return(dir: &Path) -> f64 {
         .as_f64()
         .expect("final_return is a number")
 }
+
+/// `evals.csv` of every seed of a batched run `real train --seeds FIRST..LAST` into `out`
+/// (`name` is the config's run name, which names the per-seed folders).
+pub fn batched_evals(
+    config_rel: &str,
+    name: &str,
+    out: &Path,
+    args: &[&str],
+    seeds: std::ops::RangeInclusive<u64>,
+) -> Vec<Vec<u8>> {
+    let spec = format!("{}..{}", seeds.start(), seeds.end());
+    train(config_rel, out, &[args, &["--seeds", &spec]].concat());
+    seeds
+        .map(|seed| std::fs::read(out.join(format!("{name}-seed{seed}/evals.csv"))).unwrap())
+        .collect()
+}
+
+/// `evals.csv` of `real train --seed SEED` into `out`.
+pub fn alone_evals(config_rel: &str, out: &Path, args: &[&str], seed: u64) -> Vec<u8> {
+    train(config_rel, out, &[args, &["--seed", &seed.to_string()]].concat());
+    std::fs::read(out.join("evals.csv")).unwrap()
+}
+
+/// Runs `config_rel` with `args` to the end in `dir/full`; runs it again in `dir/cut`, kills
+/// it as soon as its first checkpoint exists, and resumes it. Returns both `evals.csv`.
+pub fn uninterrupted_and_resumed(config_rel: &str, dir: &Path, args: &[&str]) -> (Vec<u8>, Vec<u8>) {
+    use std::time::{Duration, Instant};
+    let full = dir.join("full");
+    train(config_rel, &full, args);
+
+    let cut = dir.join("cut");
+    let mut child = real()
+        .arg("train")
+        .arg("--config")
+        .arg(config(config_rel))
+        .arg("--out")
+        .arg(&cut)
+        .args(args)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !cut.join("checkpoint.bin").exists() {
+        assert!(Instant::now() < deadline, "no checkpoint written");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !cut.join("summary.json").exists(),
+        "the run was stopped before its end"
+    );
+    let status = real()
+        .arg("train")
+        .arg("--resume")
+        .arg(&cut)
+        .stderr(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    (
+        std::fs::read(full.join("evals.csv")).unwrap(),
+        std::fs::read(cut.join("evals.csv")).unwrap(),
+    )
+}

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, invalid};
 use crate::optim::AdamSgldConfig;
-use crate::strategy::DqnConfig;
+use crate::strategy::{BootstrappedConfig, DqnConfig, NoisyNetConfig, PheConfig};
 
 /// The exploration strategy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -15,6 +15,12 @@ pub enum Algo {
     Dqn,
     /// Adam LMCDQN: greedy on a Q-network sampled by Adam SGLD (Ishfaq et al. 2024).
     Lmcdqn,
+    /// Bootstrapped DQN: K masked heads, one per episode (Osband et al. 2016).
+    Bootstrapped,
+    /// NoisyNet DQN: factorised Gaussian noisy layers (Fortunato et al. 2018).
+    Noisynet,
+    /// DQN with perturbed-history exploration: M reward-perturbed copies (Ishfaq et al. 2021).
+    Phe,
 }
 
 impl Algo {
@@ -22,6 +28,9 @@ impl Algo {
         match self {
             Algo::Dqn => "dqn",
             Algo::Lmcdqn => "lmcdqn",
+            Algo::Bootstrapped => "bootstrapped",
+            Algo::Noisynet => "noisynet",
+            Algo::Phe => "phe",
         }
     }
 }
@@ -35,7 +44,8 @@ pub struct AgentConfig {
     /// Hidden layer widths of the ReLU MLP.
     #[serde(default = "defaults::hidden")]
     pub hidden: Vec<usize>,
-    /// Learning rate (Adam for DQN, the SGLD step size eta for Adam LMCDQN).
+    /// Learning rate (Adam's for DQN and the ensembles, the SGLD step size eta for Adam
+    /// LMCDQN).
     #[serde(default = "defaults::lr")]
     pub lr: f64,
     /// Discount factor gamma.
@@ -61,7 +71,7 @@ pub struct AgentConfig {
     #[serde(default = "defaults::train_every")]
     pub train_every: u64,
     /// ...with this many gradient steps (J of paper Algorithm 2 is
-    /// `grad_steps / train_every` per env step). Default: 1 for DQN, 4 for Adam LMCDQN.
+    /// `grad_steps / train_every` per env step). Default: 4 for Adam LMCDQN, else 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grad_steps: Option<u64>,
     /// DQN's epsilon schedule.
@@ -70,6 +80,15 @@ pub struct AgentConfig {
     /// Adam LMCDQN's optimizer.
     #[serde(default)]
     pub lmcdqn: AdamSgldConfig,
+    /// Bootstrapped DQN's heads and masks.
+    #[serde(default)]
+    pub bootstrapped: BootstrappedConfig,
+    /// NoisyNet DQN's noise scale.
+    #[serde(default)]
+    pub noisynet: NoisyNetConfig,
+    /// PHE's copies and reward perturbations.
+    #[serde(default)]
+    pub phe: PheConfig,
 }
 
 mod defaults {
@@ -119,14 +138,17 @@ impl AgentConfig {
             grad_steps: None,
             dqn: DqnConfig::default(),
             lmcdqn: AdamSgldConfig::default(),
+            bootstrapped: BootstrappedConfig::default(),
+            noisynet: NoisyNetConfig::default(),
+            phe: PheConfig::default(),
         }
     }
 
     /// Gradient steps per training round, with the strategy's default filled in.
     pub fn grad_steps(&self) -> u64 {
         self.grad_steps.unwrap_or(match self.algo {
-            Algo::Dqn => 1,
             Algo::Lmcdqn => 4,
+            Algo::Dqn | Algo::Bootstrapped | Algo::Noisynet | Algo::Phe => 1,
         })
     }
 
@@ -194,6 +216,11 @@ impl AgentConfig {
         };
         self.dqn.validate().map_err(|e| prefixed("dqn", e))?;
         self.lmcdqn.validate().map_err(|e| prefixed("lmcdqn", e))?;
+        self.bootstrapped
+            .validate()
+            .map_err(|e| prefixed("bootstrapped", e))?;
+        self.noisynet.validate().map_err(|e| prefixed("noisynet", e))?;
+        self.phe.validate().map_err(|e| prefixed("phe", e))?;
         Ok(())
     }
 }

@@ -1,6 +1,7 @@
 //! What every value-based strategy shares: online and target networks, the optimizer, one
-//! replay buffer per lane, the training cadence and target sync. A strategy file adds only
-//! how it acts and which optimizer it trains with.
+//! replay buffer per lane, the training cadence and target sync. A strategy file adds how it
+//! acts, and chooses (in a [`LearnerSpec`]) its optimizer, its [`Ensemble`] and whether the
+//! network is noisy.
 
 use burn::module::Module;
 use burn::optim::{GradientsParams, ModuleOptimizer};
@@ -11,10 +12,10 @@ use serde::{Deserialize, Serialize};
 use crate::backend::BackendKind;
 use crate::config::AgentConfig;
 use crate::error::AgentError;
-use crate::qnet::{HostParams, QNetwork};
+use crate::qnet::{HostParams, NetShape, NoiseSampler, QNetwork};
 use crate::replay::{ReplayBuffer, Transition};
 use crate::rng::{StreamRng, stream};
-use crate::td::{BatchShape, OnlineBatch, TargetBatch, td_loss, td_targets};
+use crate::td::{BatchShape, Ensemble, OnlineBatch, TargetBatch, td_loss, td_targets};
 
 /// Env and gradient step counts of an agent.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -37,6 +38,8 @@ pub struct AgentSnapshot {
     pub replays: Vec<ReplayBuffer>,
     /// Named per-lane random streams.
     pub streams: Vec<(String, Vec<StreamRng>)>,
+    /// Named per-lane integers a strategy keeps between steps (Bootstrapped DQN's head).
+    pub lane_values: Vec<(String, Vec<u64>)>,
     pub counters: Counters,
 }
 
@@ -50,12 +53,61 @@ impl AgentSnapshot {
             .ok_or_else(|| AgentError::Checkpoint(format!("no `{name}` streams saved")))?;
         Ok(self.streams.swap_remove(idx).1)
     }
+
+    /// Takes the per-lane values saved under `name`, checking there is one per lane.
+    pub fn take_lane_values(&mut self, name: &str) -> Result<Vec<u64>, AgentError> {
+        let idx = self
+            .lane_values
+            .iter()
+            .position(|(n, _)| n == name)
+            .ok_or_else(|| AgentError::Checkpoint(format!("no `{name}` values saved")))?;
+        let values = self.lane_values.swap_remove(idx).1;
+        if values.len() != self.lanes {
+            return Err(AgentError::Checkpoint(format!(
+                "{} `{name}` values for {} lanes",
+                values.len(),
+                self.lanes
+            )));
+        }
+        Ok(values)
+    }
+}
+
+/// What a strategy chooses about the shared core.
+pub struct LearnerSpec {
+    pub optimizer: ModuleOptimizer,
+    pub ensemble: Ensemble,
+    /// NoisyNet's sigma0: `Some` makes every layer a factorised noisy layer.
+    pub noisy_sigma0: Option<f64>,
+}
+
+impl LearnerSpec {
+    /// One plain Q-network per seed trained by `optimizer`.
+    pub fn single(optimizer: ModuleOptimizer) -> Self {
+        Self {
+            optimizer,
+            ensemble: Ensemble::Single,
+            noisy_sigma0: None,
+        }
+    }
+}
+
+/// Which weights a forward pass of a noisy network uses (a plain network has only one set).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Weights {
+    /// The mean weights `mu`: evaluation.
+    Mean,
+    /// A fresh noise sample from the lanes' streams: exploration.
+    Sampled,
 }
 
 /// The shared core of a value-based agent over `lanes` independent runs.
 pub struct QLearner {
     pub(crate) config: AgentConfig,
-    sizes: Vec<usize>,
+    /// The network stack: `seeds * copies` lanes, `heads * n_actions` outputs.
+    shape: NetShape,
+    ensemble: Ensemble,
+    /// Seeds (one replay and one set of streams each).
     lanes: usize,
     obs_dim: usize,
     n_actions: usize,
@@ -69,6 +121,8 @@ pub struct QLearner {
     replay_rngs: Vec<StreamRng>,
     /// Random actions of the warm-up phase and of exploration.
     pub(crate) explore_rngs: Vec<StreamRng>,
+    /// Weight noise of a noisy network, one stream per network lane.
+    noise: Option<NoiseSampler>,
     counters: Counters,
     slots: Vec<usize>,
 }
@@ -81,19 +135,45 @@ impl QLearner {
         n_actions: usize,
         seeds: &[u64],
         backend: BackendKind,
-        optimizer: ModuleOptimizer,
+        spec: LearnerSpec,
     ) -> Result<Self, AgentError> {
         config.validate()?;
+        let LearnerSpec {
+            optimizer,
+            ensemble,
+            noisy_sigma0,
+        } = spec;
         let device = backend.autodiff_device();
         let mut sizes = vec![obs_dim];
         sizes.extend(&config.hidden);
-        sizes.push(n_actions);
-        let mut init_rngs: Vec<_> = seeds.iter().map(|&s| stream(s, "agent/init")).collect();
-        let online = QNetwork::new(&sizes, &mut init_rngs, &device);
+        sizes.push(ensemble.heads() * n_actions);
+        let copies = ensemble.copies();
+        // A network lane is (seed, copy); each copy of a seed has its own init stream.
+        let lane_streams = |name: &str| -> Vec<StreamRng> {
+            seeds
+                .iter()
+                .flat_map(|&s| {
+                    (0..copies).map(move |copy| match ensemble {
+                        Ensemble::PerturbedCopies { .. } => stream(s, &format!("{name}/copy{copy}")),
+                        _ => stream(s, name),
+                    })
+                })
+                .collect()
+        };
+        let shape = NetShape {
+            sizes,
+            lanes: seeds.len() * copies,
+            noisy_sigma0,
+        };
+        let online = QNetwork::new(&shape, &mut lane_streams("agent/init"), &device);
         let target = online.valid();
+        let noise =
+            noisy_sigma0.map(|_| NoiseSampler::new(&shape.sizes, lane_streams("agent/weight-noise")));
+        let extras = ensemble.extras_per_transition();
         Ok(Self {
             config: config.clone(),
-            sizes,
+            shape,
+            ensemble,
             lanes: seeds.len(),
             obs_dim,
             n_actions,
@@ -104,10 +184,11 @@ impl QLearner {
             optimizer,
             replays: seeds
                 .iter()
-                .map(|_| ReplayBuffer::new(config.replay_capacity, obs_dim))
+                .map(|_| ReplayBuffer::new(config.replay_capacity, obs_dim, extras))
                 .collect(),
             replay_rngs: seeds.iter().map(|&s| stream(s, "agent/replay")).collect(),
             explore_rngs: seeds.iter().map(|&s| stream(s, "agent/explore")).collect(),
+            noise,
             counters: Counters::default(),
             slots: Vec::new(),
         })
@@ -119,6 +200,10 @@ impl QLearner {
 
     pub fn counters(&self) -> Counters {
         self.counters
+    }
+
+    pub fn n_actions(&self) -> usize {
+        self.n_actions
     }
 
     /// During the first `random_steps` env steps every lane acts uniformly at random: fills
@@ -138,9 +223,9 @@ impl QLearner {
         self.explore_rngs[lane].random_range(0..self.n_actions)
     }
 
-    /// Q-values `[lanes * n_actions]` of the current online network for one observation per
-    /// lane (`obs` is `[lanes * obs_dim]`).
-    pub fn q_values(&mut self, obs: &[f32]) -> Result<Vec<f32>, AgentError> {
+    /// Q-values of the current online network for one observation per lane (`obs` is
+    /// `[lanes * obs_dim]`): `[lanes, copies, heads, n_actions]`, flat.
+    pub fn q_values(&mut self, obs: &[f32], weights: Weights) -> Result<Vec<f32>, AgentError> {
         let expected = self.lanes * self.obs_dim;
         if obs.len() != expected {
             return Err(AgentError::ShapeMismatch {
@@ -155,24 +240,40 @@ impl QLearner {
             TensorData::new(obs.to_vec(), [self.lanes, 1, self.obs_dim]),
             &inner,
         );
+        let noise = match (weights, &mut self.noise) {
+            (Weights::Sampled, Some(sampler)) => Some(sampler.sample(1, 1, &inner)),
+            _ => None,
+        };
         acting
-            .forward(x)
+            .forward(self.ensemble.spread(x), noise.as_ref())
             .try_into_vec_as::<f32>()
             .map_err(|e| AgentError::Tensor(format!("{e:?}")))
     }
 
-    /// Greedy actions of the online network, one per lane (ties go to the lowest action).
-    pub fn greedy(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
-        let q = self.q_values(obs)?;
+    /// Greedy actions of a one-Q-function-per-lane network, one per lane, with `weights` (ties
+    /// go to the lowest action). Ensembles choose their own way over [`QLearner::q_values`].
+    pub fn greedy(
+        &mut self,
+        obs: &[f32],
+        weights: Weights,
+        actions: &mut [usize],
+    ) -> Result<(), AgentError> {
+        debug_assert_eq!(self.ensemble, Ensemble::Single);
+        let q = self.q_values(obs, weights)?;
         for (lane, action) in actions.iter_mut().enumerate() {
             *action = argmax(&q[lane * self.n_actions..(lane + 1) * self.n_actions]);
         }
         Ok(())
     }
 
-    /// Stores one transition of `lane`.
+    /// Stores one transition of `lane` (of a strategy without replay extras).
     pub fn remember(&mut self, lane: usize, t: &Transition) {
-        self.replays[lane].push(t);
+        self.replays[lane].push(t, &[]);
+    }
+
+    /// Stores one transition of `lane` with its `ensemble.extras_per_transition()` extras.
+    pub fn remember_with_extras(&mut self, lane: usize, t: &Transition, extras: &[f32]) {
+        self.replays[lane].push(t, extras);
     }
 
     /// Marks the end of one env step of every lane; trains when the cadence says so.
@@ -202,6 +303,7 @@ impl QLearner {
             lanes: self.lanes,
             batch: b,
             obs_dim: self.obs_dim,
+            ensemble: self.ensemble,
         };
         let mut online: Vec<OnlineBatch> = (0..steps).map(|_| OnlineBatch::default()).collect();
         let mut target = TargetBatch::default();
@@ -219,18 +321,31 @@ impl QLearner {
             }
         }
         let inner = self.device.clone().inner();
+        // A noisy network draws independent noise for the target's view of every minibatch
+        // and for the online network's, as NoisyNet-DQN does (Fortunato et al. 2018, eq. 8).
+        let target_noise = self.noise.as_mut().map(|n| n.sample(steps, b, &inner));
         let td_target = td_targets(
             &self.target,
+            target_noise.as_ref(),
             target,
             shape,
             steps,
             self.config.gamma,
             &inner,
         );
+        let heads = self.ensemble.heads();
         for (step, batch) in online.into_iter().enumerate() {
             let rows = step * b..(step + 1) * b;
-            let step_target = td_target.clone().slice([0..self.lanes, rows, 0..1]);
-            let loss = td_loss(&self.online, batch, step_target, shape, &self.device);
+            let step_target = td_target.clone().slice([0..self.lanes, rows, 0..heads]);
+            let noise = self.noise.as_mut().map(|n| n.sample(1, 1, &self.device));
+            let loss = td_loss(
+                &self.online,
+                noise.as_ref(),
+                batch,
+                step_target,
+                shape,
+                &self.device,
+            );
             let grads = GradientsParams::from_grads(loss.backward(), &self.online);
             let network = std::mem::replace(&mut self.online, QNetwork { layers: Vec::new() });
             self.online = self.optimizer.step(self.config.lr, network, grads);
@@ -248,6 +363,7 @@ impl QLearner {
     pub fn snapshot(
         &self,
         streams: Vec<(String, Vec<StreamRng>)>,
+        lane_values: Vec<(String, Vec<u64>)>,
     ) -> Result<AgentSnapshot, AgentError> {
         let optimizer = self
             .optimizer
@@ -257,6 +373,9 @@ impl QLearner {
             ("replay".to_string(), self.replay_rngs.clone()),
             ("explore".to_string(), self.explore_rngs.clone()),
         ];
+        if let Some(noise) = &self.noise {
+            all.push((WEIGHT_NOISE.to_string(), noise.rngs.clone()));
+        }
         all.extend(streams);
         Ok(AgentSnapshot {
             algo: self.config.algo.name().to_string(),
@@ -266,6 +385,7 @@ impl QLearner {
             optimizer: optimizer.to_vec(),
             replays: self.replays.clone(),
             streams: all,
+            lane_values,
             counters: self.counters,
         })
     }
@@ -282,13 +402,8 @@ impl QLearner {
                 self.lanes
             )));
         }
-        self.online = QNetwork::from_host(&self.sizes, self.lanes, &snap.online, &self.device)?;
-        self.target = QNetwork::from_host(
-            &self.sizes,
-            self.lanes,
-            &snap.target,
-            &self.device.clone().inner(),
-        )?;
+        self.online = QNetwork::from_host(&self.shape, &snap.online, &self.device)?;
+        self.target = QNetwork::from_host(&self.shape, &snap.target, &self.device.clone().inner())?;
         self.acting = None;
         let bytes = burn::tensor::Bytes::from_bytes_vec(std::mem::take(&mut snap.optimizer));
         let fresh = std::mem::replace(&mut self.optimizer, ModuleOptimizer::from(NoOptimizer));
@@ -298,10 +413,15 @@ impl QLearner {
         self.replays = std::mem::take(&mut snap.replays);
         self.replay_rngs = snap.take_streams("replay")?;
         self.explore_rngs = snap.take_streams("explore")?;
+        if let Some(noise) = &mut self.noise {
+            noise.rngs = snap.take_streams(WEIGHT_NOISE)?;
+        }
         self.counters = snap.counters;
         Ok(snap)
     }
 }
+
+const WEIGHT_NOISE: &str = "weight-noise";
 
 /// Placeholder while the real optimizer is moved out and back in during a restore.
 #[derive(Clone)]

@@ -4,27 +4,66 @@
 //! `[lanes, 1, out]`, inputs `[lanes, batch, in]`; a batched matmul runs every lane at the cost
 //! of little more than one. Lane `k` of a stack computes exactly what the same seed computes
 //! alone: the lanes never mix, and each lane's initial weights come from its own stream.
+//!
+//! A network can be *noisy* (NoisyNet, Fortunato et al. 2018): every layer then also has
+//! factorised Gaussian noise scales `sigma`, and a forward pass with a [`WeightNoise`] sample
+//! uses the weights `mu + sigma * (f(eps_in) f(eps_out)^T)`; without a sample it uses the mean
+//! weights `mu`.
 
 use burn::module::{Module, Param, ParamId};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::RngExt;
+use rand_distr::{Distribution, StandardNormal};
 
 use crate::AgentError;
 use crate::rng::StreamRng;
 
-/// One fully connected layer for all lanes.
+/// The factorised noise scales of one noisy layer.
 #[derive(Module, Debug)]
-pub struct LaneLinear {
+pub struct NoiseScales {
     /// `[lanes, in, out]`.
     pub weight: Param<Tensor<3>>,
     /// `[lanes, 1, out]`.
     pub bias: Param<Tensor<3>>,
 }
 
+/// One fully connected layer for all lanes.
+#[derive(Module, Debug)]
+pub struct LaneLinear {
+    /// `[lanes, in, out]` (the mean weights `mu` of a noisy layer).
+    pub weight: Param<Tensor<3>>,
+    /// `[lanes, 1, out]`.
+    pub bias: Param<Tensor<3>>,
+    /// `Some` in a noisy network.
+    pub sigma: Option<NoiseScales>,
+}
+
+/// One sample of factorised noise for one layer: `f(eps)` with `f(x) = sign(x) sqrt(|x|)`.
+#[derive(Debug, Clone)]
+pub struct LayerNoise {
+    /// `[lanes, rows, in]`, `rows` 1 (one sample for the whole batch) or the batch's rows.
+    pub input: Tensor<3>,
+    /// `[lanes, rows, out]`.
+    pub output: Tensor<3>,
+}
+
+/// A noise sample for every layer of a noisy network.
+pub type WeightNoise = Vec<LayerNoise>;
+
 impl LaneLinear {
-    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        x.matmul(self.weight.val()) + self.bias.val()
+    /// With noise, `x W + b` for `W = mu + sigma_w * (e_in e_out^T)` and
+    /// `b = mu_b + sigma_b * e_out`, computed without forming `W`:
+    /// `x (sigma_w * e_in e_out^T) = ((x * e_in) sigma_w) * e_out`.
+    fn forward(&self, x: Tensor<3>, noise: Option<&LayerNoise>) -> Tensor<3> {
+        let mean = x.clone().matmul(self.weight.val()) + self.bias.val();
+        match (&self.sigma, noise) {
+            (Some(sigma), Some(noise)) => {
+                let scaled = (x * noise.input.clone()).matmul(sigma.weight.val()) + sigma.bias.val();
+                mean + scaled * noise.output.clone()
+            }
+            _ => mean,
+        }
     }
 }
 
@@ -34,16 +73,29 @@ pub struct QNetwork {
     pub layers: Vec<LaneLinear>,
 }
 
-/// Host copy of a network's parameters, in layer order: weight then bias, lane-major.
+/// Host copy of a network's parameters, in layer order: weight then bias, lane-major; a noisy
+/// network appends every layer's sigma weight and bias after them.
 pub type HostParams = Vec<Vec<f32>>;
 
+/// The shape of a network stack.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetShape {
+    /// Layer sizes `[input, hidden..., outputs]`.
+    pub sizes: Vec<usize>,
+    pub lanes: usize,
+    /// NoisyNet's sigma0: `Some` makes every layer noisy, its sigma starting at
+    /// `sigma0 / sqrt(fan_in)`.
+    pub noisy_sigma0: Option<f64>,
+}
+
 impl QNetwork {
-    /// Layer sizes `[input, hidden..., n_actions]`, initialised like PyTorch's `nn.Linear`
-    /// (weights and biases uniform in `±1/sqrt(fan_in)`), lane `k` from `init_rngs[k]`.
-    pub fn new(sizes: &[usize], init_rngs: &mut [StreamRng], device: &Device) -> Self {
+    /// Initialised like PyTorch's `nn.Linear` (weights and biases uniform in
+    /// `±1/sqrt(fan_in)`, which is also NoisyNet's `mu` init), lane `k` from `init_rngs[k]`.
+    pub fn new(shape: &NetShape, init_rngs: &mut [StreamRng], device: &Device) -> Self {
         let lanes = init_rngs.len();
+        debug_assert_eq!(lanes, shape.lanes);
         let mut host: HostParams = Vec::new();
-        for pair in sizes.windows(2) {
+        for pair in shape.sizes.windows(2) {
             let (fan_in, fan_out) = (pair[0], pair[1]);
             let bound = 1.0 / (fan_in as f32).sqrt();
             let mut weight = Vec::with_capacity(lanes * fan_in * fan_out);
@@ -55,23 +107,27 @@ impl QNetwork {
             host.push(weight);
             host.push(bias);
         }
-        Self::from_host(sizes, lanes, &host, device).expect("sizes match by construction")
+        if let Some(sigma0) = shape.noisy_sigma0 {
+            for pair in shape.sizes.windows(2) {
+                let sigma = (sigma0 / (pair[0] as f64).sqrt()) as f32;
+                host.push(vec![sigma; lanes * pair[0] * pair[1]]);
+                host.push(vec![sigma; lanes * pair[1]]);
+            }
+        }
+        Self::from_host(shape, &host, device).expect("sizes match by construction")
     }
 
     /// Rebuilds a network from [`QNetwork::to_host`] output. Parameter ids are fixed by
     /// position, so optimizer state saved with a checkpoint finds its parameters again.
-    pub fn from_host(
-        sizes: &[usize],
-        lanes: usize,
-        host: &HostParams,
-        device: &Device,
-    ) -> Result<Self, AgentError> {
+    pub fn from_host(shape: &NetShape, host: &HostParams, device: &Device) -> Result<Self, AgentError> {
+        let (sizes, lanes) = (&shape.sizes, shape.lanes);
         let n_layers = sizes.len() - 1;
-        if host.len() != 2 * n_layers {
+        let per_layer = if shape.noisy_sigma0.is_some() { 4 } else { 2 };
+        if host.len() != per_layer * n_layers {
             return Err(AgentError::Checkpoint(format!(
                 "network has {} parameter tensors, expected {}",
                 host.len(),
-                2 * n_layers
+                per_layer * n_layers
             )));
         }
         let param = |idx: usize, shape: [usize; 3]| -> Result<Param<Tensor<3>>, AgentError> {
@@ -96,9 +152,20 @@ impl QNetwork {
             .windows(2)
             .enumerate()
             .map(|(layer, pair)| {
+                let sigma = match shape.noisy_sigma0 {
+                    Some(_) => {
+                        let first = 2 * n_layers + 2 * layer;
+                        Some(NoiseScales {
+                            weight: param(first, [lanes, pair[0], pair[1]])?,
+                            bias: param(first + 1, [lanes, 1, pair[1]])?,
+                        })
+                    }
+                    None => None,
+                };
                 Ok(LaneLinear {
                     weight: param(2 * layer, [lanes, pair[0], pair[1]])?,
                     bias: param(2 * layer + 1, [lanes, 1, pair[1]])?,
+                    sigma,
                 })
             })
             .collect::<Result<Vec<_>, AgentError>>()?;
@@ -112,24 +179,85 @@ impl QNetwork {
                 .try_into_vec_as::<f32>()
                 .map_err(|e| AgentError::Tensor(format!("{e:?}")))
         };
-        let mut host = Vec::with_capacity(2 * self.layers.len());
+        let mut host = Vec::with_capacity(4 * self.layers.len());
         for layer in &self.layers {
             host.push(read(&layer.weight)?);
             host.push(read(&layer.bias)?);
         }
+        for sigma in self.layers.iter().filter_map(|l| l.sigma.as_ref()) {
+            host.push(read(&sigma.weight)?);
+            host.push(read(&sigma.bias)?);
+        }
         Ok(host)
     }
 
-    /// Q-values `[lanes, batch, n_actions]` for observations `[lanes, batch, input]`.
-    pub fn forward(&self, mut x: Tensor<3>) -> Tensor<3> {
+    /// Q-values `[lanes, batch, outputs]` for observations `[lanes, batch, input]`, with the
+    /// noise sample `noise` in a noisy network, else with the (mean) weights.
+    pub fn forward(&self, mut x: Tensor<3>, noise: Option<&WeightNoise>) -> Tensor<3> {
         let last = self.layers.len() - 1;
         for (idx, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
+            x = layer.forward(x, noise.map(|n| &n[idx]));
             if idx < last {
                 x = relu(x);
             }
         }
         x
+    }
+}
+
+/// Draws factorised noise samples for a noisy network, one stream per lane.
+#[derive(Debug, Clone)]
+pub struct NoiseSampler {
+    /// Layer sizes `[input, hidden..., outputs]`.
+    sizes: Vec<usize>,
+    /// One stream per network lane.
+    pub rngs: Vec<StreamRng>,
+}
+
+impl NoiseSampler {
+    pub fn new(sizes: &[usize], rngs: Vec<StreamRng>) -> Self {
+        Self {
+            sizes: sizes.to_vec(),
+            rngs,
+        }
+    }
+
+    /// `samples` independent noise samples per lane, each shared by `rows_per_sample`
+    /// consecutive rows of a `[lanes, samples * rows_per_sample, ...]` input (with one sample
+    /// the tensors have a single row and broadcast over the batch). Lane by lane, layer by
+    /// layer, each sample draws `in` then `out` standard normals from the lane's stream.
+    pub fn sample(&mut self, samples: usize, rows_per_sample: usize, device: &Device) -> WeightNoise {
+        let lanes = self.rngs.len();
+        let rows = if samples == 1 { 1 } else { samples * rows_per_sample };
+        let repeat = if samples == 1 { 1 } else { rows_per_sample };
+        let n_layers = self.sizes.len() - 1;
+        let mut inputs: Vec<Vec<f32>> = vec![Vec::new(); n_layers];
+        let mut outputs: Vec<Vec<f32>> = vec![Vec::new(); n_layers];
+        let mut eps = Vec::new();
+        for rng in self.rngs.iter_mut() {
+            for _ in 0..samples {
+                for (layer, pair) in self.sizes.windows(2).enumerate() {
+                    for (width, out) in [(pair[0], &mut inputs[layer]), (pair[1], &mut outputs[layer])] {
+                        eps.clear();
+                        eps.extend((0..width).map(|_| {
+                            let x: f32 = StandardNormal.sample(rng);
+                            x.signum() * x.abs().sqrt()
+                        }));
+                        for _ in 0..repeat {
+                            out.extend_from_slice(&eps);
+                        }
+                    }
+                }
+            }
+        }
+        self.sizes
+            .windows(2)
+            .zip(inputs.into_iter().zip(outputs))
+            .map(|(pair, (input, output))| LayerNoise {
+                input: Tensor::from_data(TensorData::new(input, [lanes, rows, pair[0]]), device),
+                output: Tensor::from_data(TensorData::new(output, [lanes, rows, pair[1]]), device),
+            })
+            .collect()
     }
 }
 
@@ -139,25 +267,108 @@ mod tests {
     use crate::rng::stream;
     use burn::tensor::Device;
 
+    fn device() -> Device {
+        #[allow(deprecated)]
+        Device::ndarray()
+    }
+
+    fn shape(sizes: &[usize], lanes: usize, noisy_sigma0: Option<f64>) -> NetShape {
+        NetShape {
+            sizes: sizes.to_vec(),
+            lanes,
+            noisy_sigma0,
+        }
+    }
+
     #[test]
     fn a_lane_of_a_stack_equals_the_same_seed_alone() {
-        #[allow(deprecated)]
-        let device = Device::ndarray();
+        let device = device();
         let sizes = [3, 8, 2];
         let mut alone_rng = [stream(2, "init")];
-        let alone = QNetwork::new(&sizes, &mut alone_rng, &device);
+        let alone = QNetwork::new(&shape(&sizes, 1, None), &mut alone_rng, &device);
         let mut stack_rngs = [stream(1, "init"), stream(2, "init"), stream(3, "init")];
-        let stack = QNetwork::new(&sizes, &mut stack_rngs, &device);
+        let stack = QNetwork::new(&shape(&sizes, 3, None), &mut stack_rngs, &device);
 
         let obs: Vec<f32> = (0..3 * 5 * 3).map(|i| (i as f32 * 0.37).sin()).collect();
         let lane_obs = obs[15..30].to_vec();
-        let q_stack = stack.forward(Tensor::from_data(TensorData::new(obs, [3, 5, 3]), &device));
-        let q_alone = alone.forward(Tensor::from_data(
-            TensorData::new(lane_obs, [1, 5, 3]),
-            &device,
-        ));
+        let q_stack = stack.forward(
+            Tensor::from_data(TensorData::new(obs, [3, 5, 3]), &device),
+            None,
+        );
+        let q_alone = alone.forward(
+            Tensor::from_data(TensorData::new(lane_obs, [1, 5, 3]), &device),
+            None,
+        );
         let q_stack = q_stack.try_into_vec_as::<f32>().unwrap();
         let q_alone = q_alone.try_into_vec_as::<f32>().unwrap();
         assert_eq!(&q_stack[10..20], &q_alone[..]);
+    }
+
+    #[test]
+    fn noise_samples_have_the_layer_shapes() {
+        let device = device();
+        let mut sampler = NoiseSampler::new(&[5, 4, 3], vec![stream(1, "n"), stream(2, "n")]);
+        let one = sampler.sample(1, 32, &device);
+        assert_eq!(one.len(), 2);
+        assert_eq!(one[0].input.dims(), [2, 1, 5]);
+        assert_eq!(one[0].output.dims(), [2, 1, 4]);
+        assert_eq!(one[1].input.dims(), [2, 1, 4]);
+        assert_eq!(one[1].output.dims(), [2, 1, 3]);
+        // Three samples for three minibatches of 2 rows: each sample repeated over its rows.
+        let three = sampler.sample(3, 2, &device);
+        assert_eq!(three[1].output.dims(), [2, 6, 3]);
+        let out = three[1].output.clone().try_into_vec_as::<f32>().unwrap();
+        assert_eq!(out[0..3], out[3..6]);
+        assert_ne!(out[0..3], out[6..9]);
+        // f(x) = sign(x) sqrt(|x|) of standard normals, lane 0 from its own stream.
+        let mut rng = stream(1, "n");
+        let x: f32 = StandardNormal.sample(&mut rng);
+        let first = one[0].input.clone().try_into_vec_as::<f32>().unwrap()[0];
+        assert_eq!(first, x.signum() * x.abs().sqrt());
+    }
+
+    #[test]
+    fn a_noisy_layer_uses_mu_plus_sigma_times_the_outer_noise_product() {
+        let device = device();
+        let net_shape = shape(&[2, 3], 1, Some(0.5));
+        let net = QNetwork::new(&net_shape, &mut [stream(4, "init")], &device);
+        let host = net.to_host().unwrap();
+        assert_eq!(host.len(), 4, "mu_w, mu_b, sigma_w, sigma_b");
+        let sigma = 0.5 / 2f32.sqrt();
+        assert!(host[2].iter().chain(&host[3]).all(|&s| s == sigma));
+        let bound = 1.0 / 2f32.sqrt();
+        assert!(host[0].iter().all(|w| w.abs() <= bound));
+
+        let mut sampler = NoiseSampler::new(&[2, 3], vec![stream(1, "noise")]);
+        let noise = sampler.sample(1, 1, &device);
+        let e_in = noise[0].input.clone().try_into_vec_as::<f32>().unwrap();
+        let e_out = noise[0].output.clone().try_into_vec_as::<f32>().unwrap();
+        let x = [0.7f32, -1.3];
+        let q = net
+            .forward(
+                Tensor::from_data(TensorData::new(x.to_vec(), [1, 1, 2]), &device),
+                Some(&noise),
+            )
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        for j in 0..3 {
+            let mut expected = host[1][j] + host[3][j] * e_out[j];
+            for i in 0..2 {
+                expected += x[i] * (host[0][3 * i + j] + host[2][3 * i + j] * e_in[i] * e_out[j]);
+            }
+            assert!((q[j] - expected).abs() < 1e-5, "output {j}: {} vs {expected}", q[j]);
+        }
+        // Without a sample the layer is its mean: x mu + mu_b.
+        let mean = net
+            .forward(
+                Tensor::from_data(TensorData::new(x.to_vec(), [1, 1, 2]), &device),
+                None,
+            )
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        for j in 0..3 {
+            let expected = host[1][j] + x[0] * host[0][j] + x[1] * host[0][3 + j];
+            assert!((mean[j] - expected).abs() < 1e-6);
+        }
     }
 }

@@ -1,4 +1,8 @@
 //! Uniform experience replay: one ring buffer per lane.
+//!
+//! Besides the transition itself, each slot holds a fixed number of strategy extras drawn once
+//! when the transition is stored (Bootstrapped DQN's per-head masks, PHE's per-copy reward
+//! perturbations), so a transition keeps them for as long as it stays in the buffer.
 
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -23,6 +27,8 @@ pub struct Transition<'a> {
 pub struct ReplayBuffer {
     capacity: usize,
     obs_dim: usize,
+    /// Strategy extras per transition (0 for plain DQN).
+    extras_dim: usize,
     /// Next slot to write.
     cursor: usize,
     len: usize,
@@ -32,13 +38,16 @@ pub struct ReplayBuffer {
     rewards: Vec<f32>,
     /// 0 where the transition is terminal, else 1: multiplies the bootstrapped value.
     continues: Vec<f32>,
+    /// `[capacity, extras_dim]`.
+    extras: Vec<f32>,
 }
 
 impl ReplayBuffer {
-    pub fn new(capacity: usize, obs_dim: usize) -> Self {
+    pub fn new(capacity: usize, obs_dim: usize, extras_dim: usize) -> Self {
         Self {
             capacity,
             obs_dim,
+            extras_dim,
             cursor: 0,
             len: 0,
             obs: vec![0.0; capacity * obs_dim],
@@ -46,6 +55,7 @@ impl ReplayBuffer {
             actions: vec![0; capacity],
             rewards: vec![0.0; capacity],
             continues: vec![0.0; capacity],
+            extras: vec![0.0; capacity * extras_dim],
         }
     }
 
@@ -57,10 +67,13 @@ impl ReplayBuffer {
         self.len == 0
     }
 
-    /// Stores a transition, overwriting the oldest once full.
-    pub fn push(&mut self, t: &Transition) {
+    /// Stores a transition and its `extras_dim` extras, overwriting the oldest once full.
+    pub fn push(&mut self, t: &Transition, extras: &[f32]) {
+        debug_assert_eq!(extras.len(), self.extras_dim, "the strategy sizes its extras");
         let slot = self.cursor;
         let d = self.obs_dim;
+        let e = self.extras_dim;
+        self.extras[slot * e..(slot + 1) * e].copy_from_slice(extras);
         self.obs[slot * d..(slot + 1) * d].copy_from_slice(t.obs);
         self.next_obs[slot * d..(slot + 1) * d].copy_from_slice(t.next_obs);
         self.actions[slot] = t.action as u32;
@@ -75,15 +88,19 @@ impl ReplayBuffer {
         out.extend((0..batch).map(|_| rng.random_range(0..self.len)));
     }
 
-    /// Appends the stored fields of `slots`: what the online network needs to `online`,
-    /// what the TD target needs to `target`.
+    /// Appends the stored fields of `slots`: what the online network needs (and the extras,
+    /// which weight or shift its TD errors) to `online`, what the TD target needs to `target`.
     pub fn gather_into(&self, slots: &[usize], online: &mut OnlineBatch, target: &mut TargetBatch) {
         let d = self.obs_dim;
+        let e = self.extras_dim;
         for &slot in slots {
             online
                 .obs
                 .extend_from_slice(&self.obs[slot * d..(slot + 1) * d]);
             online.actions.push(self.actions[slot] as i64);
+            online
+                .extras
+                .extend_from_slice(&self.extras[slot * e..(slot + 1) * e]);
             target
                 .next_obs
                 .extend_from_slice(&self.next_obs[slot * d..(slot + 1) * d]);
@@ -109,9 +126,9 @@ mod tests {
 
     #[test]
     fn wraps_around_and_overwrites_the_oldest() {
-        let mut buf = ReplayBuffer::new(3, 1);
+        let mut buf = ReplayBuffer::new(3, 1, 2);
         for a in 0..5 {
-            buf.push(&transition(&[a as f32], a));
+            buf.push(&transition(&[a as f32], a), &[a as f32, -(a as f32)]);
         }
         assert_eq!(buf.len(), 3);
         // Slots now hold transitions 3, 4, 2.
@@ -119,15 +136,16 @@ mod tests {
         buf.gather_into(&[0, 1, 2], &mut online, &mut target);
         assert_eq!(online.obs, vec![3.0, 4.0, 2.0]);
         assert_eq!(online.actions, vec![3, 4, 2]);
+        assert_eq!(online.extras, vec![3.0, -3.0, 4.0, -4.0, 2.0, -2.0]);
         assert_eq!(target.next_obs, vec![3.0, 4.0, 2.0]);
         assert_eq!(target.continues, vec![1.0, 1.0, 0.0]);
     }
 
     #[test]
     fn samples_only_filled_slots() {
-        let mut buf = ReplayBuffer::new(100, 1);
+        let mut buf = ReplayBuffer::new(100, 1, 0);
         for a in 0..4 {
-            buf.push(&transition(&[0.0], a));
+            buf.push(&transition(&[0.0], a), &[]);
         }
         let mut rng = crate::rng::stream(1, "replay");
         let mut slots = Vec::new();

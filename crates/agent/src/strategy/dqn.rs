@@ -5,15 +5,14 @@
 //! `epsilon_decay_steps` env steps (counted from step 0, as the reference does: with the
 //! defaults epsilon has reached 0.01 when the random phase ends).
 
-use burn::optim::AdamConfig;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
 use crate::config::{AgentConfig, Algo};
 use crate::error::{AgentError, invalid};
-use crate::learner::{AgentSnapshot, QLearner};
-use crate::strategy::Agent;
+use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
+use crate::strategy::{Agent, torch_adam};
 
 /// DQN's epsilon schedule (reference: LinearEpsilonGreedy, 1.0 -> 0.01 over 1000 steps).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,9 +71,8 @@ impl Dqn {
         seeds: &[u64],
         backend: BackendKind,
     ) -> Result<Self, AgentError> {
-        // Reference DQN: torch Adam with its defaults (eps 1e-8, bias correction).
-        let optimizer = AdamConfig::new().with_epsilon(1e-8).init();
-        let learner = QLearner::new(config, obs_dim, n_actions, seeds, backend, optimizer)?;
+        let spec = LearnerSpec::single(torch_adam());
+        let learner = QLearner::new(config, obs_dim, n_actions, seeds, backend, spec)?;
         Ok(Self {
             learner,
             schedule: config.dqn.clone(),
@@ -100,7 +98,7 @@ impl Agent for Dqn {
             return Ok(());
         }
         let epsilon = self.schedule.epsilon(self.learner.counters().env_steps);
-        self.learner.greedy(obs, actions)?;
+        self.learner.greedy(obs, Weights::Mean, actions)?;
         for (lane, action) in actions.iter_mut().enumerate() {
             // Every lane draws its coin (and, on heads, its action) from its own stream.
             if self.learner.explore_rngs[lane].random::<f64>() < epsilon {
@@ -111,7 +109,7 @@ impl Agent for Dqn {
     }
 
     fn snapshot(&self) -> Result<AgentSnapshot, AgentError> {
-        self.learner.snapshot(Vec::new())
+        self.learner.snapshot(Vec::new(), Vec::new())
     }
 
     fn restore(&mut self, snapshot: AgentSnapshot) -> Result<(), AgentError> {

@@ -7,7 +7,7 @@
 use crate::backend::BackendKind;
 use crate::config::{AgentConfig, Algo};
 use crate::error::AgentError;
-use crate::learner::{AgentSnapshot, QLearner};
+use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
 use crate::optim::NoiseStreams;
 use crate::rng::stream;
 use crate::strategy::Agent;
@@ -36,7 +36,8 @@ impl AdamLmcDqn {
                 .collect(),
         );
         let optimizer = config.lmcdqn.init(noise.clone());
-        let learner = QLearner::new(config, obs_dim, n_actions, seeds, backend, optimizer)?;
+        let spec = LearnerSpec::single(optimizer);
+        let learner = QLearner::new(config, obs_dim, n_actions, seeds, backend, spec)?;
         Ok(Self { learner, noise })
     }
 }
@@ -58,12 +59,12 @@ impl Agent for AdamLmcDqn {
         if self.learner.random_phase_actions(actions) {
             return Ok(());
         }
-        self.learner.greedy(obs, actions)
+        self.learner.greedy(obs, Weights::Mean, actions)
     }
 
     fn snapshot(&self) -> Result<AgentSnapshot, AgentError> {
         self.learner
-            .snapshot(vec![(NOISE_STREAM.to_string(), self.noise.snapshot())])
+            .snapshot(vec![(NOISE_STREAM.to_string(), self.noise.snapshot())], Vec::new())
     }
 
     fn restore(&mut self, snapshot: AgentSnapshot) -> Result<(), AgentError> {

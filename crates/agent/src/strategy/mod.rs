@@ -1,15 +1,23 @@
 //! The exploration strategies, one file each, behind one [`Agent`] interface.
 
+mod bootstrapped;
 mod dqn;
 mod lmcdqn;
+mod noisynet;
+mod phe;
 
+pub use bootstrapped::{BootstrappedConfig, BootstrappedDqn};
 pub use dqn::{Dqn, DqnConfig};
 pub use lmcdqn::AdamLmcDqn;
+pub use noisynet::{NoisyNetConfig, NoisyNetDqn};
+pub use phe::{Phe, PheConfig};
+
+use burn::optim::{AdamConfig, ModuleOptimizer};
 
 use crate::backend::BackendKind;
 use crate::config::{AgentConfig, Algo};
 use crate::error::AgentError;
-use crate::learner::{AgentSnapshot, Counters, QLearner};
+use crate::learner::{AgentSnapshot, Counters, QLearner, Weights};
 use crate::replay::Transition;
 
 /// A learning agent over `lanes` independent runs that move in lockstep (one lane per seed).
@@ -38,7 +46,7 @@ pub trait Agent: Send {
     }
     /// Evaluation actions (greedy, no exploration noise), one per lane.
     fn act_greedy(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
-        self.learner_mut().greedy(obs, actions)
+        self.learner_mut().greedy(obs, Weights::Mean, actions)
     }
     /// A new training episode of `lane` starts (the loop calls this after every training
     /// reset, the first included). Strategies that explore per episode (Bootstrapped DQN's
@@ -75,5 +83,15 @@ pub fn build_agent(
     Ok(match config.algo {
         Algo::Dqn => Box::new(Dqn::new(config, obs_dim, n_actions, seeds, backend)?),
         Algo::Lmcdqn => Box::new(AdamLmcDqn::new(config, obs_dim, n_actions, seeds, backend)?),
+        Algo::Bootstrapped => Box::new(BootstrappedDqn::new(
+            config, obs_dim, n_actions, seeds, backend,
+        )?),
+        Algo::Noisynet => Box::new(NoisyNetDqn::new(config, obs_dim, n_actions, seeds, backend)?),
+        Algo::Phe => Box::new(Phe::new(config, obs_dim, n_actions, seeds, backend)?),
     })
+}
+
+/// Adam as the reference's torch code runs it: default betas, eps 1e-8, bias correction.
+fn torch_adam() -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(1e-8).init()
 }
