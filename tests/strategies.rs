@@ -3,9 +3,7 @@
 
 mod common;
 
-use std::time::Instant;
-
-use common::{alone_evals, batched_evals, final_return, train, uninterrupted_and_resumed};
+use common::{alone_evals, assert_solves_short_chain, batched_evals, uninterrupted_and_resumed};
 
 const STRATEGIES: [&str; 3] = ["bootstrapped", "noisynet", "phe"];
 
@@ -13,28 +11,13 @@ fn config(algo: &str) -> String {
     format!("nchain/{algo}.toml")
 }
 
-/// Each strategy solves N = 10 with its config defaults on three fixed seeds: the mean of the
-/// last 10 evaluations (20 greedy episodes each) is at least 9.5, where 10 is optimal and
-/// always-left earns 0.017.
+/// Each strategy solves N = 10 with its config defaults on three fixed seeds (see
+/// `assert_solves_short_chain`).
 #[test]
 fn each_strategy_solves_a_short_chain() {
     let tmp = tempfile::tempdir().unwrap();
     for algo in STRATEGIES {
-        let started = Instant::now();
-        let args = [
-            "--set",
-            "env.n=10",
-            "--set",
-            "train.env_steps=10000",
-            "--seeds",
-            "1..3",
-        ];
-        train(&config(algo), tmp.path(), &args);
-        for seed in 1..=3 {
-            let ret = final_return(&tmp.path().join(format!("nchain-{algo}-seed{seed}")));
-            assert!(ret >= 9.5, "{algo} seed {seed}: final_return {ret}");
-        }
-        eprintln!("{algo}: 3 seeds in {:.1} s", started.elapsed().as_secs_f64());
+        assert_solves_short_chain(algo, tmp.path(), 1..=3, &[]);
     }
 }
 

@@ -2,9 +2,9 @@
 
 mod common;
 
-use std::time::Instant;
-
-use common::{alone_evals, batched_evals, final_return, real, train, uninterrupted_and_resumed};
+use common::{
+    alone_evals, assert_solves_short_chain, batched_evals, real, train, uninterrupted_and_resumed,
+};
 
 /// Short N = 10 runs used by several tests.
 const SHORT: &[&str] = &[
@@ -49,9 +49,20 @@ fn a_seed_in_a_batch_equals_the_seed_alone() {
     ];
     let tmp = tempfile::tempdir().unwrap();
     let config = "nchain/lmcdqn.toml";
-    let batched = batched_evals(config, "nchain-lmcdqn", &tmp.path().join("group"), &args, 1..=3);
+    let batched = batched_evals(
+        config,
+        "nchain-lmcdqn",
+        &tmp.path().join("group"),
+        &args,
+        1..=3,
+    );
     for seed in [2, 3] {
-        let alone = alone_evals(config, &tmp.path().join(format!("alone{seed}")), &args, seed);
+        let alone = alone_evals(
+            config,
+            &tmp.path().join(format!("alone{seed}")),
+            &args,
+            seed,
+        );
         assert_eq!(alone, batched[seed as usize - 1], "seed {seed}");
     }
     assert!(
@@ -115,37 +126,13 @@ fn config_errors_name_the_key_and_the_file() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent.toml"));
 }
 
-/// Both strategies solve N = 10 on three fixed seeds: the mean of the last 10 evaluations
-/// (each 20 greedy episodes) is at least 9.5, where 10 is optimal and always-left earns 0.017.
+/// Both strategies solve N = 10 on three fixed seeds (see `assert_solves_short_chain`).
 /// Seeds 4-6: on N = 10, about one seed in ten never reaches the right end while exploring
 /// (seed 2's 1000 random DQN steps never do; seeds 1 and 3 of Adam LMCDQN settle left), and
 /// such a run stays left whatever the implementation, so those seeds would not test it.
 #[test]
 fn dqn_and_adam_lmcdqn_solve_a_short_chain() {
     let tmp = tempfile::tempdir().unwrap();
-    let runs: &[(&str, &[&str])] = &[("dqn", &["--set", "agent.lr=1e-4"]), ("lmcdqn", &[])];
-    for (algo, extra) in runs {
-        let started = Instant::now();
-        let args = [
-            &[
-                "--set",
-                "env.n=10",
-                "--set",
-                "train.env_steps=20000",
-                "--seeds",
-                "4..6",
-            ],
-            *extra,
-        ]
-        .concat();
-        train(&format!("nchain/{algo}.toml"), tmp.path(), &args);
-        for seed in 4..=6 {
-            let ret = final_return(&tmp.path().join(format!("nchain-{algo}-seed{seed}")));
-            assert!(ret >= 9.5, "{algo} seed {seed}: final_return {ret}");
-        }
-        eprintln!(
-            "{algo}: 3 seeds in {:.1} s",
-            started.elapsed().as_secs_f64()
-        );
-    }
+    assert_solves_short_chain("dqn", tmp.path(), 4..=6, &["--set", "agent.lr=1e-4"]);
+    assert_solves_short_chain("lmcdqn", tmp.path(), 4..=6, &[]);
 }

@@ -67,13 +67,21 @@ pub fn batched_evals(
 
 /// `evals.csv` of `real train --seed SEED` into `out`.
 pub fn alone_evals(config_rel: &str, out: &Path, args: &[&str], seed: u64) -> Vec<u8> {
-    train(config_rel, out, &[args, &["--seed", &seed.to_string()]].concat());
+    train(
+        config_rel,
+        out,
+        &[args, &["--seed", &seed.to_string()]].concat(),
+    );
     std::fs::read(out.join("evals.csv")).unwrap()
 }
 
 /// Runs `config_rel` with `args` to the end in `dir/full`; runs it again in `dir/cut`, kills
 /// it as soon as its first checkpoint exists, and resumes it. Returns both `evals.csv`.
-pub fn uninterrupted_and_resumed(config_rel: &str, dir: &Path, args: &[&str]) -> (Vec<u8>, Vec<u8>) {
+pub fn uninterrupted_and_resumed(
+    config_rel: &str,
+    dir: &Path,
+    args: &[&str],
+) -> (Vec<u8>, Vec<u8>) {
     use std::time::{Duration, Instant};
     let full = dir.join("full");
     train(config_rel, &full, args);
@@ -112,4 +120,39 @@ pub fn uninterrupted_and_resumed(config_rel: &str, dir: &Path, args: &[&str]) ->
         std::fs::read(full.join("evals.csv")).unwrap(),
         std::fs::read(cut.join("evals.csv")).unwrap(),
     )
+}
+
+/// Trains `nchain/ALGO.toml` on N = 10 for 20000 env steps with `seeds` batched, plus `extra`
+/// args, and asserts every seed's final return (mean of the last 10 evaluations, 20 greedy
+/// episodes each) is at least 9.5, where 10 is optimal and always-left earns 0.017.
+pub fn assert_solves_short_chain(
+    algo: &str,
+    out: &Path,
+    seeds: std::ops::RangeInclusive<u64>,
+    extra: &[&str],
+) {
+    let started = std::time::Instant::now();
+    let spec = format!("{}..{}", seeds.start(), seeds.end());
+    let args = [
+        &[
+            "--set",
+            "env.n=10",
+            "--set",
+            "train.env_steps=20000",
+            "--seeds",
+            &spec,
+        ],
+        extra,
+    ]
+    .concat();
+    train(&format!("nchain/{algo}.toml"), out, &args);
+    for seed in seeds.clone() {
+        let ret = final_return(&out.join(format!("nchain-{algo}-seed{seed}")));
+        assert!(ret >= 9.5, "{algo} seed {seed}: final_return {ret}");
+    }
+    eprintln!(
+        "{algo}: {} seeds in {:.1} s",
+        seeds.count(),
+        started.elapsed().as_secs_f64()
+    );
 }

@@ -219,7 +219,9 @@ impl AgentConfig {
         self.bootstrapped
             .validate()
             .map_err(|e| prefixed("bootstrapped", e))?;
-        self.noisynet.validate().map_err(|e| prefixed("noisynet", e))?;
+        self.noisynet
+            .validate()
+            .map_err(|e| prefixed("noisynet", e))?;
         self.phe.validate().map_err(|e| prefixed("phe", e))?;
         Ok(())
     }

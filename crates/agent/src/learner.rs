@@ -44,14 +44,21 @@ pub struct AgentSnapshot {
 }
 
 impl AgentSnapshot {
-    /// Takes the per-lane streams saved under `name`.
-    pub fn take_streams(&mut self, name: &str) -> Result<Vec<StreamRng>, AgentError> {
+    /// Takes the streams saved under `name`, checking there are `count` of them.
+    pub fn take_streams(&mut self, name: &str, count: usize) -> Result<Vec<StreamRng>, AgentError> {
         let idx = self
             .streams
             .iter()
             .position(|(n, _)| n == name)
             .ok_or_else(|| AgentError::Checkpoint(format!("no `{name}` streams saved")))?;
-        Ok(self.streams.swap_remove(idx).1)
+        let streams = self.streams.swap_remove(idx).1;
+        if streams.len() != count {
+            return Err(AgentError::Checkpoint(format!(
+                "{} `{name}` streams, expected {count}",
+                streams.len()
+            )));
+        }
+        Ok(streams)
     }
 
     /// Takes the per-lane values saved under `name`, checking there is one per lane.
@@ -154,7 +161,9 @@ impl QLearner {
                 .iter()
                 .flat_map(|&s| {
                     (0..copies).map(move |copy| match ensemble {
-                        Ensemble::PerturbedCopies { .. } => stream(s, &format!("{name}/copy{copy}")),
+                        Ensemble::PerturbedCopies { .. } => {
+                            stream(s, &format!("{name}/copy{copy}"))
+                        }
                         _ => stream(s, name),
                     })
                 })
@@ -167,8 +176,8 @@ impl QLearner {
         };
         let online = QNetwork::new(&shape, &mut lane_streams("agent/init"), &device);
         let target = online.valid();
-        let noise =
-            noisy_sigma0.map(|_| NoiseSampler::new(&shape.sizes, lane_streams("agent/weight-noise")));
+        let noise = noisy_sigma0
+            .map(|_| NoiseSampler::new(&shape.sizes, lane_streams("agent/weight-noise")));
         let extras = ensemble.extras_per_transition();
         Ok(Self {
             config: config.clone(),
@@ -410,11 +419,17 @@ impl QLearner {
         self.optimizer = fresh
             .from_bytes(bytes)
             .map_err(|e| AgentError::Checkpoint(format!("optimizer record: {e:?}")))?;
+        let template = &self.replays[0];
+        if snap.replays.len() != self.lanes || !snap.replays.iter().all(|r| r.fits(template)) {
+            return Err(AgentError::Checkpoint(
+                "replay buffers do not match this agent's sizes".into(),
+            ));
+        }
         self.replays = std::mem::take(&mut snap.replays);
-        self.replay_rngs = snap.take_streams("replay")?;
-        self.explore_rngs = snap.take_streams("explore")?;
+        self.replay_rngs = snap.take_streams("replay", self.lanes)?;
+        self.explore_rngs = snap.take_streams("explore", self.lanes)?;
         if let Some(noise) = &mut self.noise {
-            noise.rngs = snap.take_streams(WEIGHT_NOISE)?;
+            noise.rngs = snap.take_streams(WEIGHT_NOISE, self.shape.lanes)?;
         }
         self.counters = snap.counters;
         Ok(snap)

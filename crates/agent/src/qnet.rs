@@ -59,7 +59,8 @@ impl LaneLinear {
         let mean = x.clone().matmul(self.weight.val()) + self.bias.val();
         match (&self.sigma, noise) {
             (Some(sigma), Some(noise)) => {
-                let scaled = (x * noise.input.clone()).matmul(sigma.weight.val()) + sigma.bias.val();
+                let scaled =
+                    (x * noise.input.clone()).matmul(sigma.weight.val()) + sigma.bias.val();
                 mean + scaled * noise.output.clone()
             }
             _ => mean,
@@ -119,7 +120,11 @@ impl QNetwork {
 
     /// Rebuilds a network from [`QNetwork::to_host`] output. Parameter ids are fixed by
     /// position, so optimizer state saved with a checkpoint finds its parameters again.
-    pub fn from_host(shape: &NetShape, host: &HostParams, device: &Device) -> Result<Self, AgentError> {
+    pub fn from_host(
+        shape: &NetShape,
+        host: &HostParams,
+        device: &Device,
+    ) -> Result<Self, AgentError> {
         let (sizes, lanes) = (&shape.sizes, shape.lanes);
         let n_layers = sizes.len() - 1;
         let per_layer = if shape.noisy_sigma0.is_some() { 4 } else { 2 };
@@ -226,9 +231,18 @@ impl NoiseSampler {
     /// consecutive rows of a `[lanes, samples * rows_per_sample, ...]` input (with one sample
     /// the tensors have a single row and broadcast over the batch). Lane by lane, layer by
     /// layer, each sample draws `in` then `out` standard normals from the lane's stream.
-    pub fn sample(&mut self, samples: usize, rows_per_sample: usize, device: &Device) -> WeightNoise {
+    pub fn sample(
+        &mut self,
+        samples: usize,
+        rows_per_sample: usize,
+        device: &Device,
+    ) -> WeightNoise {
         let lanes = self.rngs.len();
-        let rows = if samples == 1 { 1 } else { samples * rows_per_sample };
+        let rows = if samples == 1 {
+            1
+        } else {
+            samples * rows_per_sample
+        };
         let repeat = if samples == 1 { 1 } else { rows_per_sample };
         let n_layers = self.sizes.len() - 1;
         let mut inputs: Vec<Vec<f32>> = vec![Vec::new(); n_layers];
@@ -237,7 +251,10 @@ impl NoiseSampler {
         for rng in self.rngs.iter_mut() {
             for _ in 0..samples {
                 for (layer, pair) in self.sizes.windows(2).enumerate() {
-                    for (width, out) in [(pair[0], &mut inputs[layer]), (pair[1], &mut outputs[layer])] {
+                    for (width, out) in [
+                        (pair[0], &mut inputs[layer]),
+                        (pair[1], &mut outputs[layer]),
+                    ] {
                         eps.clear();
                         eps.extend((0..width).map(|_| {
                             let x: f32 = StandardNormal.sample(rng);
@@ -356,7 +373,11 @@ mod tests {
             for i in 0..2 {
                 expected += x[i] * (host[0][3 * i + j] + host[2][3 * i + j] * e_in[i] * e_out[j]);
             }
-            assert!((q[j] - expected).abs() < 1e-5, "output {j}: {} vs {expected}", q[j]);
+            assert!(
+                (q[j] - expected).abs() < 1e-5,
+                "output {j}: {} vs {expected}",
+                q[j]
+            );
         }
         // Without a sample the layer is its mean: x mu + mu_b.
         let mean = net

@@ -67,9 +67,28 @@ impl ReplayBuffer {
         self.len == 0
     }
 
+    /// Whether `self` (say, read from a checkpoint) has the sizes of `other` and consistent
+    /// contents, so that it can stand in for it.
+    pub fn fits(&self, other: &ReplayBuffer) -> bool {
+        let (c, d, e) = (self.capacity, self.obs_dim, self.extras_dim);
+        (c, d, e) == (other.capacity, other.obs_dim, other.extras_dim)
+            && self.cursor < c
+            && self.len <= c
+            && self.obs.len() == c * d
+            && self.next_obs.len() == c * d
+            && self.actions.len() == c
+            && self.rewards.len() == c
+            && self.continues.len() == c
+            && self.extras.len() == c * e
+    }
+
     /// Stores a transition and its `extras_dim` extras, overwriting the oldest once full.
     pub fn push(&mut self, t: &Transition, extras: &[f32]) {
-        debug_assert_eq!(extras.len(), self.extras_dim, "the strategy sizes its extras");
+        debug_assert_eq!(
+            extras.len(),
+            self.extras_dim,
+            "the strategy sizes its extras"
+        );
         let slot = self.cursor;
         let d = self.obs_dim;
         let e = self.extras_dim;

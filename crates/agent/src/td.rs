@@ -199,10 +199,8 @@ pub fn td_loss(
                 .reshape([lanes, b, n_heads, n_actions])
                 .gather(3, actions)
                 .reshape([lanes, b, n_heads]);
-            let masks = Tensor::<3>::from_data(
-                TensorData::new(batch.extras, [lanes, b, n_heads]),
-                device,
-            );
+            let masks =
+                Tensor::<3>::from_data(TensorData::new(batch.extras, [lanes, b, n_heads]), device);
             ((q_taken - td_target).square() * masks)
                 .sum()
                 .div_scalar((b * n_heads) as f64)
@@ -212,16 +210,145 @@ pub fn td_loss(
                 .gather(2, ensemble.spread(actions))
                 .reshape([lanes, n_copies, b]);
             // Extras are `[lanes, batch, copies]`; the copies' rows are `[lanes, copies, batch]`.
-            let perturbations = Tensor::<3>::from_data(
-                TensorData::new(batch.extras, [lanes, b, n_copies]),
-                device,
-            )
-            .swap_dims(1, 2);
+            let perturbations =
+                Tensor::<3>::from_data(TensorData::new(batch.extras, [lanes, b, n_copies]), device)
+                    .swap_dims(1, 2);
             let copy_target = td_target.reshape([lanes, 1, b]) + perturbations;
-            (q_taken - copy_target)
-                .square()
-                .sum()
-                .div_scalar(b as f64)
+            (q_taken - copy_target).square().sum().div_scalar(b as f64)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::qnet::NetShape;
+    use crate::rng::stream;
+
+    fn device() -> Device {
+        #[allow(deprecated)]
+        Device::ndarray()
+    }
+
+    /// A random network stack with `lanes` lanes, input 3, and its host Q-values for `obs`.
+    fn network(lanes: usize, outputs: usize, obs: &[f32], rows: usize) -> (QNetwork, Vec<f32>) {
+        let shape = NetShape {
+            sizes: vec![3, 4, outputs],
+            lanes,
+            noisy_sigma0: None,
+        };
+        let mut rngs: Vec<_> = (0..lanes as u64).map(|l| stream(l, "td-test")).collect();
+        let net = QNetwork::new(&shape, &mut rngs, &device());
+        let x = Tensor::from_data(TensorData::new(obs.to_vec(), [lanes, rows, 3]), &device());
+        let q = net.forward(x, None).try_into_vec_as::<f32>().unwrap();
+        (net, q)
+    }
+
+    fn scalar(t: Tensor<1>) -> f32 {
+        t.try_into_vec_as::<f32>().unwrap()[0]
+    }
+
+    #[test]
+    fn a_masked_head_learns_only_from_its_own_transitions() {
+        // One seed, 2 heads x 2 actions, a minibatch of 2.
+        let obs = [1.0, 0.0, 0.0, 1.0, 1.0, 0.0];
+        let (net, q) = network(1, 4, &obs, 2);
+        let shape = BatchShape {
+            lanes: 1,
+            batch: 2,
+            obs_dim: 3,
+            ensemble: Ensemble::MaskedHeads { n_heads: 2 },
+        };
+        let y = [0.5f32, -0.5, 2.0, 1.0]; // [row, head]
+        let masks = vec![1.0, 0.0, 1.0, 1.0]; // row 0 trains head 0 only
+        let batch = OnlineBatch {
+            obs: obs.to_vec(),
+            actions: vec![1, 0],
+            extras: masks.clone(),
+        };
+        let target = Tensor::from_data(TensorData::new(y.to_vec(), [1, 2, 2]), &device());
+        let loss = scalar(td_loss(&net, None, batch, target, shape, &device()));
+        let mut expected = 0.0;
+        for (row, action) in [(0, 1), (1, 0)] {
+            for head in 0..2 {
+                let err = q[row * 4 + head * 2 + action] - y[row * 2 + head];
+                expected += masks[row * 2 + head] * err * err;
+            }
+        }
+        expected /= 4.0;
+        assert!((loss - expected).abs() < 1e-6, "{loss} vs {expected}");
+    }
+
+    #[test]
+    fn each_head_bootstraps_from_its_own_target_head() {
+        let next_obs = [0.0, 1.0, 1.0];
+        let (net, q) = network(1, 4, &next_obs, 1);
+        let shape = BatchShape {
+            lanes: 1,
+            batch: 1,
+            obs_dim: 3,
+            ensemble: Ensemble::MaskedHeads { n_heads: 2 },
+        };
+        let batch = TargetBatch {
+            next_obs: next_obs.to_vec(),
+            rewards: vec![0.25],
+            continues: vec![1.0],
+        };
+        let y = td_targets(&net, None, batch, shape, 1, 0.5, &device())
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        assert_eq!(y.len(), 2);
+        for head in 0..2 {
+            let expected = 0.25 + 0.5 * q[2 * head].max(q[2 * head + 1]);
+            assert!((y[head] - expected).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn perturbed_copies_bootstrap_from_the_max_over_copies_and_fit_their_own_rewards() {
+        // Two seeds of 3 copies each: network lanes are (seed, copy), seed-major.
+        let next_obs = [0.0, 1.0, 1.0, 1.0, 0.0, 0.0];
+        let spread: Vec<f32> = [&next_obs[..3]; 3]
+            .concat()
+            .into_iter()
+            .chain([&next_obs[3..]; 3].concat())
+            .collect();
+        let (net, q) = network(6, 2, &spread, 1);
+        let ensemble = Ensemble::PerturbedCopies { n_copies: 3 };
+        let shape = BatchShape {
+            lanes: 2,
+            batch: 1,
+            obs_dim: 3,
+            ensemble,
+        };
+        let batch = TargetBatch {
+            next_obs: next_obs.to_vec(),
+            rewards: vec![1.0, 0.0],
+            continues: vec![1.0, 0.0],
+        };
+        let y = td_targets(&net, None, batch, shape, 1, 0.9, &device());
+        let y_host = y.clone().try_into_vec_as::<f32>().unwrap();
+        let seed0_max = q[..6].iter().cloned().fold(f32::MIN, f32::max);
+        assert!((y_host[0] - (1.0 + 0.9 * seed0_max)).abs() < 1e-6);
+        assert_eq!(y_host[1], 0.0, "terminal: no bootstrap");
+
+        // The loss of copy m regresses Q_m(s, a) on y + xi_m.
+        let xi = [0.1f32, -0.2, 0.3, 0.0, 0.5, -0.5]; // [seed, copy]
+        let batch = OnlineBatch {
+            obs: next_obs.to_vec(),
+            actions: vec![1, 0],
+            extras: xi.to_vec(),
+        };
+        let loss = scalar(td_loss(&net, None, batch, y, shape, &device()));
+        let mut expected = 0.0;
+        for seed in 0..2 {
+            for copy in 0..3 {
+                let lane = seed * 3 + copy;
+                let action = 1 - seed;
+                let err = q[lane * 2 + action] - (y_host[seed] + xi[lane]);
+                expected += err * err;
+            }
+        }
+        assert!((loss - expected).abs() < 1e-5, "{loss} vs {expected}");
     }
 }

@@ -13,7 +13,7 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
-use crate::config::{AgentConfig, Algo};
+use crate::config::AgentConfig;
 use crate::error::{AgentError, invalid};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
@@ -120,10 +120,6 @@ pub fn majority_vote(q: &[f32], n_actions: usize) -> usize {
 }
 
 impl Agent for BootstrappedDqn {
-    fn algo(&self) -> Algo {
-        Algo::Bootstrapped
-    }
-
     fn learner(&self) -> &QLearner {
         &self.learner
     }
@@ -185,8 +181,8 @@ impl Agent for BootstrappedDqn {
 
     fn restore(&mut self, snapshot: AgentSnapshot) -> Result<(), AgentError> {
         let mut rest = self.learner.restore(snapshot)?;
-        self.mask_rngs = rest.take_streams(MASK_STREAM)?;
-        self.head_rngs = rest.take_streams(HEAD_STREAM)?;
+        self.mask_rngs = rest.take_streams(MASK_STREAM, self.learner.lanes())?;
+        self.head_rngs = rest.take_streams(HEAD_STREAM, self.learner.lanes())?;
         let heads = rest.take_lane_values(HEAD_VALUE)?;
         if let Some(&bad) = heads.iter().find(|&&h| h >= self.config.n_heads as u64) {
             return Err(AgentError::Checkpoint(format!(
@@ -202,6 +198,7 @@ impl Agent for BootstrappedDqn {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Algo;
 
     fn agent(p_mask: f64, seeds: &[u64]) -> BootstrappedDqn {
         let mut config = AgentConfig::new(Algo::Bootstrapped);
@@ -284,6 +281,11 @@ mod tests {
             n_heads: 0,
             p_mask: 1.0,
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("`n_heads`"));
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("`n_heads`")
+        );
     }
 }

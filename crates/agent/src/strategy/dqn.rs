@@ -9,7 +9,7 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
-use crate::config::{AgentConfig, Algo};
+use crate::config::AgentConfig;
 use crate::error::{AgentError, invalid};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
 use crate::strategy::{Agent, torch_adam};
@@ -81,10 +81,6 @@ impl Dqn {
 }
 
 impl Agent for Dqn {
-    fn algo(&self) -> Algo {
-        Algo::Dqn
-    }
-
     fn learner(&self) -> &QLearner {
         &self.learner
     }

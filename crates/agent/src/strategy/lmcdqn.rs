@@ -5,7 +5,7 @@
 //! agent acts greedily on it; exploration comes only from the noise in the weights.
 
 use crate::backend::BackendKind;
-use crate::config::{AgentConfig, Algo};
+use crate::config::AgentConfig;
 use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
 use crate::optim::NoiseStreams;
@@ -43,10 +43,6 @@ impl AdamLmcDqn {
 }
 
 impl Agent for AdamLmcDqn {
-    fn algo(&self) -> Algo {
-        Algo::Lmcdqn
-    }
-
     fn learner(&self) -> &QLearner {
         &self.learner
     }
@@ -63,13 +59,16 @@ impl Agent for AdamLmcDqn {
     }
 
     fn snapshot(&self) -> Result<AgentSnapshot, AgentError> {
-        self.learner
-            .snapshot(vec![(NOISE_STREAM.to_string(), self.noise.snapshot())], Vec::new())
+        self.learner.snapshot(
+            vec![(NOISE_STREAM.to_string(), self.noise.snapshot())],
+            Vec::new(),
+        )
     }
 
     fn restore(&mut self, snapshot: AgentSnapshot) -> Result<(), AgentError> {
         let mut rest = self.learner.restore(snapshot)?;
-        self.noise.restore(rest.take_streams(NOISE_STREAM)?);
+        self.noise
+            .restore(rest.take_streams(NOISE_STREAM, self.learner.lanes())?);
         Ok(())
     }
 }

@@ -28,8 +28,6 @@ use crate::replay::Transition;
 /// of a lane's training env, [`Agent::begin_episode`]. Any strategy can
 /// be a protagonist or an adversary: the agent knows nothing of who else acts.
 pub trait Agent: Send {
-    /// Short strategy name, as in configs (`"dqn"`, `"lmcdqn"`).
-    fn algo(&self) -> Algo;
     /// The shared value-learning core (networks, replay, cadence).
     fn learner(&self) -> &QLearner;
     fn learner_mut(&mut self) -> &mut QLearner;
@@ -40,6 +38,10 @@ pub trait Agent: Send {
     /// Continues from a snapshot of an agent with the same config and lanes.
     fn restore(&mut self, snapshot: AgentSnapshot) -> Result<(), AgentError>;
 
+    /// The strategy, as in configs (`"dqn"`, `"lmcdqn"`, ...).
+    fn algo(&self) -> Algo {
+        self.learner().config.algo
+    }
     /// Number of lanes.
     fn lanes(&self) -> usize {
         self.learner().lanes()
@@ -86,7 +88,9 @@ pub fn build_agent(
         Algo::Bootstrapped => Box::new(BootstrappedDqn::new(
             config, obs_dim, n_actions, seeds, backend,
         )?),
-        Algo::Noisynet => Box::new(NoisyNetDqn::new(config, obs_dim, n_actions, seeds, backend)?),
+        Algo::Noisynet => Box::new(NoisyNetDqn::new(
+            config, obs_dim, n_actions, seeds, backend,
+        )?),
         Algo::Phe => Box::new(Phe::new(config, obs_dim, n_actions, seeds, backend)?),
     })
 }

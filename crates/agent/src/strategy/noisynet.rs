@@ -16,7 +16,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
-use crate::config::{AgentConfig, Algo};
+use crate::config::AgentConfig;
 use crate::error::{AgentError, invalid};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
 use crate::strategy::{Agent, torch_adam};
@@ -73,10 +73,6 @@ impl NoisyNetDqn {
 }
 
 impl Agent for NoisyNetDqn {
-    fn algo(&self) -> Algo {
-        Algo::Noisynet
-    }
-
     fn learner(&self) -> &QLearner {
         &self.learner
     }
@@ -107,6 +103,7 @@ impl Agent for NoisyNetDqn {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Algo;
 
     fn agent(sigma0: f64) -> NoisyNetDqn {
         let mut config = AgentConfig::new(Algo::Noisynet);
@@ -129,7 +126,10 @@ mod tests {
         let mut quiet = agent(0.0);
         let q_mean = quiet.learner.q_values(&obs, Weights::Mean).unwrap();
         assert_eq!(q_mean, mean, "same mu init");
-        assert_eq!(q_mean, quiet.learner.q_values(&obs, Weights::Sampled).unwrap());
+        assert_eq!(
+            q_mean,
+            quiet.learner.q_values(&obs, Weights::Sampled).unwrap()
+        );
     }
 
     #[test]
@@ -140,7 +140,10 @@ mod tests {
         let mut actions = [9, 9];
         a.act_greedy(&obs, &mut actions).unwrap();
         for lane in 0..2 {
-            assert_eq!(actions[lane], crate::learner::argmax(&q[3 * lane..3 * lane + 3]));
+            assert_eq!(
+                actions[lane],
+                crate::learner::argmax(&q[3 * lane..3 * lane + 3])
+            );
         }
     }
 

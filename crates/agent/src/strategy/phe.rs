@@ -19,7 +19,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
-use crate::config::{AgentConfig, Algo};
+use crate::config::AgentConfig;
 use crate::error::{AgentError, invalid};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
@@ -54,7 +54,10 @@ impl PheConfig {
             return Err(invalid("n_copies", "must be >= 1, got 0"));
         }
         if !(self.sigma >= 0.0 && self.sigma.is_finite()) {
-            return Err(invalid("sigma", format!("must be >= 0, got {}", self.sigma)));
+            return Err(invalid(
+                "sigma",
+                format!("must be >= 0, got {}", self.sigma),
+            ));
         }
         Ok(())
     }
@@ -88,8 +91,8 @@ impl Phe {
             noisy_sigma0: None,
         };
         let learner = QLearner::new(config, obs_dim, n_actions, seeds, backend, spec)?;
-        let perturbation = Normal::new(0.0, own.sigma as f32)
-            .map_err(|e| invalid("phe.sigma", e.to_string()))?;
+        let perturbation =
+            Normal::new(0.0, own.sigma as f32).map_err(|e| invalid("phe.sigma", e.to_string()))?;
         Ok(Self {
             learner,
             n_copies: own.n_copies,
@@ -107,7 +110,10 @@ impl Phe {
         let q = self.learner.q_values(obs, Weights::Mean)?;
         let n_actions = self.learner.n_actions();
         let mut optimistic = vec![f32::NEG_INFINITY; n_actions];
-        for (action, lane_q) in actions.iter_mut().zip(q.chunks_exact(self.n_copies * n_actions)) {
+        for (action, lane_q) in actions
+            .iter_mut()
+            .zip(q.chunks_exact(self.n_copies * n_actions))
+        {
             optimistic.fill(f32::NEG_INFINITY);
             for copy_q in lane_q.chunks_exact(n_actions) {
                 for (best, &value) in optimistic.iter_mut().zip(copy_q) {
@@ -121,10 +127,6 @@ impl Phe {
 }
 
 impl Agent for Phe {
-    fn algo(&self) -> Algo {
-        Algo::Phe
-    }
-
     fn learner(&self) -> &QLearner {
         &self.learner
     }
@@ -165,7 +167,7 @@ impl Agent for Phe {
 
     fn restore(&mut self, snapshot: AgentSnapshot) -> Result<(), AgentError> {
         let mut rest = self.learner.restore(snapshot)?;
-        self.perturbation_rngs = rest.take_streams(PERTURBATION_STREAM)?;
+        self.perturbation_rngs = rest.take_streams(PERTURBATION_STREAM, self.learner.lanes())?;
         Ok(())
     }
 }
@@ -173,6 +175,7 @@ impl Agent for Phe {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Algo;
     use crate::td::OnlineBatch;
 
     fn agent(seeds: &[u64]) -> Phe {
@@ -205,13 +208,22 @@ mod tests {
         let mut stored = OnlineBatch::default();
         let slots: Vec<usize> = (0..40).collect();
         snap.replays[1].gather_into(&slots, &mut stored, &mut Default::default());
-        assert_eq!(stored.extras, expected, "drawn once, in transition then copy order");
+        assert_eq!(
+            stored.extras, expected,
+            "drawn once, in transition then copy order"
+        );
         let mut again = OnlineBatch::default();
         snap.replays[1].gather_into(&[7, 7], &mut again, &mut Default::default());
-        assert_eq!(again.extras, [&expected[21..24], &expected[21..24]].concat());
+        assert_eq!(
+            again.extras,
+            [&expected[21..24], &expected[21..24]].concat()
+        );
         assert!(snap.replays[0].is_empty(), "lane 0 stored nothing");
         let spread = expected.iter().map(|x| x * x).sum::<f32>() / expected.len() as f32;
-        assert!((0.15..0.4).contains(&spread), "variance near 0.25: {spread}");
+        assert!(
+            (0.15..0.4).contains(&spread),
+            "variance near 0.25: {spread}"
+        );
     }
 
     #[test]
@@ -238,7 +250,12 @@ mod tests {
             n_copies: 0,
             sigma: 1.0,
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("`n_copies`"));
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("`n_copies`")
+        );
         let bad = PheConfig {
             n_copies: 2,
             sigma: f64::NAN,
