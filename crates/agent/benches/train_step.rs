@@ -2,7 +2,8 @@
 //! batch 32), on both backends, for one lane and for ten lanes sharing one stack.
 //!
 //! Expected on the 2-core CI machine: a single-lane Adam SGLD step well under 100 us; ten
-//! lanes at a few times the single-lane cost, not ten times.
+//! lanes at a few times the single-lane cost, not ten times; Bootstrapped DQN's ten heads and
+//! PHE's four copies at well under ten and four times a DQN step (they are batched ops).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use real_agent::{AgentConfig, Algo, BackendKind, Transition, build_agent, flush_denormals};
@@ -41,7 +42,15 @@ fn filled_agent(algo: Algo, lanes: usize, backend: BackendKind) -> Box<dyn real_
 fn bench(c: &mut Criterion) {
     flush_denormals();
     for backend in [BackendKind::Ndarray, BackendKind::Flex] {
-        for (algo, lanes) in [(Algo::Lmcdqn, 1), (Algo::Dqn, 1), (Algo::Lmcdqn, 10)] {
+        let cases = [
+            (Algo::Lmcdqn, 1),
+            (Algo::Dqn, 1),
+            (Algo::Lmcdqn, 10),
+            (Algo::Bootstrapped, 1),
+            (Algo::Noisynet, 1),
+            (Algo::Phe, 1),
+        ];
+        for (algo, lanes) in cases {
             let mut agent = filled_agent(algo, lanes, backend);
             let name = format!("grad_step/{backend:?}/{}/lanes{lanes}", algo.name());
             c.bench_function(&name, |b| b.iter(|| agent.end_env_step().unwrap()));

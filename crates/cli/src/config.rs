@@ -216,6 +216,17 @@ algo = "lmcdqn"
         assert!(err(BASE, &["agent.lr=\"fast\""]).contains("agent.lr"));
         assert!(err(BASE, &["agent.batch_size=20000"]).contains("`agent.batch_size`"));
         assert!(err(BASE, &["agent.lmcdqn.beta1=2"]).contains("`agent.lmcdqn.beta1`"));
+        let heads = err(BASE, &["agent.bootstrapped.n_heads=0"]);
+        assert!(heads.contains("`agent.bootstrapped.n_heads`"), "{heads}");
+        let mask = err(BASE, &["agent.bootstrapped.p_mask=1.5"]);
+        assert!(mask.contains("`agent.bootstrapped.p_mask`"), "{mask}");
+        let sigma0 = err(BASE, &["agent.noisynet.sigma0=-0.5"]);
+        assert!(sigma0.contains("`agent.noisynet.sigma0`"), "{sigma0}");
+        let sigma = err(BASE, &["agent.phe.sigma=-1"]);
+        assert!(sigma.contains("`agent.phe.sigma`"), "{sigma}");
+        let unknown = err(BASE, &["agent.phe.copies=3"]);
+        assert!(unknown.contains("copies"), "{unknown}");
+        assert!(err(BASE, &["agent.algo=\"rainbow\""]).contains("agent.algo"));
         assert!(err(BASE, &["train.eval_every=0"]).contains("`train.eval_every`"));
         assert!(err(BASE, &["env.bogus=3"]).contains("bogus"));
         assert!(err(BASE, &["nope=3"]).contains("nope"));
