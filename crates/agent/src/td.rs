@@ -183,35 +183,50 @@ pub fn td_loss(
         obs_dim,
         ensemble,
     } = shape;
-    let obs = Tensor::<3>::from_data(TensorData::new(batch.obs, [lanes, b, obs_dim]), device);
-    let actions =
-        Tensor::<3, Int>::from_data(TensorData::new(batch.actions, [lanes, b, 1]), device);
+    let OnlineBatch {
+        obs,
+        actions,
+        extras,
+    } = batch;
+    let obs = Tensor::<3>::from_data(TensorData::new(obs, [lanes, b, obs_dim]), device);
+    let action_indices = |actions: Vec<i64>| {
+        Tensor::<3, Int>::from_data(TensorData::new(actions, [lanes, b, 1]), device)
+    };
     let q = online.forward(ensemble.spread(obs), noise);
     match ensemble {
-        Ensemble::Single => (q.gather(2, actions) - td_target)
+        Ensemble::Single => (q.gather(2, action_indices(actions)) - td_target)
             .square()
             .sum()
             .div_scalar(b as f64),
         Ensemble::MaskedHeads { n_heads } => {
+            // `mask * (Q_h(s, a) - y_h)^2` written as `sum over actions of w * (Q_h - y_h)^2`
+            // with `w` the mask on the taken action and 0 elsewhere: the same gradients as a
+            // gather, without NdArray's per-element gather and scatter (a third of a step).
             let n_actions = q.dims()[2] / n_heads;
-            let actions = actions.unsqueeze_dim::<4>(3).repeat_dim(2, n_heads);
-            let q_taken = q
-                .reshape([lanes, b, n_heads, n_actions])
-                .gather(3, actions)
-                .reshape([lanes, b, n_heads]);
-            let masks =
-                Tensor::<3>::from_data(TensorData::new(batch.extras, [lanes, b, n_heads]), device);
-            ((q_taken - td_target).square() * masks)
+            let mut weights = vec![0.0f32; lanes * b * n_heads * n_actions];
+            let rows = actions.iter().zip(extras.chunks_exact(n_heads));
+            for (row, (&action, masks)) in rows.enumerate() {
+                for (head, &mask) in masks.iter().enumerate() {
+                    weights[(row * n_heads + head) * n_actions + action as usize] = mask;
+                }
+            }
+            let weights = Tensor::<4>::from_data(
+                TensorData::new(weights, [lanes, b, n_heads, n_actions]),
+                device,
+            );
+            let q = q.reshape([lanes, b, n_heads, n_actions]);
+            let td_target = td_target.reshape([lanes, b, n_heads, 1]);
+            ((q - td_target).square() * weights)
                 .sum()
                 .div_scalar((b * n_heads) as f64)
         }
         Ensemble::PerturbedCopies { n_copies } => {
             let q_taken = q
-                .gather(2, ensemble.spread(actions))
+                .gather(2, ensemble.spread(action_indices(actions)))
                 .reshape([lanes, n_copies, b]);
             // Extras are `[lanes, batch, copies]`; the copies' rows are `[lanes, copies, batch]`.
             let perturbations =
-                Tensor::<3>::from_data(TensorData::new(batch.extras, [lanes, b, n_copies]), device)
+                Tensor::<3>::from_data(TensorData::new(extras, [lanes, b, n_copies]), device)
                     .swap_dims(1, 2);
             let copy_target = td_target.reshape([lanes, 1, b]) + perturbations;
             (q_taken - copy_target).square().sum().div_scalar(b as f64)
