@@ -189,27 +189,19 @@ pub fn td_loss(
         extras,
     } = batch;
     let obs = Tensor::<3>::from_data(TensorData::new(obs, [lanes, b, obs_dim]), device);
-    let action_indices = |actions: Vec<i64>| {
-        Tensor::<3, Int>::from_data(TensorData::new(actions, [lanes, b, 1]), device)
-    };
     let q = online.forward(ensemble.spread(obs), noise);
     match ensemble {
-        Ensemble::Single => (q.gather(2, action_indices(actions)) - td_target)
-            .square()
-            .sum()
-            .div_scalar(b as f64),
+        Ensemble::Single => {
+            let actions =
+                Tensor::<3, Int>::from_data(TensorData::new(actions, [lanes, b, 1]), device);
+            (q.gather(2, actions) - td_target)
+                .square()
+                .sum()
+                .div_scalar(b as f64)
+        }
         Ensemble::MaskedHeads { n_heads } => {
-            // `mask * (Q_h(s, a) - y_h)^2` written as `sum over actions of w * (Q_h - y_h)^2`
-            // with `w` the mask on the taken action and 0 elsewhere: the same gradients as a
-            // gather, without NdArray's per-element gather and scatter (a third of a step).
             let n_actions = q.dims()[2] / n_heads;
-            let mut weights = vec![0.0f32; lanes * b * n_heads * n_actions];
-            let rows = actions.iter().zip(extras.chunks_exact(n_heads));
-            for (row, (&action, masks)) in rows.enumerate() {
-                for (head, &mask) in masks.iter().enumerate() {
-                    weights[(row * n_heads + head) * n_actions + action as usize] = mask;
-                }
-            }
+            let weights = on_taken_actions(&actions, &extras, n_heads, n_actions);
             let weights = Tensor::<4>::from_data(
                 TensorData::new(weights, [lanes, b, n_heads, n_actions]),
                 device,
@@ -221,8 +213,10 @@ pub fn td_loss(
                 .div_scalar((b * n_heads) as f64)
         }
         Ensemble::PerturbedCopies { n_copies } => {
+            let actions =
+                Tensor::<3, Int>::from_data(TensorData::new(actions, [lanes, b, 1]), device);
             let q_taken = q
-                .gather(2, ensemble.spread(action_indices(actions)))
+                .gather(2, ensemble.spread(actions))
                 .reshape([lanes, n_copies, b]);
             // Extras are `[lanes, batch, copies]`; the copies' rows are `[lanes, copies, batch]`.
             let perturbations =
@@ -232,6 +226,23 @@ pub fn td_loss(
             (q_taken - copy_target).square().sum().div_scalar(b as f64)
         }
     }
+}
+
+/// `[rows, groups, n_actions]`: `weights[row * groups + g]` on the row's action, 0 on the
+/// others. Multiplying squared TD errors by it and summing over actions gives
+/// `weight * (Q(s, a) - y)^2` with exactly the gradients of a gather, without NdArray's
+/// per-element gather and scatter (a third of a Bootstrapped DQN step with its 10 heads; for
+/// one group per row a gather costs no more).
+fn on_taken_actions(actions: &[i64], weights: &[f32], groups: usize, n_actions: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; actions.len() * groups * n_actions];
+    for (row, (&action, row_weights)) in
+        actions.iter().zip(weights.chunks_exact(groups)).enumerate()
+    {
+        for (group, &weight) in row_weights.iter().enumerate() {
+            out[(row * groups + group) * n_actions + action as usize] = weight;
+        }
+    }
+    out
 }
 
 #[cfg(test)]
