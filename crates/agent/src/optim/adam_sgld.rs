@@ -103,21 +103,23 @@ impl NoiseStreams {
         *self.0.lock().expect("noise streams poisoned") = streams;
     }
 
-    /// `n` standard normals, lane-major: lane `k` fills the `k`-th `n / lanes` block from its
-    /// own stream, so a lane draws the same numbers whatever else shares the stack.
-    fn standard_normals(&self, n: usize) -> Vec<f32> {
+    /// Adds `scale * xi` to every element of `w`, `xi` standard normal, lane-major: lane `k`
+    /// perturbs the `k`-th `len / lanes` block from its own stream, so a lane draws the same
+    /// numbers whatever else shares the stack.
+    fn add_scaled_normals(&self, w: &mut [f32], scale: f32) {
         let mut streams = self.0.lock().expect("noise streams poisoned");
-        let per_lane = n / streams.len();
+        let per_lane = w.len() / streams.len();
         debug_assert_eq!(
             per_lane * streams.len(),
-            n,
+            w.len(),
             "parameters have a lane dimension"
         );
-        let mut out = Vec::with_capacity(n);
-        for rng in streams.iter_mut() {
-            out.extend((0..per_lane).map(|_| -> f32 { StandardNormal.sample(rng) }));
+        for (block, rng) in w.chunks_exact_mut(per_lane).zip(streams.iter_mut()) {
+            for wi in block {
+                let xi: f32 = StandardNormal.sample(rng);
+                *wi += scale * xi;
+            }
         }
-        out
     }
 }
 
@@ -128,25 +130,34 @@ pub struct AdamSgld {
     noise: NoiseStreams,
 }
 
-/// Adam SGLD state of one parameter tensor: the two moment estimates.
+/// Adam SGLD state of one parameter tensor: the two moment estimates, kept on the host.
+///
+/// The update runs on the host anyway (see [`AdamSgld::step`]), so keeping m and v there
+/// saves two tensor reads and two tensor builds per parameter tensor and step.
 #[derive(Debug, Clone)]
 pub struct AdamSgldState<const D: usize> {
-    pub m: Tensor<D>,
-    pub v: Tensor<D>,
+    pub shape: [usize; D],
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
 }
 
 impl<const D: usize> RecordState for AdamSgldState<D> {
     fn state_flatten(&self, prefix: &str, out: &mut StateSink) {
-        out.push_tensor(prefix, "m", self.m.to_data());
-        out.push_tensor(prefix, "v", self.v.to_data());
+        out.push_tensor(prefix, "m", TensorData::new(self.m.clone(), self.shape));
+        out.push_tensor(prefix, "v", TensorData::new(self.v.clone(), self.shape));
     }
 
-    fn state_unflatten(prefix: &str, src: &mut StateSource, device: &Device) -> Option<Self> {
+    fn state_unflatten(prefix: &str, src: &mut StateSource, _device: &Device) -> Option<Self> {
         let m = src.take_tensor(prefix, "m")?;
         let v = src.take_tensor(prefix, "v")?;
+        let shape: [usize; D] = m.shape().as_slice().try_into().ok()?;
+        if v.shape().as_slice() != shape.as_slice() {
+            return None;
+        }
         Some(Self {
-            m: Tensor::from_data(m, device),
-            v: Tensor::from_data(v, device),
+            shape,
+            m: m.try_into_vec().ok()?,
+            v: v.try_into_vec().ok()?,
         })
     }
 }
@@ -176,10 +187,12 @@ impl Optimizer for AdamSgld {
         let mut w = as_f32(weight.into_data());
         let g = as_f32(grad.into_data());
         // m and v start at zero (paper Algorithm 1, line 1).
-        let (mut m, mut v) = match state {
-            Some(AdamSgldState { m, v }) => (as_f32(m.into_data()), as_f32(v.into_data())),
-            None => (vec![0.0; n], vec![0.0; n]),
-        };
+        let mut state = state.unwrap_or_else(|| AdamSgldState {
+            shape: shape.dims(),
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+        });
+        let (m, v) = (&mut state.m, &mut state.v);
         let (b1, b2, eps) = (c.beta1 as f32, c.beta2 as f32, c.eps as f32);
         let (lr32, lr_a) = (lr as f32, (lr * c.a) as f32);
         for i in 0..n {
@@ -190,25 +203,15 @@ impl Optimizer for AdamSgld {
         }
         if c.noise_scale > 0.0 {
             let scale = (c.noise_scale * (2.0 * lr).sqrt()) as f32;
-            for (wi, xi) in w.iter_mut().zip(self.noise.standard_normals(n)) {
-                *wi += scale * xi;
-            }
+            self.noise.add_scaled_normals(&mut w, scale);
         }
-        let tensor = |values: Vec<f32>| {
-            Tensor::<D>::from_data(TensorData::new(values, shape.clone()), &device)
-        };
-        let state = AdamSgldState {
-            m: tensor(m),
-            v: tensor(v),
-        };
-        (tensor(w), Some(state))
+        let weight = Tensor::<D>::from_data(TensorData::new(w, shape), &device);
+        (weight, Some(state))
     }
 
-    fn to_device<const D: usize>(state: Self::State<D>, device: &Device) -> Self::State<D> {
-        AdamSgldState {
-            m: state.m.to_device(device),
-            v: state.v.to_device(device),
-        }
+    /// The state lives on the host, whatever the parameter's device.
+    fn to_device<const D: usize>(state: Self::State<D>, _device: &Device) -> Self::State<D> {
+        state
     }
 }
 
