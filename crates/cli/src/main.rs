@@ -3,6 +3,7 @@
 mod bgm;
 mod config;
 mod output;
+mod sweep;
 mod train;
 
 use std::process::ExitCode;
@@ -30,6 +31,9 @@ struct Cli {
 enum Command {
     /// Train an agent from a TOML config (or resume a killed run).
     Train(train::TrainArgs),
+    /// Run every combination of a grid of config values over a set of seeds, in parallel
+    /// processes, and tabulate the final returns.
+    Sweep(sweep::SweepArgs),
     /// Simulate the basal-ganglia model open loop and print EI, beta power and firing rates.
     Bgm(bgm::BgmArgs),
 }
@@ -38,6 +42,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(args) => train::run(args),
+        Command::Sweep(args) => sweep::run(args),
         Command::Bgm(args) => bgm::run(args),
     };
     match result {

@@ -15,8 +15,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::{EnvConfig, RunConfig};
 use crate::output::{Summary, evals_csv, final_return, process_usage, write_atomic};
 
-const CHECKPOINT: &str = "checkpoint.bin";
-const CONFIG: &str = "config.toml";
+pub(crate) const CHECKPOINT: &str = "checkpoint.bin";
+pub(crate) const CONFIG: &str = "config.toml";
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -240,8 +240,19 @@ fn drive<E: Env + Clone + Serialize>(
     Ok(())
 }
 
+/// Folder name of one seed's results.
+pub(crate) fn seed_dir_name(name: &str, seed: u64) -> String {
+    format!("{name}-seed{seed}")
+}
+
+/// Folder name of the shared config and checkpoint of seeds trained together.
+pub(crate) fn group_dir_name(name: &str, seeds: &[u64]) -> String {
+    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    format!("{name}-seeds{}", list.join("_"))
+}
+
 fn layout(config: &RunConfig, seeds: &[u64], out: Option<&Path>) -> Layout {
-    let seed_dir = |parent: &Path, seed: u64| parent.join(format!("{}-seed{seed}", config.name));
+    let seed_dir = |parent: &Path, seed: u64| parent.join(seed_dir_name(&config.name, seed));
     if let [seed] = seeds {
         let dir = out
             .map(Path::to_path_buf)
@@ -255,16 +266,15 @@ fn layout(config: &RunConfig, seeds: &[u64], out: Option<&Path>) -> Layout {
     let parent = out
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("results/runs"));
-    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
     Layout {
         seeds: seeds.to_vec(),
         seed_dirs: seeds.iter().map(|&s| seed_dir(&parent, s)).collect(),
-        checkpoint_dir: parent.join(format!("{}-seeds{}", config.name, list.join("_"))),
+        checkpoint_dir: parent.join(group_dir_name(&config.name, seeds)),
     }
 }
 
 /// `1..10` (inclusive), `1..=10`, or `1,4,7`.
-fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
+pub(crate) fn parse_seeds(spec: &str) -> Result<Vec<u64>> {
     let bad =
         || anyhow::anyhow!("--seeds {spec:?}: expected a range like 1..10 or a list like 1,4,7");
     let seeds: Vec<u64> = if let Some((a, b)) = spec.split_once("..") {

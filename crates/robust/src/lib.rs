@@ -6,6 +6,7 @@
 
 mod config;
 mod error;
+pub mod stats;
 mod trainer;
 
 pub use config::TrainConfig;

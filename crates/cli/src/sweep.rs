@@ -1,0 +1,670 @@
+//! `real sweep`: every combination of a grid of config values, each over a set of seeds, run
+//! as parallel `real train` processes; then one table row of final returns per combination.
+//!
+//! Each combination is one process that trains its seeds together in one batched stack (the
+//! cheapest way to run seeds, and each seed's result equals it alone). A seed whose folder
+//! already holds a `summary.json` written for the same resolved config is not run again; an
+//! interrupted combination resumes from its checkpoint. Runs are separate processes, so one
+//! that fails (bad value, crash) is reported with its error and the others go on.
+
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::io::{BufRead, BufReader, IsTerminal};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, anyhow, bail};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use real_robust::stats::SeedStats;
+use serde::Serialize;
+
+use crate::config::RunConfig;
+use crate::output::{Summary, write_atomic};
+use crate::train::{CHECKPOINT, CONFIG, group_dir_name, parse_seeds, seed_dir_name};
+
+#[derive(clap::Args)]
+pub struct SweepArgs {
+    /// The base run config (TOML).
+    #[arg(long)]
+    config: PathBuf,
+    /// A grid axis, `key=v1,v2,...` (repeatable): every combination of all axes is run.
+    #[arg(long = "grid", value_name = "KEY=V1,V2,...")]
+    grid: Vec<String>,
+    /// Seeds of every combination, e.g. `1..10` (inclusive) or `1,4,7`.
+    #[arg(long)]
+    seeds: String,
+    /// Processes at once (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Override a config key in every combination, e.g. `--set train.env_steps=20000`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Output folder (default results/sweeps/<name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// One grid axis: a dotted config key and its values (as written, TOML syntax).
+#[derive(Debug, Clone, PartialEq)]
+struct Axis {
+    key: String,
+    values: Vec<String>,
+}
+
+/// One point of the grid and what became of it.
+struct Combination {
+    /// `(key, value)` per axis, in axis order.
+    assignment: Vec<(String, String)>,
+    /// Folder of its runs: `<out>/runs/<label>`.
+    dir: PathBuf,
+    /// The resolved config, or why there is none.
+    config: Result<RunConfig, String>,
+    /// Set when its process fails.
+    failure: Option<String>,
+}
+
+impl Combination {
+    fn label(&self) -> String {
+        if self.assignment.is_empty() {
+            return "base".into();
+        }
+        let parts: Vec<String> = self
+            .assignment
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        parts.join(",")
+    }
+
+    fn overrides(&self, base: &[String]) -> Vec<String> {
+        let mut all = base.to_vec();
+        all.extend(self.assignment.iter().map(|(k, v)| format!("{k}={v}")));
+        all
+    }
+}
+
+/// What one combination still needs.
+enum Work {
+    Complete,
+    /// Train these seeds from scratch.
+    Fresh(Vec<u64>),
+    /// Continue from the checkpoint in this folder.
+    Resume(PathBuf),
+}
+
+/// Provenance of a sweep, written next to its table.
+#[derive(Serialize)]
+struct SweepRecord<'a> {
+    config: String,
+    grid: &'a [String],
+    set: &'a [String],
+    seeds: &'a [u64],
+}
+
+pub fn run(args: SweepArgs) -> Result<()> {
+    let seeds = parse_seeds(&args.seeds)?;
+    let axes = args
+        .grid
+        .iter()
+        .map(|g| parse_axis(g))
+        .collect::<Result<Vec<_>>>()?;
+    // The base config must be sound on its own; each combination is then checked by itself.
+    let base = RunConfig::load(&args.config, &args.set)?;
+    let root = args
+        .out
+        .clone()
+        .unwrap_or_else(|| Path::new("results/sweeps").join(&base.name));
+    let mut combos: Vec<Combination> = product(&axes)
+        .into_iter()
+        .map(|assignment| {
+            let mut c = Combination {
+                assignment,
+                dir: PathBuf::new(),
+                config: Err(String::new()),
+                failure: None,
+            };
+            c.dir = root.join("runs").join(dir_name(&c.label()));
+            c.config = RunConfig::load(&args.config, &c.overrides(&args.set))
+                .map_err(|e| format!("{e:#}"));
+            c
+        })
+        .collect();
+    let record = SweepRecord {
+        config: args.config.display().to_string(),
+        grid: &args.grid,
+        set: &args.set,
+        seeds: &seeds,
+    };
+    write_atomic(
+        &root.join("sweep.json"),
+        (serde_json::to_string_pretty(&record)? + "\n").as_bytes(),
+    )?;
+
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let mut queue = VecDeque::new();
+    for (idx, combo) in combos.iter().enumerate() {
+        match &combo.config {
+            Err(e) => eprintln!("{}: invalid config: {e}", combo.label()),
+            Ok(config) => match work(config, &combo.dir, &seeds)? {
+                Work::Complete => eprintln!("{}: complete, skipped", combo.label()),
+                work => queue.push_back((idx, work)),
+            },
+        }
+    }
+    let failures = execute(&mut combos, queue, jobs, &args.config, &args.set)?;
+
+    let table = table_csv(&axes, &combos, &seeds);
+    let path = root.join("table.csv");
+    write_atomic(&path, table.as_bytes())?;
+    print!("{}", table_text(&combos, &seeds));
+    eprintln!("table: {}", path.display());
+    let invalid = combos.iter().filter(|c| c.config.is_err()).count();
+    if failures + invalid > 0 {
+        bail!(
+            "{} of {} combinations did not complete (see the status column of {})",
+            failures + invalid,
+            combos.len(),
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// `key=v1,v2,...`; commas inside brackets or quotes belong to the value (`hidden=[32,32]`).
+fn parse_axis(spec: &str) -> Result<Axis> {
+    let (key, values) = spec
+        .split_once('=')
+        .ok_or_else(|| anyhow!("--grid {spec:?}: expected key=v1,v2,..."))?;
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        bail!("--grid {spec:?}: bad key {key:?}");
+    }
+    let mut out = Vec::new();
+    let (mut depth, mut quoted, mut current) = (0i32, false, String::new());
+    for ch in values.chars() {
+        match ch {
+            '"' => quoted = !quoted,
+            '[' if !quoted => depth += 1,
+            ']' if !quoted => depth -= 1,
+            ',' if !quoted && depth == 0 => {
+                out.push(std::mem::take(&mut current).trim().to_string());
+                continue;
+            }
+            _ => {}
+        }
+        current.push(ch);
+    }
+    out.push(current.trim().to_string());
+    if out.iter().any(String::is_empty) {
+        bail!("--grid {spec:?}: empty value");
+    }
+    Ok(Axis {
+        key: key.to_string(),
+        values: out,
+    })
+}
+
+/// Every combination of the axes' values, the last axis varying fastest.
+fn product(axes: &[Axis]) -> Vec<Vec<(String, String)>> {
+    let mut out = vec![Vec::new()];
+    for axis in axes {
+        out = out
+            .into_iter()
+            .flat_map(|prefix| {
+                axis.values.iter().map(move |v| {
+                    let mut next = prefix.clone();
+                    next.push((axis.key.clone(), v.clone()));
+                    next
+                })
+            })
+            .collect();
+    }
+    out
+}
+
+/// A folder name for a label: anything but `[A-Za-z0-9._=+-]` becomes `_`.
+fn dir_name(label: &str) -> String {
+    label
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._=+-".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// Folder of `seed` in a combination's folder (what `real train` makes of `--out`).
+fn seed_dir(dir: &Path, config: &RunConfig, seed: u64) -> PathBuf {
+    dir.join(seed_dir_name(&config.name, seed))
+}
+
+/// Which seeds still need training, and whether a checkpoint of exactly them can resume.
+/// A seed counts as done only if its summary exists and its recorded config is this one, so
+/// editing the base config never silently reuses stale results.
+fn work(config: &RunConfig, dir: &Path, seeds: &[u64]) -> Result<Work> {
+    let mut missing = Vec::new();
+    for &seed in seeds {
+        let sdir = seed_dir(dir, config, seed);
+        let expected = RunConfig {
+            seed,
+            ..config.clone()
+        }
+        .to_toml()?;
+        let recorded = std::fs::read_to_string(sdir.join(CONFIG)).ok();
+        let done = sdir.join("summary.json").exists() && recorded.as_deref() == Some(&expected);
+        if !done {
+            missing.push(seed);
+        }
+    }
+    if missing.is_empty() {
+        return Ok(Work::Complete);
+    }
+    let ckpt_dir = match missing.as_slice() {
+        [seed] => seed_dir(dir, config, *seed),
+        many => dir.join(group_dir_name(&config.name, many)),
+    };
+    let expected = RunConfig {
+        seed: missing[0],
+        ..config.clone()
+    }
+    .to_toml()?;
+    let recorded = std::fs::read_to_string(ckpt_dir.join(CONFIG)).ok();
+    if ckpt_dir.join(CHECKPOINT).exists() && recorded.as_deref() == Some(&expected) {
+        return Ok(Work::Resume(ckpt_dir));
+    }
+    Ok(Work::Fresh(missing))
+}
+
+/// What a job's reader thread reports.
+enum Report {
+    Done {
+        combo: usize,
+        result: Result<(), String>,
+        seconds: f64,
+    },
+}
+
+/// Runs the queued work, `jobs` processes at once; returns how many failed.
+fn execute(
+    combos: &mut [Combination],
+    mut queue: VecDeque<(usize, Work)>,
+    jobs: usize,
+    config_path: &Path,
+    sets: &[String],
+) -> Result<usize> {
+    let total = queue.len();
+    if total == 0 {
+        return Ok(0);
+    }
+    let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
+    let terminal = std::io::stderr().is_terminal();
+    let multi = MultiProgress::new();
+    let overall = terminal.then(|| {
+        let bar = multi.add(ProgressBar::new(total as u64 * PER_JOB));
+        bar.set_style(
+            ProgressStyle::with_template(
+                "sweep [{elapsed_precise}] {wide_bar} {percent}% eta {eta} {msg}",
+            )
+            .expect("valid template"),
+        );
+        bar
+    });
+    let (tx, rx) = mpsc::channel::<Report>();
+    let (mut running, mut finished, mut failed) = (0, 0, 0);
+    loop {
+        while running < jobs {
+            let Some((idx, work)) = queue.pop_front() else {
+                break;
+            };
+            let combo = &combos[idx];
+            let config = combo.config.as_ref().expect("only valid combos are queued");
+            let mut cmd = Command::new(&exe);
+            cmd.arg("train");
+            match &work {
+                Work::Resume(dir) => {
+                    cmd.arg("--resume").arg(dir);
+                }
+                Work::Fresh(seeds) => {
+                    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+                    let out = match seeds.as_slice() {
+                        [seed] => seed_dir(&combo.dir, config, *seed),
+                        _ => combo.dir.clone(),
+                    };
+                    cmd.arg("--config").arg(config_path);
+                    cmd.arg("--seeds").arg(list.join(",")).arg("--out").arg(out);
+                    // A resumed run reads its recorded config instead.
+                    for item in combo.overrides(sets) {
+                        cmd.arg("--set").arg(item);
+                    }
+                }
+                Work::Complete => unreachable!("complete combinations are not queued"),
+            }
+            let label = combo.label();
+            let bar = terminal.then(|| {
+                let bar = multi.add(ProgressBar::new(1));
+                bar.set_style(
+                    ProgressStyle::with_template(
+                        "  {prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}",
+                    )
+                    .expect("valid template"),
+                );
+                bar.set_prefix(label.clone());
+                bar
+            });
+            if !terminal {
+                eprintln!("{label}: started");
+            }
+            let overall = overall.clone();
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                let started = Instant::now();
+                let result = run_job(cmd, bar.as_ref(), overall.as_ref());
+                if let Some(bar) = bar {
+                    bar.finish_and_clear();
+                }
+                let _ = tx.send(Report::Done {
+                    combo: idx,
+                    result,
+                    seconds: started.elapsed().as_secs_f64(),
+                });
+            });
+            running += 1;
+        }
+        if running == 0 {
+            break;
+        }
+        let Report::Done {
+            combo,
+            result,
+            seconds,
+        } = rx.recv().expect("job threads report before exiting");
+        running -= 1;
+        finished += 1;
+        let label = combos[combo].label();
+        match result {
+            Ok(()) => {
+                let line = format!("{label}: done in {seconds:.0} s");
+                match &overall {
+                    Some(bar) => bar.println(line),
+                    None => eprintln!("{line}"),
+                }
+            }
+            Err(e) => {
+                failed += 1;
+                let line = format!("{label}: FAILED: {e}");
+                match &overall {
+                    Some(bar) => bar.println(line),
+                    None => eprintln!("{line}"),
+                }
+                combos[combo].failure = Some(e);
+            }
+        }
+        if let Some(bar) = &overall {
+            bar.set_position(finished as u64 * PER_JOB);
+            bar.set_message(format!("{finished}/{total} jobs, {failed} failed"));
+        }
+    }
+    if let Some(bar) = overall {
+        bar.finish_and_clear();
+    }
+    Ok(failed)
+}
+
+/// Progress units per job on the overall bar.
+const PER_JOB: u64 = 1000;
+
+/// Runs one `real train` process to the end, following its progress lines; the error is the
+/// tail of what it printed.
+fn run_job(
+    mut cmd: Command,
+    bar: Option<&ProgressBar>,
+    overall: Option<&ProgressBar>,
+) -> Result<(), String> {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start `real train`: {e}"))?;
+    let stderr = child.stderr.take().expect("stderr is piped");
+    let mut tail: VecDeque<String> = VecDeque::new();
+    let mut credited = 0u64;
+    for line in BufReader::new(stderr).lines() {
+        let Ok(line) = line else { break };
+        if let Some((step, total, test_return)) = parse_progress(&line) {
+            if let Some(bar) = bar {
+                bar.set_length(total);
+                bar.set_position(step);
+                bar.set_message(format!("test return {test_return:.3}"));
+            }
+            if let Some(overall) = overall {
+                let share = step * PER_JOB / total.max(1);
+                overall.inc(share.saturating_sub(credited));
+                credited = credited.max(share);
+            }
+        } else {
+            if tail.len() == 20 {
+                tail.pop_front();
+            }
+            tail.push_back(line);
+        }
+    }
+    let status = child
+        .wait()
+        .map_err(|e| format!("cannot wait for `real train`: {e}"))?;
+    if let Some(overall) = overall {
+        // The caller sets the position when the job ends; take back this job's share.
+        overall.set_position(overall.position().saturating_sub(credited));
+    }
+    if status.success() {
+        return Ok(());
+    }
+    let text: Vec<String> = tail.into_iter().filter(|l| !l.trim().is_empty()).collect();
+    Err(format!("{status}: {}", text.join(" | ")))
+}
+
+/// `step 3000/100000  test return 1.234  2100 steps/s` (the plain progress line of `real
+/// train`) -> (3000, 100000, 1.234).
+fn parse_progress(line: &str) -> Option<(u64, u64, f64)> {
+    let rest = line.strip_prefix("step ")?;
+    let mut words = rest.split_whitespace();
+    let (step, total) = words.next()?.split_once('/')?;
+    let (step, total) = (step.parse().ok()?, total.parse().ok()?);
+    if (words.next()?, words.next()?) != ("test", "return") {
+        return None;
+    }
+    Some((step, total, words.next()?.parse().ok()?))
+}
+
+/// Per-seed summaries of a combination that exist.
+fn summaries(combo: &Combination, seeds: &[u64]) -> Vec<Option<Summary>> {
+    let Ok(config) = &combo.config else {
+        return vec![None; seeds.len()];
+    };
+    seeds
+        .iter()
+        .map(|&seed| {
+            let path = seed_dir(&combo.dir, config, seed).join("summary.json");
+            let text = std::fs::read_to_string(path).ok()?;
+            serde_json::from_str(&text).ok()
+        })
+        .collect()
+}
+
+fn status(combo: &Combination, done: usize, seeds: usize) -> String {
+    match (&combo.config, &combo.failure) {
+        (Err(e), _) => format!("invalid: {e}"),
+        (_, Some(e)) => format!("failed: {e}"),
+        _ if done < seeds => format!("incomplete: {done} of {seeds} seeds"),
+        _ => "ok".into(),
+    }
+}
+
+/// The sweep's table: one row per combination, its axis values, status, statistics of the
+/// seeds' final returns, throughput, then every seed's final return.
+fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
+    let mut out = String::new();
+    for axis in axes {
+        let _ = write!(out, "{},", csv_field(&axis.key));
+    }
+    out.push_str("status,seeds,mean,se,ci95_low,ci95_high,iqm,env_steps_per_cpu_s");
+    for seed in seeds {
+        let _ = write!(out, ",seed_{seed}");
+    }
+    out.push('\n');
+    for combo in combos {
+        let sums = summaries(combo, seeds);
+        let values: Vec<f64> = sums.iter().flatten().map(|s| s.final_return).collect();
+        for (_, value) in &combo.assignment {
+            let _ = write!(out, "{},", csv_field(value));
+        }
+        let _ = write!(
+            out,
+            "{},{}",
+            csv_field(&status(combo, values.len(), seeds.len())),
+            values.len()
+        );
+        match SeedStats::of(&values) {
+            Some(s) => {
+                let _ = write!(
+                    out,
+                    ",{},{},{},{},{}",
+                    s.mean, s.standard_error, s.ci95.0, s.ci95.1, s.iqm
+                );
+            }
+            None => out.push_str(",,,,,"),
+        }
+        // Seeds trained together share one process: its throughput counts all of them.
+        let speeds: Vec<f64> = sums
+            .iter()
+            .flatten()
+            .map(|s| s.env_steps_per_cpu_s)
+            .collect();
+        match speeds.is_empty() {
+            true => out.push(','),
+            false => {
+                let _ = write!(out, ",{:.0}", real_robust::stats::mean(&speeds));
+            }
+        }
+        for s in &sums {
+            match s {
+                Some(s) => {
+                    let _ = write!(out, ",{}", s.final_return);
+                }
+                None => out.push(','),
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// The table for a reader: label, mean +- se, CI, IQM.
+fn table_text(combos: &[Combination], seeds: &[u64]) -> String {
+    let width = combos
+        .iter()
+        .map(|c| c.label().len())
+        .max()
+        .unwrap_or(4)
+        .max(11);
+    let mut out = format!(
+        "{:width$}  {:>16}  {:>17}  {:>7}  seeds\n",
+        "combination", "mean +- se", "95% CI", "IQM"
+    );
+    for combo in combos {
+        let values: Vec<f64> = summaries(combo, seeds)
+            .iter()
+            .flatten()
+            .map(|s| s.final_return)
+            .collect();
+        let label = combo.label();
+        match SeedStats::of(&values) {
+            Some(s) if values.len() == seeds.len() => {
+                let _ = writeln!(
+                    out,
+                    "{label:width$}  {:>8.3} +- {:<5.3}  [{:>6.3}, {:>6.3}]  {:>7.3}  {}",
+                    s.mean, s.standard_error, s.ci95.0, s.ci95.1, s.iqm, s.n
+                );
+            }
+            _ => {
+                let _ = writeln!(
+                    out,
+                    "{label:width$}  {}",
+                    status(combo, values.len(), seeds.len())
+                );
+            }
+        }
+    }
+    out
+}
+
+/// A CSV field, quoted when it holds a comma, quote or newline.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_values_split_on_top_level_commas_only() {
+        let axis = parse_axis("agent.hidden=[32,32],[64, 64]").unwrap();
+        assert_eq!(axis.key, "agent.hidden");
+        assert_eq!(axis.values, vec!["[32,32]", "[64, 64]"]);
+        let axis = parse_axis("agent.lr = 1e-3, 3e-4").unwrap();
+        assert_eq!(axis.values, vec!["1e-3", "3e-4"]);
+        assert!(parse_axis("agent.lr").is_err());
+        assert!(parse_axis("agent.lr=1e-3,").is_err());
+        assert!(parse_axis(".lr=1").is_err());
+    }
+
+    #[test]
+    fn the_product_has_every_combination_last_axis_fastest() {
+        let axes = [parse_axis("a=1,2").unwrap(), parse_axis("b=x,y,z").unwrap()];
+        let p = product(&axes);
+        assert_eq!(p.len(), 6);
+        assert_eq!(
+            p[0],
+            vec![("a".into(), "1".into()), ("b".into(), "x".into())]
+        );
+        assert_eq!(
+            p[5],
+            vec![("a".into(), "2".into()), ("b".into(), "z".into())]
+        );
+        assert_eq!(product(&[]), vec![Vec::<(String, String)>::new()]);
+    }
+
+    #[test]
+    fn progress_lines_parse_and_others_do_not() {
+        assert_eq!(
+            parse_progress("step 3000/100000  test return 1.234  2100 steps/s"),
+            Some((3000, 100000, 1.234))
+        );
+        assert_eq!(parse_progress("error: `agent.lr`: must be > 0"), None);
+        assert_eq!(parse_progress("step 12 of 40"), None);
+    }
+
+    #[test]
+    fn csv_fields_with_commas_are_quoted() {
+        assert_eq!(csv_field("ok"), "ok");
+        assert_eq!(csv_field("[32,32]"), "\"[32,32]\"");
+        assert_eq!(csv_field("say \"x\", y"), "\"say \"\"x\"\", y\"");
+        assert_eq!(
+            dir_name("agent.hidden=[32,32],env.n=5"),
+            "agent.hidden=_32_32__env.n=5"
+        );
+    }
+}

@@ -1,0 +1,137 @@
+//! Summary statistics over seeds: what a results table reports for each setting.
+//!
+//! Scores of RL runs are few (10 seeds) and often bimodal (a seed finds the far end of the
+//! chain or it does not), so every table gives, beside the mean and its standard error, a
+//! percentile-bootstrap confidence interval and the interquartile mean (Agarwal et al. 2021).
+
+use rand::RngExt;
+
+use real_agent::rng::stream;
+
+/// Mean, spread and robust summaries of one set of per-seed scores.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeedStats {
+    pub n: usize,
+    pub mean: f64,
+    /// Standard error of the mean (sample standard deviation / sqrt(n)); 0 for one value.
+    pub standard_error: f64,
+    /// 95% percentile-bootstrap interval of the mean.
+    pub ci95: (f64, f64),
+    /// Interquartile mean: the mean of the middle half of the sorted values.
+    pub iqm: f64,
+}
+
+/// Resamples of the bootstrap: enough that the 2.5% and 97.5% quantiles move by well under
+/// a standard error between seeds of the resampler.
+pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
+
+impl SeedStats {
+    /// Statistics of `values`; `None` when there are none or one is not finite.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        if values.is_empty() || values.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        Some(Self {
+            n: values.len(),
+            mean: mean(values),
+            standard_error: standard_error(values),
+            ci95: bootstrap_ci(values, 0.95, BOOTSTRAP_RESAMPLES),
+            iqm: interquartile_mean(values),
+        })
+    }
+}
+
+pub fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len() as f64
+}
+
+/// Sample standard deviation (n - 1 in the denominator) over sqrt(n).
+pub fn standard_error(values: &[f64]) -> f64 {
+    let n = values.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let m = mean(values);
+    let var = values.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64;
+    (var / n as f64).sqrt()
+}
+
+/// Mean of the values left after dropping the lowest and highest `floor(n / 4)` (scipy's
+/// `trim_mean(x, 0.25)`, which rliable's IQM uses).
+pub fn interquartile_mean(values: &[f64]) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let cut = sorted.len() / 4;
+    mean(&sorted[cut..sorted.len() - cut])
+}
+
+/// Percentile-bootstrap interval of the mean at `level` (e.g. 0.95), from `resamples`
+/// resamples drawn with a fixed stream: the same values always give the same interval.
+pub fn bootstrap_ci(values: &[f64], level: f64, resamples: usize) -> (f64, f64) {
+    let n = values.len();
+    let mut rng = stream(0, "stats/bootstrap");
+    let mut means: Vec<f64> = (0..resamples)
+        .map(|_| (0..n).map(|_| values[rng.random_range(0..n)]).sum::<f64>() / n as f64)
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let tail = (1.0 - level) / 2.0;
+    (quantile(&means, tail), quantile(&means, 1.0 - tail))
+}
+
+/// Linear-interpolated quantile `q` of sorted values (numpy's default).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mean_and_standard_error_match_a_hand_computed_case() {
+        let v = [2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0];
+        // Mean 5; squared deviations sum to 32; sample variance 32 / 7; se = sqrt(32/7/8).
+        let s = SeedStats::of(&v).unwrap();
+        assert_eq!(s.mean, 5.0);
+        assert!((s.standard_error - (32.0f64 / 7.0 / 8.0).sqrt()).abs() < 1e-12);
+        // Drop 2 from each end of the sorted 8: mean of [4, 4, 5, 5] = 4.5.
+        assert_eq!(s.iqm, 4.5);
+    }
+
+    #[test]
+    fn iqm_ignores_outliers_on_both_sides() {
+        // n = 10: floor(10 / 4) = 2 dropped per side, mean of the middle six.
+        let v = [-100.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 1e6];
+        assert_eq!(interquartile_mean(&v), 3.5);
+    }
+
+    #[test]
+    fn bootstrap_interval_brackets_the_mean_and_is_reproducible() {
+        let v = [0.0, 10.0, 10.0, 0.0, 10.0, 10.0, 10.0, 0.0, 10.0, 10.0];
+        let (lo, hi) = bootstrap_ci(&v, 0.95, BOOTSTRAP_RESAMPLES);
+        // A resample's mean is the count of 10s in ten draws with p = 0.7, Binomial(10, 0.7):
+        // P(X <= 3) = 1.1% and P(X <= 4) = 4.7%, so the 2.5% quantile is 4; P(X = 10) = 2.8%
+        // exceeds 2.5%, so the 97.5% quantile is 10.
+        assert_eq!((lo, hi), (4.0, 10.0));
+        assert_eq!((lo, hi), bootstrap_ci(&v, 0.95, BOOTSTRAP_RESAMPLES));
+    }
+
+    #[test]
+    fn a_constant_has_a_point_interval_and_no_error() {
+        let s = SeedStats::of(&[3.0; 5]).unwrap();
+        assert_eq!((s.standard_error, s.ci95, s.iqm), (0.0, (3.0, 3.0), 3.0));
+        assert!(SeedStats::of(&[]).is_none());
+        assert!(SeedStats::of(&[1.0, f64::NAN]).is_none());
+    }
+
+    #[test]
+    fn quantiles_interpolate_like_numpy() {
+        let sorted = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(quantile(&sorted, 0.5), 2.5);
+        assert_eq!(quantile(&sorted, 0.0), 1.0);
+        assert_eq!(quantile(&sorted, 1.0), 4.0);
+        assert!((quantile(&sorted, 0.025) - 1.075).abs() < 1e-12);
+    }
+}

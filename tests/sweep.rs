@@ -1,0 +1,120 @@
+//! `real sweep`: combinations, skipping finished runs, per-combination failures, the table.
+
+mod common;
+
+use std::path::Path;
+
+use common::{config, final_return, real};
+
+fn sweep(out: &Path, extra: &[&str]) -> std::process::Output {
+    real()
+        .arg("sweep")
+        .arg("--config")
+        .arg(config("nchain/dqn.toml"))
+        .args(["--set", "env.n=6", "--set", "train.env_steps=2000"])
+        .args(["--seeds", "1..2", "--jobs", "2", "--out"])
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("the real binary runs")
+}
+
+/// Rows of table.csv as field lists (no quoted commas in the rows this test reads).
+fn table(out: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(out.join("table.csv")).expect("table.csv exists");
+    let mut lines = text
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect());
+    (lines.next().expect("header"), lines.collect())
+}
+
+#[test]
+fn a_grid_runs_every_combination_and_tabulates_each_seed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sw");
+    let run = sweep(
+        &out,
+        &[
+            "--grid",
+            "agent.lr=1e-3,1e-2",
+            "--grid",
+            "agent.gamma=0.99,0.9",
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let (header, rows) = table(&out);
+    assert_eq!(
+        header[..6],
+        ["agent.lr", "agent.gamma", "status", "seeds", "mean", "se"].map(String::from)
+    );
+    assert_eq!(rows.len(), 4);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    for row in &rows {
+        assert_eq!(row[col("status")], "ok");
+        // Each seed's value is that seed's own summary, and the mean is theirs.
+        let label = format!("agent.lr={}_agent.gamma={}", row[0], row[1]);
+        let mut values = Vec::new();
+        for seed in [1, 2] {
+            let dir = out
+                .join("runs")
+                .join(&label)
+                .join(format!("nchain-dqn-seed{seed}"));
+            let value: f64 = row[col(&format!("seed_{seed}"))].parse().unwrap();
+            assert_eq!(value, final_return(&dir));
+            values.push(value);
+        }
+        let mean: f64 = row[col("mean")].parse().unwrap();
+        assert!((mean - (values[0] + values[1]) / 2.0).abs() < 1e-12);
+    }
+
+    // Everything is done: a second sweep runs nothing and leaves the results alone.
+    let summary = out.join("runs/agent.lr=1e-3_agent.gamma=0.9/nchain-dqn-seed2/summary.json");
+    let before = std::fs::metadata(&summary).unwrap().modified().unwrap();
+    let again = sweep(
+        &out,
+        &[
+            "--grid",
+            "agent.lr=1e-3,1e-2",
+            "--grid",
+            "agent.gamma=0.99,0.9",
+        ],
+    );
+    assert!(again.status.success());
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(stderr.matches("complete, skipped").count(), 4, "{stderr}");
+    assert_eq!(
+        std::fs::metadata(&summary).unwrap().modified().unwrap(),
+        before
+    );
+}
+
+#[test]
+fn a_failing_combination_is_reported_and_the_others_finish() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sw");
+    // A file where one combination's folder should be makes its process fail at run time;
+    // `env.n = 1` is rejected before any process starts.
+    std::fs::create_dir_all(out.join("runs")).unwrap();
+    std::fs::write(out.join("runs/env.n=5"), "in the way").unwrap();
+    let run = sweep(&out, &["--grid", "env.n=1,5,7"]);
+    assert!(!run.status.success());
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("2 of 3 combinations"), "{stderr}");
+    let text = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    assert!(
+        rows[0].starts_with("1,\"invalid:") && rows[0].contains("`env.n`"),
+        "{}",
+        rows[0]
+    );
+    assert!(
+        rows[1].starts_with("5,failed: ") && rows[1].contains("cannot create folder"),
+        "{}",
+        rows[1]
+    );
+    assert!(rows[2].starts_with("7,ok,2,"), "{}", rows[2]);
+}
