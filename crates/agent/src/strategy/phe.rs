@@ -35,7 +35,8 @@ const PERTURBATION_STREAM: &str = "reward-perturbation";
 pub struct PheConfig {
     /// Number of perturbed copies M (SPEC.md: 4).
     pub n_copies: usize,
-    /// Standard deviation of the reward perturbations (the reference's `noise_std`).
+    /// Standard deviation of the reward perturbations (the reference's `noise_std`; 0.01
+    /// from an N = 25 sweep over 0.01, 0.1, 1).
     pub sigma: f64,
 }
 
@@ -43,7 +44,7 @@ impl Default for PheConfig {
     fn default() -> Self {
         Self {
             n_copies: 4,
-            sigma: 0.1,
+            sigma: 0.01,
         }
     }
 }
