@@ -5,14 +5,19 @@
 //! auto-reset. Observations are `f32` vectors that the environment owns and lends out, so a
 //! step allocates nothing.
 //!
-//! Architecture invariant: this crate knows nothing of agents, Burn or adversaries.
+//! [`PrMdp`] wraps any environment with PR-MDP action mixing: it sees two action indices and a
+//! coin, never the policies behind them.
+//!
+//! Architecture invariant: this crate knows nothing of agents or Burn.
 
 pub mod bgm;
 mod error;
 mod nchain;
+mod prmdp;
 
 pub use error::{CsvProblem, EnvError};
 pub use nchain::{NChain, NChainConfig};
+pub use prmdp::{Actor, CoinRng, MixedStep, PrMdp};
 
 /// What one call to [`Env::step`] returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
