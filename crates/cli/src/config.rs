@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result, anyhow, bail};
 use real_agent::{AgentConfig, AgentError, BackendKind};
 use real_env::{EnvError, NChainConfig};
-use real_robust::{RobustError, TrainConfig};
+use real_robust::{DelayConfig, RobustConfig, RobustError, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 /// A whole run.
@@ -23,9 +23,21 @@ pub struct RunConfig {
     #[serde(default)]
     pub backend: BackendKind,
     pub env: EnvConfig,
+    /// The protagonist (`[protagonist]` is accepted as the same section).
+    #[serde(alias = "protagonist")]
     pub agent: AgentConfig,
     #[serde(default)]
     pub train: TrainConfig,
+    /// REAL: adversarial training and the attack test. Absent: standard training.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robust: Option<RobustConfig>,
+    /// The adversary's strategy, for REAL training and for the attacker; default: the
+    /// protagonist's `[agent]` section.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adversary: Option<AgentConfig>,
+    /// Episodic delayed feedback for the learners in training.
+    #[serde(default)]
+    pub delay: DelayConfig,
 }
 
 fn default_seed() -> u64 {
@@ -48,18 +60,20 @@ impl EnvConfig {
 }
 
 impl RunConfig {
-    /// Reads `path`, applies `overrides` (`key.path=value`), and validates.
+    /// Reads `path` (and the file it `extends`, if any), applies `overrides`
+    /// (`key.path=value`), and validates.
     pub fn load(path: &Path, overrides: &[String]) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read config {}", path.display()))?;
-        Self::parse(&text, overrides).with_context(|| format!("in config {}", path.display()))
+        let table = load_table(path, 0)?;
+        Self::from_table(table, overrides).with_context(|| format!("in config {}", path.display()))
     }
 
     /// Parses TOML text with overrides and validates it.
+    #[cfg(test)]
     pub fn parse(text: &str, overrides: &[String]) -> Result<Self> {
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| anyhow!("{}", e.message()))?;
+        Self::from_table(parse_table(text)?, overrides)
+    }
+
+    fn from_table(mut table: toml::Table, overrides: &[String]) -> Result<Self> {
         for item in overrides {
             apply_override(&mut table, item)?;
         }
@@ -85,18 +99,85 @@ impl RunConfig {
         self.train
             .validate()
             .map_err(|e| keyed("train", robust_key(&e), e))?;
+        if let Some(robust) = &self.robust {
+            robust
+                .validate()
+                .map_err(|e| keyed("robust", robust_key(&e), e))?;
+        }
+        if let Some(adversary) = &self.adversary {
+            adversary
+                .validate()
+                .map_err(|e| keyed("adversary", agent_key(&e), e))?;
+        }
+        self.delay
+            .validate()
+            .map_err(|e| keyed("delay", robust_key(&e), e))?;
         Ok(())
+    }
+
+    /// The adversary's (and attacker's) agent config: `[adversary]`, else the protagonist's.
+    pub fn adversary_config(&self) -> AgentConfig {
+        self.adversary.clone().unwrap_or_else(|| self.agent.clone())
     }
 
     /// The config with every optional value filled in, as written next to the results.
     pub fn resolved(&self) -> Self {
         let mut out = self.clone();
         out.agent = self.agent.resolved();
+        if self.robust.is_some() {
+            out.adversary = Some(self.adversary_config().resolved());
+        }
         out
     }
 
     pub fn to_toml(&self) -> Result<String> {
         toml::to_string_pretty(&self.resolved()).context("cannot serialise config")
+    }
+}
+
+/// How deep `extends` chains may go (a guard against cycles).
+const MAX_EXTENDS: usize = 8;
+
+fn parse_table(text: &str) -> Result<toml::Table> {
+    text.parse()
+        .map_err(|e: toml::de::Error| anyhow!("{}", e.message()))
+}
+
+/// Reads a config file as a table. `extends = "other.toml"` (relative to the file) takes that
+/// file as the base and lays this one over it, table by table, so a REAL config is its
+/// strategy's config plus a `[robust]` section.
+fn load_table(path: &Path, depth: usize) -> Result<toml::Table> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read config {}", path.display()))?;
+    let mut table = parse_table(&text).with_context(|| format!("in config {}", path.display()))?;
+    let Some(base) = table.remove("extends") else {
+        return Ok(table);
+    };
+    let base = base
+        .as_str()
+        .ok_or_else(|| anyhow!("`extends`: expected a file name"))
+        .with_context(|| format!("in config {}", path.display()))?;
+    if depth >= MAX_EXTENDS {
+        bail!(
+            "in config {}: `extends` nests more than {MAX_EXTENDS} deep",
+            path.display()
+        );
+    }
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    let mut merged = load_table(&base_path, depth + 1)?;
+    overlay(&mut merged, table);
+    Ok(merged)
+}
+
+/// Lays `top` over `base`: tables merge key by key, anything else replaces.
+fn overlay(base: &mut toml::Table, top: toml::Table) {
+    for (key, value) in top {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(below)), toml::Value::Table(above)) => overlay(below, above),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
     }
 }
 
@@ -219,6 +300,45 @@ algo = "lmcdqn"
         assert!(err(BASE, &["train.eval_every=0"]).contains("`train.eval_every`"));
         assert!(err(BASE, &["env.bogus=3"]).contains("bogus"));
         assert!(err(BASE, &["nope=3"]).contains("nope"));
+    }
+
+    #[test]
+    fn robust_and_delay_sections_are_strict() {
+        let robust = format!("{BASE}[robust]\np = 0.01\n[delay]\nkind = \"poisson\"\nlambda = 2.0\n");
+        let c = RunConfig::parse(&robust, &[]).unwrap();
+        assert_eq!(c.delay, DelayConfig::Poisson { lambda: 2.0 });
+        assert_eq!(c.adversary_config(), c.agent);
+        assert!(err(&robust, &["robust.p=2"]).contains("`robust.p`"));
+        assert!(err(&robust, &["robust.episodes_per_phase=0"]).contains("`robust.episodes_per_phase`"));
+        assert!(err(&robust, &["robust.bogus=1"]).contains("bogus"));
+        assert!(err(&robust, &["delay.lambda=-1"]).contains("`delay.lambda`"));
+        assert!(err(&robust, &["delay.kind=\"sometimes\""]).contains("sometimes"));
+        assert!(err(&robust, &["adversary.algo=\"dqn\"", "adversary.lr=0"]).contains("`adversary.lr`"));
+        let again = RunConfig::parse(&c.to_toml().unwrap(), &[]).unwrap();
+        assert_eq!(again, c.resolved());
+    }
+
+    #[test]
+    fn protagonist_is_another_name_for_agent() {
+        let text = BASE.replace("[agent]", "[protagonist]");
+        assert_eq!(RunConfig::parse(&text, &[]).unwrap().agent.algo.name(), "lmcdqn");
+    }
+
+    #[test]
+    fn extends_lays_a_file_over_its_base() {
+        let tmp = std::env::temp_dir().join(format!("real-extends-{}", std::process::id()));
+        std::fs::create_dir_all(&tmp).unwrap();
+        std::fs::write(tmp.join("base.toml"), BASE).unwrap();
+        std::fs::write(
+            tmp.join("top.toml"),
+            "extends = \"base.toml\"\nname = \"top\"\n[agent]\nlr = 0.5\n[robust]\n",
+        )
+        .unwrap();
+        let c = RunConfig::load(&tmp.join("top.toml"), &[]).unwrap();
+        assert_eq!((c.name.as_str(), c.agent.lr), ("top", 0.5));
+        assert_eq!(c.agent.algo.name(), "lmcdqn", "kept from the base");
+        assert!(c.robust.is_some());
+        std::fs::remove_dir_all(&tmp).unwrap();
     }
 
     #[test]

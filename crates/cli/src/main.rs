@@ -2,6 +2,7 @@
 
 mod bgm;
 mod config;
+mod eval;
 mod output;
 mod train;
 
@@ -30,6 +31,8 @@ struct Cli {
 enum Command {
     /// Train an agent from a TOML config (or resume a killed run).
     Train(train::TrainArgs),
+    /// Test a saved run's protagonist, without or under a PR-MDP adversary (paper Fig. 1).
+    Eval(eval::EvalArgs),
     /// Simulate the basal-ganglia model open loop and print EI, beta power and firing rates.
     Bgm(bgm::BgmArgs),
 }
@@ -38,6 +41,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
         Command::Bgm(args) => bgm::run(args),
     };
     match result {

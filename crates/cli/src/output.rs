@@ -5,7 +5,8 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use real_robust::EvalRecord;
+use real_env::Actor;
+use real_robust::{DelayRecord, EvalRecord, LaneReport, TestOutcome};
 use serde::{Deserialize, Serialize};
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so a
@@ -75,6 +76,47 @@ pub struct Summary {
     pub env_steps_per_cpu_s: f64,
     pub final_return: f64,
     pub peak_rss_mb: f64,
+    /// Algorithm 1 and delayed-feedback counts (zero for standard training).
+    #[serde(flatten)]
+    pub training: LaneReport,
+    /// The attack test (runs with a `[robust]` section): one entry per attacker.
+    #[serde(skip_serializing_if = "Vec::is_empty", default)]
+    pub attack: Vec<AttackSummary>,
+}
+
+/// The protagonist's test return under one attacker.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AttackSummary {
+    pub attacker: String,
+    pub p: f64,
+    pub episodes: usize,
+    pub mean_return: f64,
+    pub std_err: f64,
+}
+
+impl From<&TestOutcome> for AttackSummary {
+    fn from(o: &TestOutcome) -> Self {
+        Self {
+            attacker: o.attacker.name().to_string(),
+            p: o.p,
+            episodes: o.returns.len(),
+            mean_return: o.mean_return(),
+            std_err: o.std_err(),
+        }
+    }
+}
+
+/// `learner,episode,delay`: the realised delays of one seed.
+pub fn delays_csv(log: &[(Actor, DelayRecord)]) -> String {
+    let mut out = String::from("learner,episode,delay\n");
+    for (actor, record) in log {
+        let learner = match actor {
+            Actor::Protagonist => "protagonist",
+            Actor::Adversary => "adversary",
+        };
+        let _ = writeln!(out, "{learner},{},{}", record.episode, record.delay);
+    }
+    out
 }
 
 /// CPU seconds and peak resident memory of this process.

@@ -6,17 +6,18 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use real_agent::{build_agent, flush_denormals};
+use real_agent::{BackendKind, build_agent, flush_denormals};
 use real_env::{Env, NChain};
-use real_robust::{Event, Trainer, TrainerState};
+use real_robust::{AdversarySetup, Event, Trainer, TrainerState, agent_seeds};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{EnvConfig, RunConfig};
-use crate::output::{Summary, evals_csv, final_return, process_usage, write_atomic};
+use crate::eval::{ATTACKER, attack_outcomes, outcomes_csv, train_fresh_attacker};
+use crate::output::{Summary, delays_csv, evals_csv, final_return, process_usage, write_atomic};
 
-const CHECKPOINT: &str = "checkpoint.bin";
-const CONFIG: &str = "config.toml";
+pub const CHECKPOINT: &str = "checkpoint.bin";
+pub const CONFIG: &str = "config.toml";
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -44,13 +45,51 @@ pub struct TrainArgs {
 
 /// The resumable record of a run: the loop's state plus where its results go.
 #[derive(Serialize, Deserialize)]
-struct Checkpoint<E> {
-    seeds: Vec<u64>,
-    seed_dirs: Vec<PathBuf>,
+pub struct Checkpoint<E> {
+    pub seeds: Vec<u64>,
+    pub seed_dirs: Vec<PathBuf>,
     /// Wall and CPU seconds spent before this checkpoint (earlier sessions of the run).
     wall_s: f64,
     cpu_s: f64,
-    state: TrainerState<E>,
+    pub state: TrainerState<E>,
+}
+
+impl<E: DeserializeOwned> Checkpoint<E> {
+    /// Reads `dir/checkpoint.bin`.
+    pub fn read(dir: &Path) -> Result<Self> {
+        let path = dir.join(CHECKPOINT);
+        let bytes = std::fs::read(&path)
+            .with_context(|| format!("cannot read checkpoint {}", path.display()))?;
+        postcard::from_bytes(&bytes).with_context(|| {
+            format!(
+                "checkpoint {} is damaged or from another version",
+                path.display()
+            )
+        })
+    }
+}
+
+/// REAL's adversary, when the config asks for adversarial training.
+fn adversary_setup(
+    config: &RunConfig,
+    obs_dim: usize,
+    n_actions: usize,
+    seeds: &[u64],
+) -> Result<Option<AdversarySetup>> {
+    let Some(robust) = config.robust.as_ref().filter(|r| r.adversarial_training) else {
+        return Ok(None);
+    };
+    let agent = build_agent(
+        &config.adversary_config(),
+        obs_dim,
+        n_actions,
+        &agent_seeds(seeds, "adversary"),
+        config.backend,
+    )?;
+    Ok(Some(AdversarySetup {
+        config: robust.clone(),
+        agent,
+    }))
 }
 
 /// Where a run writes.
@@ -103,7 +142,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
                 &seeds,
                 config.backend,
             )?;
-            let trainer = Trainer::new(config.train.clone(), agent, env, &seeds)?;
+            let adversary =
+                adversary_setup(&config, env.observation_dim(), env.n_actions(), &seeds)?;
+            let trainer = Trainer::new(
+                config.train.clone(),
+                config.delay,
+                agent,
+                adversary,
+                env,
+                &seeds,
+            )?;
             drive(&config, trainer, layout, 0.0, 0.0)
         }
     }
@@ -113,24 +161,12 @@ fn resume<E: Env + Clone + Serialize + DeserializeOwned>(
     config: &RunConfig,
     dir: &Path,
 ) -> Result<()> {
-    let path = dir.join(CHECKPOINT);
-    let bytes = std::fs::read(&path)
-        .with_context(|| format!("cannot read checkpoint {}", path.display()))?;
-    let ckpt: Checkpoint<E> = postcard::from_bytes(&bytes).with_context(|| {
-        format!(
-            "checkpoint {} is damaged or from another version",
-            path.display()
-        )
-    })?;
-    let env = &ckpt.state.envs[0];
-    let agent = build_agent(
-        &config.agent,
-        env.observation_dim(),
-        env.n_actions(),
-        &ckpt.seeds,
-        config.backend,
-    )?;
-    let trainer = Trainer::resume(config.train.clone(), agent, ckpt.state)?;
+    let ckpt: Checkpoint<E> = Checkpoint::read(dir)?;
+    let env = ckpt.state.env();
+    let (obs_dim, n_actions) = (env.observation_dim(), env.n_actions());
+    let agent = build_agent(&config.agent, obs_dim, n_actions, &ckpt.seeds, config.backend)?;
+    let adversary = adversary_setup(config, obs_dim, n_actions, &ckpt.seeds)?;
+    let trainer = Trainer::resume(config.train.clone(), agent, adversary, ckpt.state)?;
     let layout = Layout {
         seeds: ckpt.seeds,
         seed_dirs: ckpt.seed_dirs,
@@ -196,25 +232,70 @@ fn drive<E: Env + Clone + Serialize>(
     // The final state is kept too: `real eval` and adversary training start from it.
     let state = trainer.state()?;
     save_checkpoint(&state, &started)?;
+    // Wall and CPU time of training only: the attack test is timed apart.
     let (wall_s, cpu_s) = spent(&started);
+    let attack = match &config.robust {
+        Some(robust) => {
+            let env = trainer.env().clone();
+            let attacker = train_fresh_attacker(
+                config,
+                trainer.agent_mut(),
+                &env,
+                &layout.seeds,
+                robust.p,
+                robust.attack_env_steps,
+            )?;
+            if let Some(attacker) = &attacker {
+                let bytes = postcard::to_stdvec(&attacker.snapshot()?)
+                    .context("cannot serialise the attacker")?;
+                write_atomic(&layout.checkpoint_dir.join(ATTACKER), &bytes)?;
+            }
+            let outcomes = attack_outcomes(
+                trainer.agent_mut(),
+                attacker,
+                &env,
+                &layout.seeds,
+                robust.p,
+                robust.test_episodes,
+            )?;
+            write_atomic(
+                &layout.checkpoint_dir.join("attack.csv"),
+                outcomes_csv(&layout.seeds, &outcomes).as_bytes(),
+            )?;
+            Some(outcomes)
+        }
+        None => None,
+    };
     let (_, peak_rss_mb) = process_usage();
     let counters = trainer.agent().counters();
     let n = match &config.env {
         EnvConfig::Nchain(c) => c.n,
     };
-    for ((dir, &seed), evals) in layout
+    for (lane, ((dir, &seed), evals)) in layout
         .seed_dirs
         .iter()
         .zip(&layout.seeds)
         .zip(trainer.evals())
+        .enumerate()
     {
+        let lane_attack = attack.as_ref().map(|o| o[lane].clone()).unwrap_or_default();
+        if !lane_attack.is_empty() {
+            write_atomic(
+                &dir.join("attack.csv"),
+                outcomes_csv(&[seed], std::slice::from_ref(&lane_attack)).as_bytes(),
+            )?;
+        }
+        let delay_log = trainer.delay_log(lane);
+        if !delay_log.is_empty() {
+            write_atomic(&dir.join("delays.csv"), delays_csv(&delay_log).as_bytes())?;
+        }
         let summary = Summary {
             name: config.name.clone(),
             algo: config.agent.algo.name().to_string(),
             env: config.env.label(),
             n,
             seed,
-            backend: format!("{:?}", config.backend).to_lowercase(),
+            backend: backend_name(config.backend),
             lanes: layout.seeds.len(),
             env_steps: trainer.env_step(),
             grad_steps: counters.grad_steps,
@@ -224,6 +305,8 @@ fn drive<E: Env + Clone + Serialize>(
             env_steps_per_cpu_s: (trainer.env_step() * layout.seeds.len() as u64) as f64 / cpu_s,
             final_return: final_return(evals, config.train.final_window),
             peak_rss_mb,
+            training: trainer.lane_report(lane),
+            attack: lane_attack.iter().map(Into::into).collect(),
         };
         let json = serde_json::to_string_pretty(&summary)? + "\n";
         write_atomic(&dir.join("summary.json"), json.as_bytes())?;
@@ -238,6 +321,11 @@ fn drive<E: Env + Clone + Serialize>(
         }
     }
     Ok(())
+}
+
+/// Backend of a run, as the summary spells it.
+pub fn backend_name(backend: BackendKind) -> String {
+    format!("{backend:?}").to_lowercase()
 }
 
 fn layout(config: &RunConfig, seeds: &[u64], out: Option<&Path>) -> Layout {

@@ -62,3 +62,99 @@ impl TrainConfig {
         Ok(())
     }
 }
+
+/// The `[robust]` section: REAL's adversarial training (paper Algorithm 1) and the attack test
+/// of paper Fig. 1 (b, c).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobustConfig {
+    /// Adversary probability p of the PR-MDP, in training and in the attack test (paper: 0.01
+    /// on N-Chain, 0.1 on DBS).
+    pub p: f64,
+    /// Episodes per phase, K of Algorithm 1: K episodes updating the adversary, then K updating
+    /// the protagonist.
+    pub episodes_per_phase: u64,
+    /// Iterations I of Algorithm 1. Unset: as many as the protagonist's budget
+    /// `train.env_steps` needs; set: the run also stops after I iterations.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<u64>,
+    /// `true`: REAL (Fig. 1 c). `false`: the protagonist trains without adversary and is only
+    /// attacked at test time (Fig. 1 b), so (b) and (c) differ by this one key.
+    pub adversarial_training: bool,
+    /// Env steps per seed of the attack: a fresh adversary trained against the final,
+    /// frozen protagonist ("to convergence"; paper section 3). 0 skips the attack test.
+    pub attack_env_steps: u64,
+    /// Test episodes per condition (no adversary, random adversary, trained adversary).
+    pub test_episodes: usize,
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        Self {
+            p: 0.01,
+            episodes_per_phase: 10,
+            iterations: None,
+            adversarial_training: true,
+            attack_env_steps: 20_000,
+            test_episodes: 100,
+        }
+    }
+}
+
+impl RobustConfig {
+    pub fn validate(&self) -> Result<(), RobustError> {
+        let invalid = |key: &str, message: String| RobustError::InvalidConfig {
+            key: key.into(),
+            message,
+        };
+        if !(0.0..=1.0).contains(&self.p) {
+            return Err(invalid("p", format!("must be in [0, 1], got {}", self.p)));
+        }
+        if self.episodes_per_phase == 0 {
+            return Err(invalid("episodes_per_phase", "must be >= 1, got 0".into()));
+        }
+        if self.iterations == Some(0) {
+            return Err(invalid("iterations", "must be >= 1, got 0".into()));
+        }
+        if self.test_episodes == 0 {
+            return Err(invalid("test_episodes", "must be >= 1, got 0".into()));
+        }
+        Ok(())
+    }
+}
+
+/// The `[delay]` section: episodic delayed feedback (paper section 2.3, Kuang et al. 2023).
+/// Episode k draws a delay tau_k (in episodes); its trajectory enters the learner's replay
+/// when episode k + tau_k begins. tau_k = 0 (and `none`) means each transition enters at once,
+/// as in standard training.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum DelayConfig {
+    #[default]
+    None,
+    /// tau_k = `episodes` for every k.
+    Constant { episodes: u64 },
+    /// tau_k ~ Poisson(`lambda`), the paper's choice.
+    Poisson { lambda: f64 },
+    /// tau_k ~ Geometric(`p`) on {0, 1, ...}: failures before the first success, mean (1-p)/p.
+    Geometric { p: f64 },
+}
+
+impl DelayConfig {
+    pub fn validate(&self) -> Result<(), RobustError> {
+        let invalid = |key: &str, message: String| RobustError::InvalidConfig {
+            key: key.into(),
+            message,
+        };
+        match *self {
+            DelayConfig::None | DelayConfig::Constant { .. } => Ok(()),
+            DelayConfig::Poisson { lambda } if !(lambda > 0.0 && lambda.is_finite()) => {
+                Err(invalid("lambda", format!("must be > 0, got {lambda}")))
+            }
+            DelayConfig::Geometric { p } if !(p > 0.0 && p <= 1.0) => {
+                Err(invalid("p", format!("must be in (0, 1], got {p}")))
+            }
+            _ => Ok(()),
+        }
+    }
+}

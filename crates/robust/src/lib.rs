@@ -1,13 +1,24 @@
 //! Training loops for REAL.
 //!
 //! [`Trainer`] runs the standard loop (act, step, remember, train, evaluate, checkpoint) for
-//! one agent over one environment per lane. Loops emit [`Event`]s; the caller (the `real`
-//! binary) turns them into files, so this crate does no IO.
+//! one agent over one environment per lane, or, given an adversary, REAL's alternation of
+//! adversary and protagonist phases on a PR-MDP (paper Algorithm 1), with optional episodic
+//! delayed feedback ([`DelayedFeedback`]). [`train_attacker`] and [`test_protagonist`] are the
+//! attack test of paper Fig. 1. Loops emit [`Event`]s; the caller (the `real` binary) turns
+//! them into files, so this crate does no IO.
 
+mod attack;
 mod config;
+mod delay;
 mod error;
+mod rollout;
 mod trainer;
 
-pub use config::TrainConfig;
+pub use attack::{Attacker, TestOutcome, test_protagonist, train_attacker};
+pub use config::{DelayConfig, RobustConfig, TrainConfig};
+pub use delay::{DelayRecord, DelayedFeedback, Trajectory};
 pub use error::RobustError;
-pub use trainer::{EvalRecord, Event, Trainer, TrainerState};
+pub use rollout::{Opponent, Side, agent_seeds, play_episodes};
+pub use trainer::{
+    AdversarySetup, AdversaryState, EvalRecord, Event, LaneReport, Phase, Trainer, TrainerState,
+};

@@ -1,0 +1,241 @@
+//! `real eval`: the attack test of paper Fig. 1 on any saved run, and the pieces `real train`
+//! shares with it (train an attacker, test under each attacker, write the table).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
+use real_env::{Env, NChain};
+use real_robust::{
+    Attacker, RobustConfig, TestOutcome, agent_seeds, test_protagonist, train_attacker,
+};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::config::{EnvConfig, RunConfig};
+use crate::output::{AttackSummary, write_atomic};
+use crate::train::{CONFIG, Checkpoint};
+
+/// The attacker trained against a run's final protagonist, saved next to its checkpoint.
+pub const ATTACKER: &str = "attacker.bin";
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// A run folder: the one holding config.toml and checkpoint.bin (for several seeds
+    /// trained together, the group folder).
+    #[arg(long)]
+    run: PathBuf,
+    /// `none`, `random`, `trained` (train a fresh attacker against the run's protagonist,
+    /// with the run's `[adversary]` config and `robust.attack_env_steps`), or a run folder
+    /// whose saved attacker.bin to use (same seeds).
+    #[arg(long, default_value = "none")]
+    adversary: String,
+    /// Adversary probability (default: the run's `robust.p`, else 0.01).
+    #[arg(long)]
+    p: Option<f64>,
+    /// Test episodes per seed (default: the run's `robust.test_episodes`, else 100).
+    #[arg(long)]
+    episodes: Option<usize>,
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    flush_denormals();
+    let config = RunConfig::load(&args.run.join(CONFIG), &[])?;
+    match &config.env {
+        EnvConfig::Nchain(_) => evaluate::<NChain>(&config, &args),
+    }
+}
+
+fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
+    config: &RunConfig,
+    args: &EvalArgs,
+) -> Result<()> {
+    let defaults = config.robust.clone().unwrap_or_default();
+    let p = args.p.unwrap_or(defaults.p);
+    if !(0.0..=1.0).contains(&p) {
+        bail!("--p {p}: must be in [0, 1]");
+    }
+    let episodes = args.episodes.unwrap_or(defaults.test_episodes);
+    if episodes == 0 {
+        bail!("--episodes: must be >= 1");
+    }
+    let ckpt: Checkpoint<E> = Checkpoint::read(&args.run)?;
+    let env = ckpt.state.env().clone();
+    let mut protagonist = build_agent(
+        &config.agent,
+        env.observation_dim(),
+        env.n_actions(),
+        &ckpt.seeds,
+        config.backend,
+    )?;
+    protagonist.restore(ckpt.state.agent)?;
+    let seeds = &ckpt.seeds;
+    let (attacker, mut trained, label) = match args.adversary.as_str() {
+        "none" => (Attacker::None, None, "none".to_string()),
+        "random" => (Attacker::Random, None, "random".to_string()),
+        "trained" => {
+            let budget = RobustConfig {
+                attack_env_steps: defaults.attack_env_steps.max(1),
+                ..defaults.clone()
+            };
+            let trained = train_fresh_attacker(
+                config,
+                protagonist.as_mut(),
+                &env,
+                seeds,
+                p,
+                budget.attack_env_steps,
+            )?;
+            (Attacker::Trained, trained, "trained".to_string())
+        }
+        dir => {
+            let dir = Path::new(dir);
+            let saved = load_attacker(dir, &env, seeds.len())?;
+            let name = dir
+                .file_name()
+                .map_or("saved".into(), |n| n.to_string_lossy().to_string());
+            (Attacker::Trained, Some(saved), format!("from-{name}"))
+        }
+    };
+    let outcomes = test_protagonist(
+        protagonist.as_mut(),
+        attacker,
+        trained.as_deref_mut(),
+        &env,
+        seeds,
+        p,
+        episodes,
+    )?;
+    let per_lane: Vec<Vec<TestOutcome>> = outcomes.into_iter().map(|o| vec![o]).collect();
+    let stem = format!("eval-{label}-p{p}");
+    write_atomic(
+        &args.run.join(format!("{stem}.csv")),
+        outcomes_csv(seeds, &per_lane).as_bytes(),
+    )?;
+    let summaries: Vec<_> = seeds
+        .iter()
+        .zip(&per_lane)
+        .map(|(&seed, o)| (seed, AttackSummary::from(&o[0])))
+        .map(|(seed, s)| serde_json::json!({ "seed": seed, "adversary": label, "result": s }))
+        .collect();
+    let json = serde_json::to_string_pretty(&summaries)? + "\n";
+    write_atomic(&args.run.join(format!("{stem}.json")), json.as_bytes())?;
+    print!("{}", outcomes_csv(seeds, &per_lane));
+    Ok(())
+}
+
+/// The attacker saved in `dir` (its config.toml says which strategy built it).
+fn load_attacker<E: Env>(dir: &Path, env: &E, lanes: usize) -> Result<Box<dyn Agent>> {
+    let config = RunConfig::load(&dir.join(CONFIG), &[])?;
+    let path = dir.join(ATTACKER);
+    let bytes =
+        std::fs::read(&path).with_context(|| format!("cannot read attacker {}", path.display()))?;
+    let snapshot: AgentSnapshot = postcard::from_bytes(&bytes)
+        .with_context(|| format!("attacker {} is damaged", path.display()))?;
+    if snapshot.lanes != lanes {
+        bail!(
+            "attacker {} has {} seeds, the run has {lanes}",
+            path.display(),
+            snapshot.lanes
+        );
+    }
+    // The seeds only initialise weights that the snapshot then replaces.
+    let seeds: Vec<u64> = (0..lanes as u64).collect();
+    let mut agent = build_agent(
+        &config.adversary_config(),
+        env.observation_dim(),
+        env.n_actions(),
+        &seeds,
+        config.backend,
+    )?;
+    agent.restore(snapshot)?;
+    Ok(agent)
+}
+
+/// Trains a fresh attacker (the run's `[adversary]` config, seeds derived from the run's)
+/// against the frozen `protagonist` for `env_steps` per seed; `None` if the budget is 0.
+pub fn train_fresh_attacker<E: Env + Clone>(
+    config: &RunConfig,
+    protagonist: &mut dyn Agent,
+    env: &E,
+    seeds: &[u64],
+    p: f64,
+    env_steps: u64,
+) -> Result<Option<Box<dyn Agent>>> {
+    if env_steps == 0 {
+        return Ok(None);
+    }
+    let mut attacker = build_agent(
+        &config.adversary_config(),
+        env.observation_dim(),
+        env.n_actions(),
+        &agent_seeds(seeds, "attack"),
+        config.backend,
+    )?;
+    let mut on_progress = |step: u64| {
+        if step % 10_000 == 0 {
+            eprintln!("attack: {step}/{env_steps} adversary steps");
+        }
+    };
+    let bootstrap = config.train.bootstrap_on_truncation;
+    train_attacker(
+        protagonist,
+        attacker.as_mut(),
+        env,
+        seeds,
+        p,
+        env_steps,
+        bootstrap,
+        &mut on_progress,
+    )?;
+    Ok(Some(attacker))
+}
+
+/// The protagonist's test under no adversary, a random one and (if given) the trained one:
+/// per lane, one outcome per attacker.
+pub fn attack_outcomes<E: Env + Clone>(
+    protagonist: &mut dyn Agent,
+    mut trained: Option<Box<dyn Agent>>,
+    env: &E,
+    seeds: &[u64],
+    p: f64,
+    episodes: usize,
+) -> Result<Vec<Vec<TestOutcome>>> {
+    let mut per_lane = vec![Vec::new(); seeds.len()];
+    let mut attackers = vec![Attacker::None, Attacker::Random];
+    if trained.is_some() {
+        attackers.push(Attacker::Trained);
+    }
+    for attacker in attackers {
+        let outcomes = test_protagonist(
+            protagonist,
+            attacker,
+            trained.as_deref_mut(),
+            env,
+            seeds,
+            p,
+            episodes,
+        )?;
+        for (lane, outcome) in outcomes.into_iter().enumerate() {
+            per_lane[lane].push(outcome);
+        }
+    }
+    Ok(per_lane)
+}
+
+/// `seed,attacker,p,episodes,mean_return,std_err`: one row per seed and attacker.
+pub fn outcomes_csv(seeds: &[u64], per_lane: &[Vec<TestOutcome>]) -> String {
+    let mut out = String::from("seed,attacker,p,episodes,mean_return,std_err\n");
+    for (seed, outcomes) in seeds.iter().zip(per_lane) {
+        for o in outcomes {
+            let s = AttackSummary::from(o);
+            let _ = writeln!(
+                out,
+                "{seed},{},{},{},{},{}",
+                s.attacker, s.p, s.episodes, s.mean_return, s.std_err
+            );
+        }
+    }
+    out
+}

@@ -1,0 +1,264 @@
+//! What every loop shares: one learner's training environments (a [`Side`]), one env step of a
+//! learner against a frozen opponent ([`learning_step`]), and greedy test episodes
+//! ([`play_episodes`]).
+//!
+//! Which transitions a learner trains on: every step of its own phase, stored with the action
+//! *it* proposed and its own reward (`r` for the protagonist, `-r` for the adversary), whoever
+//! the coin let act. While a phase runs the opponent is frozen, so the learner faces a fixed
+//! MDP: the PR-MDP with the opponent folded into the environment. Its own proposal is the
+//! action of that MDP, so any strategy's Q-learning is exactly right for it (a best
+//! response), with no change to the agent. Storing the executed action instead would learn
+//! the value of an MDP in which the learner controls every step: the protagonist would ignore
+//! the adversary, and the adversary would learn "avoid both ends of the chain" instead of
+//! "push left" (see ARCHITECTURE.md).
+
+use rand::RngExt;
+use real_agent::rng::{StreamRng, stream};
+use real_agent::{Agent, Transition};
+use real_env::{Actor, Env, PrMdp};
+use serde::{Deserialize, Serialize};
+
+use crate::delay::DelayedFeedback;
+use crate::{DelayConfig, RobustError};
+
+/// Seeds for a second agent of a run (the adversary, the attacker): one per lane, derived
+/// from the lane's seed and `role`, so its `agent/*` streams differ from the protagonist's.
+pub fn agent_seeds(seeds: &[u64], role: &str) -> Vec<u64> {
+    seeds
+        .iter()
+        .map(|&s| stream(s, &format!("{role}/agent-seed")).random::<u64>())
+        .collect()
+}
+
+/// Names of the streams a [`Side`] draws from.
+#[derive(Debug, Clone, Copy)]
+pub struct SideStreams {
+    /// First reset of each lane's env.
+    pub env: &'static str,
+    /// The PR-MDP coin.
+    pub coin: &'static str,
+    /// Delays of delayed feedback.
+    pub delay: &'static str,
+}
+
+/// One learner's training environments, one per lane, and the delayed feedback between them
+/// and the learner.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Side<E> {
+    pub envs: Vec<PrMdp<E>>,
+    /// Current observation of every lane, lane-major.
+    pub obs: Vec<f32>,
+    pub feedback: Vec<DelayedFeedback>,
+    /// Env steps this learner has taken (one per lockstep step).
+    pub env_steps: u64,
+    /// Per lane: steps at which the adversary's action was executed.
+    pub adversary_actions: Vec<u64>,
+}
+
+impl<E: Env + Clone> Side<E> {
+    /// Fresh envs for `seeds`, PR-MDP with probability `p`; starts every lane's first episode
+    /// (`learner.begin_episode`).
+    pub fn new(
+        env: &E,
+        seeds: &[u64],
+        p: f64,
+        delay: DelayConfig,
+        streams: SideStreams,
+        learner: &mut dyn Agent,
+    ) -> Result<Self, RobustError> {
+        let obs_dim = env.observation_dim();
+        let mut side = Self {
+            envs: Vec::with_capacity(seeds.len()),
+            obs: Vec::with_capacity(seeds.len() * obs_dim),
+            feedback: Vec::with_capacity(seeds.len()),
+            env_steps: 0,
+            adversary_actions: vec![0; seeds.len()],
+        };
+        for (lane, &seed) in seeds.iter().enumerate() {
+            let mut mixed = PrMdp::new(env.clone(), p, stream(seed, streams.coin))?;
+            let reset_seed = stream(seed, streams.env).random::<u64>();
+            side.obs.extend_from_slice(mixed.reset(Some(reset_seed)));
+            side.envs.push(mixed);
+            let mut feedback = DelayedFeedback::new(delay, stream(seed, streams.delay), obs_dim);
+            learner.begin_episode(lane);
+            feedback.begin_episode(); // nothing is pending before the first episode
+            side.feedback.push(feedback);
+        }
+        Ok(side)
+    }
+
+}
+
+impl<E: Env> Side<E> {
+    pub fn lanes(&self) -> usize {
+        self.envs.len()
+    }
+
+    pub fn observation_dim(&self) -> usize {
+        self.envs[0].observation_dim()
+    }
+}
+
+/// Reusable buffers of a lockstep loop.
+#[derive(Debug, Default)]
+pub struct Scratch {
+    own: Vec<usize>,
+    other: Vec<usize>,
+    next_obs: Vec<f32>,
+    /// Per lane: the episode ended at the last step.
+    pub ended: Vec<bool>,
+    /// Per lane: sits the step out (it has finished its phase).
+    pub waiting: Vec<bool>,
+}
+
+impl Scratch {
+    pub fn new(lanes: usize, obs_dim: usize) -> Self {
+        Self {
+            own: vec![0; lanes],
+            other: vec![0; lanes],
+            next_obs: vec![0.0; obs_dim],
+            ended: vec![false; lanes],
+            waiting: vec![false; lanes],
+        }
+    }
+}
+
+/// One env step of every lane not `waiting`, with `learner` (playing `role`) acting to learn
+/// and `opponent` frozen, acting greedily, whenever the coin gives it the step. Without an
+/// opponent the side must be unattacked (p = 0). Sets `scratch.ended`.
+pub fn learning_step<E: Env>(
+    side: &mut Side<E>,
+    role: Actor,
+    learner: &mut dyn Agent,
+    opponent: Option<&mut dyn Agent>,
+    scratch: &mut Scratch,
+    bootstrap_on_truncation: bool,
+) -> Result<(), RobustError> {
+    learner.act(&side.obs, &mut scratch.own)?;
+    // Coins first, so the frozen policy runs only on the steps where it can act.
+    let mut opponent_acts = false;
+    for (lane, env) in side.envs.iter_mut().enumerate() {
+        if !scratch.waiting[lane] && env.draw_actor() != role {
+            opponent_acts = true;
+        }
+    }
+    match opponent {
+        Some(opponent) if opponent_acts => opponent.act_greedy(&side.obs, &mut scratch.other)?,
+        _ => scratch.other.copy_from_slice(&scratch.own),
+    }
+    let d = side.observation_dim();
+    for (lane, env) in side.envs.iter_mut().enumerate() {
+        scratch.ended[lane] = false;
+        if scratch.waiting[lane] {
+            continue;
+        }
+        let (own, other) = (scratch.own[lane], scratch.other[lane]);
+        let (protagonist_action, adversary_action) = match role {
+            Actor::Protagonist => (own, other),
+            Actor::Adversary => (other, own),
+        };
+        let mixed = env.step(protagonist_action, adversary_action)?;
+        if mixed.actor == Actor::Adversary {
+            side.adversary_actions[lane] += 1;
+        }
+        let reward = match role {
+            Actor::Protagonist => mixed.protagonist_reward(),
+            Actor::Adversary => mixed.adversary_reward(),
+        };
+        let step = mixed.step;
+        scratch.next_obs.copy_from_slice(step.observation);
+        let terminal = step.terminated || (step.truncated && !bootstrap_on_truncation);
+        let done = step.done();
+        let obs = &mut side.obs[lane * d..(lane + 1) * d];
+        let transition = Transition {
+            obs,
+            action: own,
+            reward: reward as f32,
+            next_obs: &scratch.next_obs,
+            terminal,
+        };
+        if side.feedback[lane].observe(&transition) {
+            learner.remember(lane, &transition);
+        }
+        if done {
+            obs.copy_from_slice(env.reset(None));
+            learner.begin_episode(lane);
+            for trajectory in side.feedback[lane].begin_episode() {
+                for i in 0..trajectory.len() {
+                    learner.remember(lane, &trajectory.transition(i));
+                }
+            }
+            scratch.ended[lane] = true;
+        } else {
+            obs.copy_from_slice(&scratch.next_obs);
+        }
+    }
+    learner.end_env_step()?;
+    side.env_steps += 1;
+    Ok(())
+}
+
+/// Who may take over the protagonist's actions in test episodes.
+pub enum Opponent<'a> {
+    /// Nobody: the env's coin is never drawn.
+    None,
+    /// Uniformly random actions, one stream per lane.
+    Uniform(&'a mut [StreamRng]),
+    /// A trained adversary, acting greedily.
+    Greedy(&'a mut dyn Agent),
+}
+
+/// `episodes` greedy episodes of `protagonist` on `envs` (one per lane); episode `i` of lane
+/// `k` starts from `reset(seeds[k][i])`. Returns every episode's undiscounted return of the
+/// protagonist, per lane. Lanes play their episodes together.
+pub fn play_episodes<E: Env>(
+    protagonist: &mut dyn Agent,
+    opponent: &mut Opponent,
+    envs: &mut [PrMdp<E>],
+    seeds: &[Vec<u64>],
+    episodes: usize,
+) -> Result<Vec<Vec<f64>>, RobustError> {
+    let lanes = envs.len();
+    let d = envs[0].observation_dim();
+    let n_actions = envs[0].n_actions();
+    let mut returns = vec![vec![0.0; episodes]; lanes];
+    let mut obs = vec![0.0; lanes * d];
+    let (mut actions, mut adversary_actions) = (vec![0; lanes], vec![0; lanes]);
+    for episode in 0..episodes {
+        let mut running = vec![true; lanes];
+        for (lane, env) in envs.iter_mut().enumerate() {
+            obs[lane * d..(lane + 1) * d].copy_from_slice(env.reset(Some(seeds[lane][episode])));
+        }
+        while running.iter().any(|&r| r) {
+            protagonist.act_greedy(&obs, &mut actions)?;
+            let attacked = !matches!(opponent, Opponent::None);
+            let mut adversary_needed = false;
+            for (lane, env) in envs.iter_mut().enumerate() {
+                adversary_needed |=
+                    attacked && running[lane] && env.draw_actor() == Actor::Adversary;
+            }
+            match opponent {
+                Opponent::Greedy(adversary) if adversary_needed => {
+                    adversary.act_greedy(&obs, &mut adversary_actions)?
+                }
+                _ => {}
+            }
+            for (lane, env) in envs.iter_mut().enumerate() {
+                if !running[lane] {
+                    continue;
+                }
+                if let Opponent::Uniform(rngs) = opponent {
+                    // Only the lanes it takes over draw, so lanes stay independent.
+                    if env.draw_actor() == Actor::Adversary {
+                        adversary_actions[lane] = rngs[lane].random_range(0..n_actions);
+                    }
+                }
+                let mixed = env.step(actions[lane], adversary_actions[lane])?;
+                returns[lane][episode] += mixed.protagonist_reward();
+                obs[lane * d..(lane + 1) * d].copy_from_slice(mixed.step.observation);
+                running[lane] = !mixed.step.done();
+            }
+        }
+    }
+    Ok(returns)
+}
