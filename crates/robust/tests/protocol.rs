@@ -1,0 +1,173 @@
+//! REAL's loop end to end on N-Chain, in process: the adversary learns to push left, and a
+//! run resumed mid-protocol with delayed trajectories pending equals an uninterrupted one.
+
+use real_agent::{Agent, AgentConfig, Algo, BackendKind, build_agent};
+use real_env::{NChain, NChainConfig};
+use real_robust::{
+    AdversarySetup, Attacker, DelayConfig, Event, RobustConfig, TrainConfig, Trainer,
+    TrainerState, agent_seeds, test_protagonist, train_attacker,
+};
+
+const N: usize = 10;
+
+fn chain() -> NChain {
+    NChain::new(&NChainConfig { n: N, horizon: None }).unwrap()
+}
+
+/// DQN with the learning rate that solves N = 10 (tests/train.rs).
+fn dqn(seeds: &[u64]) -> Box<dyn Agent> {
+    let config = AgentConfig {
+        lr: 1e-4,
+        ..AgentConfig::new(Algo::Dqn)
+    };
+    build_agent(&config, N, 2, seeds, BackendKind::Ndarray).unwrap()
+}
+
+fn train_config(env_steps: u64) -> TrainConfig {
+    TrainConfig {
+        env_steps,
+        eval_every: 500,
+        checkpoint_every: 1500,
+        ..TrainConfig::default()
+    }
+}
+
+/// Greedy action of every lane in every state (thermometer observations).
+fn greedy_actions(agent: &mut dyn Agent, lanes: usize) -> Vec<Vec<usize>> {
+    let mut per_lane = vec![Vec::new(); lanes];
+    for state in 0..N {
+        let obs: Vec<f32> = (0..lanes)
+            .flat_map(|_| (0..N).map(move |i| if i <= state { 1.0 } else { 0.0 }))
+            .collect();
+        let mut actions = vec![0; lanes];
+        agent.act_greedy(&obs, &mut actions).unwrap();
+        for (lane, a) in actions.into_iter().enumerate() {
+            per_lane[lane].push(a);
+        }
+    }
+    per_lane
+}
+
+/// Against a protagonist that solved the chain (seeds 4-6, as in tests/train.rs), an
+/// attacker trained with p = 0.5 pushes left (action 0) in most states and costs the
+/// protagonist more return than a uniformly random adversary does.
+#[test]
+fn the_adversary_learns_to_push_left() {
+    let seeds = [4, 5, 6];
+    let mut trainer = Trainer::new(
+        train_config(20_000),
+        DelayConfig::None,
+        dqn(&seeds),
+        None,
+        chain(),
+        &seeds,
+    )
+    .unwrap();
+    trainer.run(&mut |_| Ok(())).unwrap();
+    let protagonist = trainer.agent_mut();
+    let p = 0.5;
+    let mut attacker = dqn(&agent_seeds(&seeds, "attack"));
+    train_attacker(
+        protagonist,
+        attacker.as_mut(),
+        &chain(),
+        &seeds,
+        p,
+        10_000,
+        false,
+        &mut |_| {},
+    )
+    .unwrap();
+    for (lane, actions) in greedy_actions(attacker.as_mut(), 3).iter().enumerate() {
+        let left = actions.iter().filter(|&&a| a == 0).count();
+        eprintln!("seed {}: attacker's greedy actions {actions:?}", seeds[lane]);
+        assert!(left * 10 >= 7 * N, "seed {}: {actions:?}", seeds[lane]);
+    }
+    let mut test = |who: Attacker, trained: Option<&mut (dyn Agent + 'static)>| {
+        test_protagonist(protagonist, who, trained, &chain(), &seeds, p, 50).unwrap()
+    };
+    let random = test(Attacker::Random, None);
+    let trained = test(Attacker::Trained, Some(attacker.as_mut()));
+    for lane in 0..3 {
+        let (r, t) = (random[lane].mean_return(), trained[lane].mean_return());
+        eprintln!("seed {}: return under random {r:.2}, under trained {t:.2}", seeds[lane]);
+        assert!(t < r - 0.5, "seed {}: trained {t} vs random {r}", seeds[lane]);
+    }
+}
+
+fn real_trainer(seeds: &[u64], delay: DelayConfig) -> Trainer<NChain> {
+    let robust = RobustConfig {
+        p: 0.2,
+        episodes_per_phase: 3,
+        ..RobustConfig::default()
+    };
+    let adversary = AdversarySetup {
+        config: robust,
+        agent: dqn(&agent_seeds(seeds, "adversary")),
+    };
+    Trainer::new(
+        train_config(3000),
+        delay,
+        dqn(seeds),
+        Some(adversary),
+        chain(),
+        seeds,
+    )
+    .unwrap()
+}
+
+/// Stops a run at its first checkpoint and returns the state there.
+fn first_checkpoint(trainer: &mut Trainer<NChain>) -> TrainerState<NChain> {
+    let mut saved = None;
+    let result = trainer.run(&mut |event| match event {
+        Event::Checkpoint(state) => {
+            saved = Some(state.clone());
+            Err("stop".into())
+        }
+        _ => Ok(()),
+    });
+    assert!(result.is_err(), "the run stops at its checkpoint");
+    saved.unwrap()
+}
+
+/// REAL with Poisson delays, checkpointed in the middle of Algorithm 1 with trajectories of
+/// both learners pending, resumes to exactly the uninterrupted run; at the end every
+/// protagonist transition was either delivered or is still pending.
+#[test]
+fn resume_mid_protocol_with_pending_delays_equals_the_uninterrupted_run() {
+    let seeds = [1, 2];
+    let delay = DelayConfig::Poisson { lambda: 4.0 };
+    let mut full = real_trainer(&seeds, delay);
+    full.run(&mut |_| Ok(())).unwrap();
+
+    let mut cut = real_trainer(&seeds, delay);
+    let state = first_checkpoint(&mut cut);
+    let adversary = state.adversary.as_ref().unwrap();
+    assert!(adversary.phase.iteration > 0, "checkpoint is mid-protocol");
+    for feedback in state.side.feedback.iter().chain(&adversary.side.feedback) {
+        assert!(feedback.pending_trajectories() > 0, "trajectories are pending");
+    }
+    let adversary = AdversarySetup {
+        config: RobustConfig {
+            p: 0.2,
+            episodes_per_phase: 3,
+            ..RobustConfig::default()
+        },
+        agent: dqn(&agent_seeds(&seeds, "adversary")),
+    };
+    let mut resumed = Trainer::resume(train_config(3000), dqn(&seeds), Some(adversary), state)
+        .unwrap();
+    resumed.run(&mut |_| Ok(())).unwrap();
+    assert_eq!(resumed.evals(), full.evals());
+
+    let end = full.state().unwrap();
+    for feedback in &end.side.feedback {
+        let seen = feedback.delivered_transitions + feedback.pending_transitions();
+        assert_eq!(seen, 3000, "no transition is lost");
+    }
+    for lane in 0..2 {
+        let report = full.lane_report(lane);
+        assert!(report.released_trajectories > 0 && report.iterations > 10, "{report:?}");
+        assert!(full.delay_log(lane).len() as u64 > 2 * report.iterations * 3);
+    }
+}

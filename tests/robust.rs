@@ -1,0 +1,126 @@
+//! `real train` with `[robust]` and `[delay]`, and `real eval`, end to end.
+
+mod common;
+
+use common::{real, summary, train};
+
+/// Short N = 10 runs with a small attack budget.
+const SHORT: &[&str] = &[
+    "--set",
+    "env.n=10",
+    "--set",
+    "train.env_steps=3000",
+    "--set",
+    "robust.attack_env_steps=500",
+    "--set",
+    "robust.test_episodes=20",
+];
+
+/// With p = 0 the adversary never acts, so the protagonist's run is the standard run of the
+/// same strategy, byte for byte, although the adversary phases run in between.
+#[test]
+fn p_zero_gives_exactly_the_standard_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    for algo in ["dqn", "lmcdqn"] {
+        let (standard, robust) = (
+            tmp.path().join(format!("{algo}-standard")),
+            tmp.path().join(format!("{algo}-real")),
+        );
+        train(&format!("nchain/{algo}.toml"), &standard, &SHORT[..4]);
+        train(
+            &format!("nchain/real-{algo}.toml"),
+            &robust,
+            &[SHORT, &["--set", "robust.p=0"]].concat(),
+        );
+        assert_eq!(
+            std::fs::read(standard.join("evals.csv")).unwrap(),
+            std::fs::read(robust.join("evals.csv")).unwrap(),
+            "{algo}"
+        );
+        let s = summary(&robust);
+        assert!(s["adversary_env_steps"].as_u64().unwrap() > 2000, "{s}");
+        assert_eq!(s["adversary_takeovers"], 0);
+    }
+}
+
+/// With p = 1 every executed action of a protagonist phase is the adversary's.
+#[test]
+fn p_one_executes_only_adversary_actions() {
+    let tmp = tempfile::tempdir().unwrap();
+    train(
+        "nchain/real-dqn.toml",
+        tmp.path(),
+        &[SHORT, &["--set", "robust.p=1"]].concat(),
+    );
+    let s = summary(tmp.path());
+    assert_eq!(s["adversary_takeovers"], 3000, "{s}");
+    let attack = std::fs::read_to_string(tmp.path().join("attack.csv")).unwrap();
+    assert_eq!(attack.lines().count(), 4, "header + none, random, trained:\n{attack}");
+}
+
+/// A delayed run logs its delays and counts what is still pending; `real eval` tests any
+/// saved run and writes its table.
+#[test]
+fn delays_are_logged_and_eval_reads_a_saved_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    train(
+        "nchain/delay-real-lmcdqn.toml",
+        &run,
+        &[SHORT, &["--set", "delay.lambda=3.0"]].concat(),
+    );
+    let delays = std::fs::read_to_string(run.join("delays.csv")).unwrap();
+    assert!(delays.starts_with("learner,episode,delay\n"));
+    assert!(delays.contains("\nprotagonist,") && delays.contains("\nadversary,"));
+    let s = summary(&run);
+    assert!(s["released_trajectories"].as_u64().unwrap() > 0, "{s}");
+    assert!(s["pending_trajectories"].as_u64().unwrap() > 0, "{s}");
+
+    let out = real()
+        .args(["eval", "--run"])
+        .arg(&run)
+        .args(["--adversary", "random", "--p", "0.5", "--episodes", "7"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = std::fs::read_to_string(run.join("eval-random-p0.5.csv")).unwrap();
+    assert!(table.starts_with("seed,attacker,p,episodes,mean_return,std_err\n1,random,0.5,7,"));
+    let again = real()
+        .args(["eval", "--run"])
+        .arg(&run)
+        .args(["--adversary"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(run.join("eval-from-run-p0.01.csv").exists());
+}
+
+#[test]
+fn robust_config_errors_name_the_key_and_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["--set", "robust.p=1.5"], "robust.p"),
+        (&["--set", "robust.episodes_per_phase=0"], "robust.episodes_per_phase"),
+        (&["--set", "robust.rounds=3"], "rounds"),
+        (&["--set", "adversary.algo=\"dqn\"", "--set", "adversary.lr=0"], "adversary.lr"),
+        (&["--set", "delay.kind=\"poisson\"", "--set", "delay.lambda=0"], "delay.lambda"),
+        (&["--set", "delay.kind=\"later\""], "later"),
+    ];
+    for (args, key) in cases {
+        let out = real()
+            .arg("train")
+            .arg("--config")
+            .arg(common::config("nchain/real-lmcdqn.toml"))
+            .arg("--out")
+            .arg(tmp.path().join("x"))
+            .args(*args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(key), "{args:?} should name {key}: {stderr}");
+        assert!(stderr.contains("real-lmcdqn.toml"), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
