@@ -71,10 +71,31 @@ pub struct DelayRecord {
     pub delay: u64,
 }
 
+/// The delay distribution of [`DelayConfig`] in a form every serde format can store
+/// (checkpoints use postcard, which cannot read the config's internally tagged enum).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+enum EpisodeDelay {
+    None,
+    Constant(u64),
+    Poisson(f64),
+    Geometric(f64),
+}
+
+impl From<DelayConfig> for EpisodeDelay {
+    fn from(config: DelayConfig) -> Self {
+        match config {
+            DelayConfig::None => EpisodeDelay::None,
+            DelayConfig::Constant { episodes } => EpisodeDelay::Constant(episodes),
+            DelayConfig::Poisson { lambda } => EpisodeDelay::Poisson(lambda),
+            DelayConfig::Geometric { p } => EpisodeDelay::Geometric(p),
+        }
+    }
+}
+
 /// One lane's delayed feedback for one learner.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DelayedFeedback {
-    config: DelayConfig,
+    delay: EpisodeDelay,
     rng: StreamRng,
     obs_dim: usize,
     /// Episodes begun so far; the current episode is `begun - 1`.
@@ -95,7 +116,7 @@ impl DelayedFeedback {
     /// Feedback for one lane; `rng` is the lane's own delay stream.
     pub fn new(config: DelayConfig, rng: StreamRng, obs_dim: usize) -> Self {
         Self {
-            config,
+            delay: config.into(),
             rng,
             obs_dim,
             begun: 0,
@@ -166,14 +187,14 @@ impl DelayedFeedback {
     /// The delay of a new episode; `None` without delayed feedback (no number is drawn, so a
     /// run without delays is unchanged).
     fn draw(&mut self) -> Option<u64> {
-        match self.config {
-            DelayConfig::None => None,
-            DelayConfig::Constant { episodes } => Some(episodes),
-            DelayConfig::Poisson { lambda } => {
+        match self.delay {
+            EpisodeDelay::None => None,
+            EpisodeDelay::Constant(episodes) => Some(episodes),
+            EpisodeDelay::Poisson(lambda) => {
                 let poisson = Poisson::new(lambda).expect("lambda validated > 0");
                 Some(poisson.sample(&mut self.rng) as u64)
             }
-            DelayConfig::Geometric { p } => {
+            EpisodeDelay::Geometric(p) => {
                 let geometric = Geometric::new(p).expect("p validated in (0, 1]");
                 Some(geometric.sample(&mut self.rng))
             }
