@@ -108,19 +108,6 @@ fn robust_config_errors_name_the_key_and_the_file() {
         (&["--set", "delay.kind=\"later\""], "later"),
     ];
     for (args, key) in cases {
-        let out = real()
-            .arg("train")
-            .arg("--config")
-            .arg(common::config("nchain/real-lmcdqn.toml"))
-            .arg("--out")
-            .arg(tmp.path().join("x"))
-            .args(*args)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(key), "{args:?} should name {key}: {stderr}");
-        assert!(stderr.contains("real-lmcdqn.toml"), "{args:?}: {stderr}");
-        assert!(!stderr.contains("panicked"), "{stderr}");
+        common::assert_config_error("nchain/real-lmcdqn.toml", &tmp.path().join("x"), args, key);
     }
 }

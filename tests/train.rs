@@ -147,23 +147,7 @@ fn config_errors_name_the_key_and_the_file() {
         (&["--set", "train.eval_every=0"], "train.eval_every"),
     ];
     for (args, key) in cases {
-        let out = real()
-            .arg("train")
-            .arg("--config")
-            .arg(common::config("nchain/lmcdqn.toml"))
-            .arg("--out")
-            .arg(tmp.path().join("x"))
-            .args(*args)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(key), "{args:?} should name {key}: {stderr}");
-        assert!(
-            stderr.contains("lmcdqn.toml"),
-            "{args:?} should name the file: {stderr}"
-        );
-        assert!(!stderr.contains("panicked"), "{stderr}");
+        common::assert_config_error("nchain/lmcdqn.toml", &tmp.path().join("x"), args, key);
     }
     let missing = real()
         .args(["train", "--config", "/nonexistent.toml"])
