@@ -43,6 +43,25 @@ fn p_zero_gives_exactly_the_standard_run() {
     }
 }
 
+/// REAL keeps lanes independent: seed 2 of a batch trains and is attacked exactly as seed 2
+/// alone (N-Chain's episodes have one length, so no lane ever waits for a phase to end).
+#[test]
+fn a_real_seed_in_a_batch_equals_the_seed_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let args = [SHORT, &["--set", "robust.p=0.2"]].concat();
+    let group = tmp.path().join("group");
+    train("nchain/real-dqn.toml", &group, &[&args[..], &["--seeds", "1..2"]].concat());
+    let alone = tmp.path().join("alone");
+    train("nchain/real-dqn.toml", &alone, &[&args[..], &["--seed", "2"]].concat());
+    for file in ["evals.csv", "attack.csv"] {
+        assert_eq!(
+            std::fs::read(group.join("nchain-real-dqn-seed2").join(file)).unwrap(),
+            std::fs::read(alone.join(file)).unwrap(),
+            "{file}"
+        );
+    }
+}
+
 /// With p = 1 every executed action of a protagonist phase is the adversary's.
 #[test]
 fn p_one_executes_only_adversary_actions() {

@@ -7,9 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
 use real_env::{Env, NChain};
-use real_robust::{
-    Attacker, RobustConfig, TestOutcome, agent_seeds, test_protagonist, train_attacker,
-};
+use real_robust::{Attacker, TestOutcome, agent_seeds, test_protagonist, train_attacker};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
@@ -27,7 +25,8 @@ pub struct EvalArgs {
     #[arg(long)]
     run: PathBuf,
     /// `none`, `random`, `trained` (train a fresh attacker against the run's protagonist,
-    /// with the run's `[adversary]` config and `robust.attack_env_steps`), or a run folder
+    /// with the run's `[adversary]` config and `robust.attack_env_steps`, at
+    /// `robust.attack_train_p` if set, else at the test p), or a run folder
     /// whose saved attacker.bin to use (same seeds).
     #[arg(long, default_value = "none")]
     adversary: String,
@@ -37,11 +36,15 @@ pub struct EvalArgs {
     /// Test episodes per seed (default: the run's `robust.test_episodes`, else 100).
     #[arg(long)]
     episodes: Option<usize>,
+    /// Override a key of the run's config for this evaluation, e.g.
+    /// `--set robust.attack_env_steps=50000 --set robust.attack_train_p=0.5`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
     flush_denormals();
-    let config = RunConfig::load(&args.run.join(CONFIG), &[])?;
+    let config = RunConfig::load(&args.run.join(CONFIG), &args.set)?;
     match &config.env {
         EnvConfig::Nchain(_) => evaluate::<NChain>(&config, &args),
     }
@@ -75,17 +78,16 @@ fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
         "none" => (Attacker::None, None, "none".to_string()),
         "random" => (Attacker::Random, None, "random".to_string()),
         "trained" => {
-            let budget = RobustConfig {
-                attack_env_steps: defaults.attack_env_steps.max(1),
-                ..defaults.clone()
-            };
+            if defaults.attack_env_steps == 0 {
+                bail!("--adversary trained: the run's `robust.attack_env_steps` is 0");
+            }
             let trained = train_fresh_attacker(
                 config,
                 protagonist.as_mut(),
                 &env,
                 seeds,
-                p,
-                budget.attack_env_steps,
+                defaults.attack_train_p.unwrap_or(p),
+                defaults.attack_env_steps,
             )?;
             (Attacker::Trained, trained, "trained".to_string())
         }

@@ -242,7 +242,7 @@ fn drive<E: Env + Clone + Serialize>(
                 trainer.agent_mut(),
                 &env,
                 &layout.seeds,
-                robust.p,
+                robust.attack_train_p(),
                 robust.attack_env_steps,
             )?;
             if let Some(attacker) = &attacker {

@@ -84,6 +84,13 @@ pub struct RobustConfig {
     /// Env steps per seed of the attack: a fresh adversary trained against the final,
     /// frozen protagonist ("to convergence"; paper section 3). 0 skips the attack test.
     pub attack_env_steps: u64,
+    /// p while the attacker trains; unset: `p`. The attacker's choice matters only on the
+    /// steps it wins, so at p = 0.01 the value gap between its actions is about 1% of what
+    /// one push costs, and a Q-network's noise can hide it (on N-Chain, 20 000 steps at
+    /// p = 0.01 leave some attackers pushing right); training at a larger p learns the same
+    /// best response on N-Chain (push left) far more reliably. Testing always uses `p`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub attack_train_p: Option<f64>,
     /// Test episodes per condition (no adversary, random adversary, trained adversary).
     pub test_episodes: usize,
 }
@@ -96,12 +103,18 @@ impl Default for RobustConfig {
             iterations: None,
             adversarial_training: true,
             attack_env_steps: 20_000,
+            attack_train_p: None,
             test_episodes: 100,
         }
     }
 }
 
 impl RobustConfig {
+    /// The adversary probability of the attacker's training.
+    pub fn attack_train_p(&self) -> f64 {
+        self.attack_train_p.unwrap_or(self.p)
+    }
+
     pub fn validate(&self) -> Result<(), RobustError> {
         let invalid = |key: &str, message: String| RobustError::InvalidConfig {
             key: key.into(),
@@ -109,6 +122,9 @@ impl RobustConfig {
         };
         if !(0.0..=1.0).contains(&self.p) {
             return Err(invalid("p", format!("must be in [0, 1], got {}", self.p)));
+        }
+        if let Some(p) = self.attack_train_p.filter(|p| !(0.0..=1.0).contains(p)) {
+            return Err(invalid("attack_train_p", format!("must be in [0, 1], got {p}")));
         }
         if self.episodes_per_phase == 0 {
             return Err(invalid("episodes_per_phase", "must be >= 1, got 0".into()));

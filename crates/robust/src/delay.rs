@@ -113,7 +113,8 @@ pub struct DelayedFeedback {
 }
 
 impl DelayedFeedback {
-    /// Feedback for one lane; `rng` is the lane's own delay stream.
+    /// Feedback for one lane; `rng` is the lane's own delay stream. `config` must have passed
+    /// [`DelayConfig::validate`] (as `Trainer::new` ensures).
     pub fn new(config: DelayConfig, rng: StreamRng, obs_dim: usize) -> Self {
         Self {
             delay: config.into(),
