@@ -4,6 +4,7 @@ mod bgm;
 mod config;
 mod eval;
 mod output;
+mod sweep;
 mod train;
 
 use std::process::ExitCode;
@@ -33,6 +34,9 @@ enum Command {
     Train(train::TrainArgs),
     /// Test a saved run's protagonist, without or under a PR-MDP adversary (paper Fig. 1).
     Eval(eval::EvalArgs),
+    /// Run every combination of a grid of config values over a set of seeds, in parallel
+    /// processes, and tabulate the final returns.
+    Sweep(sweep::SweepArgs),
     /// Simulate the basal-ganglia model open loop and print EI, beta power and firing rates.
     Bgm(bgm::BgmArgs),
 }
@@ -42,6 +46,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Sweep(args) => sweep::run(args),
         Command::Bgm(args) => bgm::run(args),
     };
     match result {

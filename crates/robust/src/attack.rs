@@ -9,6 +9,7 @@ use real_agent::rng::stream;
 use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
+use crate::stats;
 use crate::rollout::{Opponent, Scratch, Side, SideStreams, learning_step, play_episodes};
 use crate::{DelayConfig, RobustError};
 
@@ -47,18 +48,12 @@ pub struct TestOutcome {
 
 impl TestOutcome {
     pub fn mean_return(&self) -> f64 {
-        self.returns.iter().sum::<f64>() / self.returns.len() as f64
+        stats::mean(&self.returns)
     }
 
-    /// Standard error of the mean return (sample standard deviation / sqrt(n)).
+    /// Standard error of the mean return.
     pub fn std_err(&self) -> f64 {
-        let n = self.returns.len() as f64;
-        if n < 2.0 {
-            return 0.0;
-        }
-        let mean = self.mean_return();
-        let var = self.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0);
-        (var / n).sqrt()
+        stats::standard_error(&self.returns)
     }
 }
 

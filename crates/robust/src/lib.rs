@@ -12,6 +12,7 @@ mod config;
 mod delay;
 mod error;
 mod rollout;
+pub mod stats;
 mod trainer;
 
 pub use attack::{Attacker, TestOutcome, test_protagonist, train_attacker};

@@ -33,7 +33,7 @@ pub struct EvalRecord {
 
 impl EvalRecord {
     pub fn mean_return(&self) -> f64 {
-        self.returns.iter().sum::<f64>() / self.returns.len() as f64
+        crate::stats::mean(&self.returns)
     }
 }
 
