@@ -232,7 +232,7 @@ fn drive<E: Env + Clone + Serialize>(
     // The final state is kept too: `real eval` and adversary training start from it.
     let state = trainer.state()?;
     save_checkpoint(&state, &started)?;
-    // Wall and CPU time of training only: the attack test is timed apart.
+    // Wall and CPU time of training only: the attack test that follows is not counted.
     let (wall_s, cpu_s) = spent(&started);
     let attack = match &config.robust {
         Some(robust) => {
