@@ -171,3 +171,40 @@ fn resume_mid_protocol_with_pending_delays_equals_the_uninterrupted_run() {
         assert!(full.delay_log(lane).len() as u64 > 2 * report.iterations * 3);
     }
 }
+
+/// Algorithm 1's alternation: with `iterations = I` and K episodes per phase the run stops
+/// after exactly I * K episodes of each learner, adversary phase first.
+#[test]
+fn iterations_alternate_k_episodes_of_each_learner() {
+    let seeds = [1, 2];
+    let robust = RobustConfig {
+        p: 0.5,
+        episodes_per_phase: 3,
+        iterations: Some(4),
+        ..RobustConfig::default()
+    };
+    let adversary = AdversarySetup {
+        config: robust,
+        agent: dqn(&agent_seeds(&seeds, "adversary")),
+    };
+    let mut trainer = Trainer::new(
+        train_config(100_000),
+        DelayConfig::None,
+        dqn(&seeds),
+        Some(adversary),
+        chain(),
+        &seeds,
+    )
+    .unwrap();
+    trainer.run(&mut |_| Ok(())).unwrap();
+    let horizon = (N + 8) as u64;
+    assert_eq!(trainer.env_step(), 4 * 3 * horizon);
+    let phase = trainer.phase().unwrap();
+    assert_eq!((phase.iteration, phase.episodes_done.clone()), (4, vec![0, 0]));
+    for lane in 0..2 {
+        let report = trainer.lane_report(lane);
+        assert_eq!(report.adversary_env_steps, 4 * 3 * horizon);
+        // Binomial(216, 0.5) takeovers in the protagonist's phases.
+        assert!((70..150).contains(&report.adversary_takeovers), "{report:?}");
+    }
+}
