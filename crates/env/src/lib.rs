@@ -8,9 +8,14 @@
 //! Architecture invariant: this crate knows nothing of agents, Burn or adversaries.
 
 pub mod bgm;
+mod dbs;
 mod error;
 mod nchain;
 
+pub use dbs::{
+    BetaCalibration, DbsConfig, DbsEnv, DbsStepInfo, FREQUENCY_STEP_HZ, N_FREQUENCIES,
+    action_frequency_hz,
+};
 pub use error::{CsvProblem, EnvError};
 pub use nchain::{NChain, NChainConfig};
 

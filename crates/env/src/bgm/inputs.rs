@@ -2,6 +2,7 @@
 //! pulse train into the STN.
 
 use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Gamma, StandardNormal};
 
@@ -13,9 +14,10 @@ const SMC_MEAN_RATE_HZ: f64 = 14.0;
 /// Coefficient of variation of the SMC pulse rate.
 const SMC_RATE_CV: f64 = 0.2;
 
-/// FNV-1a: a stable hash, so stream ids do not change between builds or platforms.
-fn stream_id(name: &str) -> u64 {
-    name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+/// FNV-1a: a stable hash, so stream ids (and cache keys) do not change between builds or
+/// platforms.
+pub(crate) fn stable_hash(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
         (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
     })
 }
@@ -24,7 +26,7 @@ fn stream_id(name: &str) -> u64 {
 /// stream the name hashes to, so the initial state and the SMC train draw independently.
 fn stream(seed: u64, name: &str) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(stream_id(name));
+    rng.set_stream(stable_hash(name));
     rng
 }
 
@@ -126,7 +128,7 @@ impl InitialState {
 }
 
 /// The onset times of the SMC pulses, ms, strictly increasing.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SmcPulses {
     onsets_ms: Vec<f64>,
 }
@@ -184,7 +186,7 @@ pub(crate) fn sample_of(time_ms: f64) -> u64 {
 
 /// The SMC current of one network, sample by sample: an onset at T sets the current on
 /// samples round(T/dt) .. round(T/dt) + 499 (overlapping pulses do not add).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct SmcInput {
     onset_samples: Vec<u64>,
     next_pulse: usize,
@@ -224,7 +226,7 @@ pub const MAX_DBS_HZ: f64 = 1000.0 / (DBS_PULSE_SAMPLES as f64 * DT_MS);
 /// train: each pulse is scheduled when the previous one starts, 1000/f ms later (rounded to a
 /// sample), with the f in force then. Open loop at a fixed f this is the published train:
 /// pulses at samples 0, P, 2P, ... with P = round(1000/f/dt).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DbsTrain {
     frequency_hz: f64,
     next_onset: Option<u64>,

@@ -96,7 +96,10 @@ fn time_of(sample: u64) -> f64 {
 /// binned in 1 ms bins, the mean removed, a periodic Hann window applied, and the one-sided
 /// periodogram (density scaling, as scipy's `periodogram`) summed times the bin width over
 /// 13-35 Hz; the result is the mean over neurons, in (spikes/ms)^2. Holds the FFT plan and
-/// buffers, so one estimator computes any number of windows without allocating.
+/// buffers, so one estimator computes any number of windows without allocating. It is
+/// serialised as its window length: the plan and buffers are rebuilt on load.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "f64", into = "f64")]
 pub struct BetaPowerEstimator {
     n_bins: usize,
     fft: Arc<dyn RealToComplex<f64>>,
@@ -183,6 +186,28 @@ impl BetaPowerEstimator {
             total += band * self.power_scale;
         }
         Some(total / gpi_spike_samples.len() as f64)
+    }
+}
+
+impl std::fmt::Debug for BetaPowerEstimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BetaPowerEstimator")
+            .field("window_ms", &self.window_ms())
+            .finish_non_exhaustive()
+    }
+}
+
+impl TryFrom<f64> for BetaPowerEstimator {
+    type Error = EnvError;
+
+    fn try_from(window_ms: f64) -> Result<Self, EnvError> {
+        Self::new(window_ms)
+    }
+}
+
+impl From<BetaPowerEstimator> for f64 {
+    fn from(estimator: BetaPowerEstimator) -> Self {
+        estimator.window_ms()
     }
 }
 

@@ -19,6 +19,7 @@ mod params;
 mod run;
 
 pub use fast_exp::{ExpKind, fast_exp};
+pub(crate) use inputs::stable_hash;
 pub use inputs::{DbsTrain, InitialState, MAX_DBS_HZ, SmcPulses};
 pub use metrics::{
     BETA_BAND_HZ, BetaPowerEstimator, DEFAULT_BETA_WINDOW_MS, RESPONSE_WINDOW_MS, TRANSIENT_MS,

@@ -18,6 +18,8 @@
 //! rounding-level changes; the golden tests check that the traces and spike counts still
 //! match the published code.
 
+use serde::{Deserialize, Serialize};
+
 use super::Nucleus;
 use super::fast_exp::{ExpKind, Exponential, FastExponential, LibmExponential};
 use super::inputs::{InitialState, SmcInput, SmcPulses};
@@ -35,8 +37,9 @@ pub struct LaneSetup {
     pub smc: SmcPulses,
 }
 
-/// B networks of the same size stepped together.
-#[derive(Debug, Clone)]
+/// B networks of the same size stepped together. Serialisable, so an environment that holds
+/// one can be checkpointed mid-episode; the compiled kernel is chosen again on load.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BatchedNetwork {
     n_neurons: usize,
     n_lanes: usize,
@@ -181,9 +184,25 @@ impl BatchedNetwork {
         &self.spikes[self.spike_index(lane, nucleus, neuron)]
     }
 
+    /// The spike samples of every neuron of `nucleus` in `lane`, indexed by neuron (each as
+    /// [`BatchedNetwork::spike_samples`]), for the read-outs that take all neurons at once.
+    pub fn nucleus_spike_samples(&self, lane: usize, nucleus: Nucleus) -> &[Vec<u64>] {
+        let first = self.spike_index(lane, nucleus, 0);
+        &self.spikes[first..first + self.n_neurons]
+    }
+
     /// Forgets every spike recorded so far (the lists keep their capacity).
     pub fn clear_spikes(&mut self) {
         self.spikes.iter_mut().for_each(Vec::clear);
+    }
+
+    /// Forgets the spikes recorded before `sample`, so that a long closed-loop run keeps only
+    /// the span its read-outs still look at (the lists keep their capacity).
+    pub fn forget_spikes_before(&mut self, sample: u64) {
+        for samples in &mut self.spikes {
+            let n_old = samples.partition_point(|&k| k < sample);
+            samples.drain(..n_old);
+        }
     }
 
     fn spike_index(&self, lane: usize, nucleus: Nucleus, neuron: usize) -> usize {
@@ -212,7 +231,7 @@ const PAD_TO: usize = 8;
 
 /// Every state variable, per-element constants and per-step scratch, in the lane-major
 /// layout: `n_neurons * n_lanes` elements, padded to a multiple of [`PAD_TO`].
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct NetworkState {
     n_neurons: usize,
     n_lanes: usize,
@@ -232,14 +251,14 @@ struct NetworkState {
     gpe_to_gp: Vec<f64>,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct Thalamus {
     v: Vec<f64>,
     h: Vec<f64>,
     r: Vec<f64>,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct Subthalamic {
     v: Vec<f64>,
     n: Vec<f64>,
@@ -254,7 +273,7 @@ struct Subthalamic {
 }
 
 /// GPe or GPi. `z` is used by the GPi's alpha synapse only (the GPe synapse is first order).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct Pallidal {
     v: Vec<f64>,
     n: Vec<f64>,
@@ -671,8 +690,11 @@ fn advance<E: Exponential>(state: &mut NetworkState) {
     );
 }
 
-/// The compiled step chosen for this machine and exponential.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The compiled step chosen for this machine and exponential. It is stored as its
+/// exponential only: a checkpoint loaded on another machine picks that machine's instruction
+/// set, which gives the same numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(from = "ExpKind", into = "ExpKind")]
 struct Kernel {
     exp: ExpKind,
     isa: Isa,
@@ -689,6 +711,18 @@ enum Isa {
     #[cfg(target_arch = "x86_64")]
     Avx2,
     Baseline,
+}
+
+impl From<ExpKind> for Kernel {
+    fn from(exp: ExpKind) -> Self {
+        Self::detect(exp)
+    }
+}
+
+impl From<Kernel> for ExpKind {
+    fn from(kernel: Kernel) -> Self {
+        kernel.exp
+    }
 }
 
 impl Kernel {
