@@ -45,7 +45,9 @@ pub fn fast_exp(x: f64) -> f64 {
 }
 
 /// Which exponential the simulator uses.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ExpKind {
     /// [`fast_exp`]: vectorised, a few ulp. The default.

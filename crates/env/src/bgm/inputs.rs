@@ -2,9 +2,9 @@
 //! pulse train into the STN.
 
 use rand::SeedableRng;
-use serde::{Deserialize, Serialize};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Gamma, StandardNormal};
+use serde::{Deserialize, Serialize};
 
 use super::params::{DBS_AMPLITUDE, DBS_PULSE_SAMPLES, DT_MS, SMC_AMPLITUDE, SMC_PULSE_SAMPLES};
 use crate::EnvError;
