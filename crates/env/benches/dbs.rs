@@ -2,10 +2,11 @@
 //! and EI read-outs), a reset (1000 ms of warm-up), and, for comparison, 100 ms of the bare
 //! network, alone and per network in a batch of 16.
 //!
-//! Expected on the 2-core dev machine: `control_step` about 10 ms, of which the read-outs
-//! take about 1 %: `network_100ms` is nearly the same. An episode of 100 steps is then one
-//! reset plus 100 steps, about 1.1 s. `batch_of_16_100ms` divided by 16 is what a control
-//! step would cost if the training loop stepped its lanes on one batched network.
+//! Expected on the 2-core dev machine (measured with the machine shared, load 8):
+//! `control_step` 17.6 ms against 15.6 ms for `network_100ms`, the read-outs themselves
+//! taking 0.16 ms (1 %); `reset` 0.21 s (the 1000 ms warm-up), so an episode of 100 steps
+//! costs about 2 s. `batch_of_16_100ms` (156 ms, 9.8 ms per network) is what a control step
+//! would cost if the training loop stepped 16 lanes on one batched network: 1.6 times less.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use real_env::bgm::{

@@ -67,9 +67,11 @@ pub struct DbsConfig {
     pub warmup_ms: f64,
     /// C, the cost per 15 Hz of stimulation: an action at `15 i` Hz costs `C i`, for i in
     /// 1..=12, as the paper writes `C a_t` with `a_t` in [1, 12] (paper tunes C in
-    /// [0.09, 0.17]). 0.09 by default: against untreated PD reading 1, stimulation at
-    /// 135 Hz (i = 9, which removes most beta power) costs 0.81 and is worth it; from
-    /// C = 0.11 on it no longer is, and the tuning decides.
+    /// [0.09, 0.17]). The index, not the frequency in Hz over 180, is what makes that range
+    /// a real trade-off: untreated PD reads about 1, 90 Hz about 0.5 and 135 Hz about 0.13
+    /// (seeds 3 and 4), so at the default C = 0.09 constant 135 Hz earns about -0.94 a step
+    /// against -1.09 for 15 Hz, and from C = 0.11 on the two are even; a cost of C i / 12
+    /// would make the highest frequency best for every C in the range.
     pub stimulation_cost: f64,
     /// Past per-step normalised P_beta values in the observation (SPEC: 8).
     pub history_len: usize,
