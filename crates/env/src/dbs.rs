@@ -116,7 +116,7 @@ impl Default for DbsConfig {
 /// A duration in ms as a whole number of samples, or an error naming `key`.
 fn samples_of(key: &str, duration_ms: f64) -> Result<u64, EnvError> {
     let samples = (duration_ms / DT_MS).round();
-    if !(duration_ms.is_finite() && samples >= 1.0 && samples <= 1e12)
+    if !(duration_ms.is_finite() && (1.0..=1e12).contains(&samples))
         || (samples * DT_MS - duration_ms).abs() > 1e-9 * duration_ms.max(1.0)
     {
         return Err(invalid(
@@ -754,7 +754,7 @@ mod tests {
         let mut network = BatchedNetwork::new(&[lane], ExpKind::Fast).unwrap();
         let mut train = DbsTrain::new(0.0).unwrap();
         let mut estimator = BetaPowerEstimator::new(config.beta_window_ms).unwrap();
-        let mut advance = |network: &mut BatchedNetwork, train: &mut DbsTrain, ms: f64| {
+        let advance = |network: &mut BatchedNetwork, train: &mut DbsTrain, ms: f64| {
             for _ in 0..(ms / DT_MS).round() as u64 {
                 let current = train.current_at(network.sample() + 1);
                 network.step(&[current]).unwrap();
