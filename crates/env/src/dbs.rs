@@ -489,11 +489,6 @@ impl DbsEnv {
         &self.info
     }
 
-    /// The SMC pulse onsets of the current episode, ms.
-    pub fn smc_onsets_ms(&self) -> &[f64] {
-        self.smc.onsets_ms()
-    }
-
     /// Advances one control step at any frequency in 0..=[`crate::bgm::MAX_DBS_HZ`] Hz, 0
     /// meaning no stimulation: the open-loop and untreated baselines of the evaluation. The
     /// cost is `C f / 15 Hz`, which is `C i` for the actions' frequencies `15 i`.
