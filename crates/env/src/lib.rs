@@ -11,10 +11,15 @@
 //! Architecture invariant: this crate knows nothing of agents or Burn.
 
 pub mod bgm;
+mod dbs;
 mod error;
 mod nchain;
 mod prmdp;
 
+pub use dbs::{
+    BetaCalibration, DbsConfig, DbsEnv, DbsStepInfo, FREQUENCY_STEP_HZ, N_FREQUENCIES,
+    action_frequency_hz,
+};
 pub use error::{CsvProblem, EnvError};
 pub use nchain::{NChain, NChainConfig};
 pub use prmdp::{Actor, CoinRng, MixedStep, PrMdp};
