@@ -50,9 +50,17 @@ fn a_real_seed_in_a_batch_equals_the_seed_alone() {
     let tmp = tempfile::tempdir().unwrap();
     let args = [SHORT, &["--set", "robust.p=0.2"]].concat();
     let group = tmp.path().join("group");
-    train("nchain/real-dqn.toml", &group, &[&args[..], &["--seeds", "1..2"]].concat());
+    train(
+        "nchain/real-dqn.toml",
+        &group,
+        &[&args[..], &["--seeds", "1..2"]].concat(),
+    );
     let alone = tmp.path().join("alone");
-    train("nchain/real-dqn.toml", &alone, &[&args[..], &["--seed", "2"]].concat());
+    train(
+        "nchain/real-dqn.toml",
+        &alone,
+        &[&args[..], &["--seed", "2"]].concat(),
+    );
     for file in ["evals.csv", "attack.csv"] {
         assert_eq!(
             std::fs::read(group.join("nchain-real-dqn-seed2").join(file)).unwrap(),
@@ -74,7 +82,11 @@ fn p_one_executes_only_adversary_actions() {
     let s = summary(tmp.path());
     assert_eq!(s["adversary_takeovers"], 3000, "{s}");
     let attack = std::fs::read_to_string(tmp.path().join("attack.csv")).unwrap();
-    assert_eq!(attack.lines().count(), 4, "header + none, random, trained:\n{attack}");
+    assert_eq!(
+        attack.lines().count(),
+        4,
+        "header + none, random, trained:\n{attack}"
+    );
 }
 
 /// A delayed run logs its delays and counts what is still pending; `real eval` tests any
@@ -101,7 +113,11 @@ fn delays_are_logged_and_eval_reads_a_saved_run() {
         .args(["--adversary", "random", "--p", "0.5", "--episodes", "7"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let table = std::fs::read_to_string(run.join("eval-random-p0.5.csv")).unwrap();
     assert!(table.starts_with("seed,attacker,p,episodes,mean_return,std_err\n1,random,0.5,7,"));
     let again = real()
@@ -111,7 +127,11 @@ fn delays_are_logged_and_eval_reads_a_saved_run() {
         .arg(&run)
         .output()
         .unwrap();
-    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
     assert!(run.join("eval-from-run-p0.01.csv").exists());
 }
 
@@ -120,10 +140,19 @@ fn robust_config_errors_name_the_key_and_the_file() {
     let tmp = tempfile::tempdir().unwrap();
     let cases: &[(&[&str], &str)] = &[
         (&["--set", "robust.p=1.5"], "robust.p"),
-        (&["--set", "robust.episodes_per_phase=0"], "robust.episodes_per_phase"),
+        (
+            &["--set", "robust.episodes_per_phase=0"],
+            "robust.episodes_per_phase",
+        ),
         (&["--set", "robust.rounds=3"], "rounds"),
-        (&["--set", "adversary.algo=\"dqn\"", "--set", "adversary.lr=0"], "adversary.lr"),
-        (&["--set", "delay.kind=\"poisson\"", "--set", "delay.lambda=0"], "delay.lambda"),
+        (
+            &["--set", "adversary.algo=\"dqn\"", "--set", "adversary.lr=0"],
+            "adversary.lr",
+        ),
+        (
+            &["--set", "delay.kind=\"poisson\"", "--set", "delay.lambda=0"],
+            "delay.lambda",
+        ),
         (&["--set", "delay.kind=\"later\""], "later"),
     ];
     for (args, key) in cases {

@@ -64,6 +64,9 @@ pub fn assert_config_error(config_rel: &str, out: &Path, args: &[&str], key: &st
     let file = Path::new(config_rel).file_name().unwrap().to_string_lossy();
     assert_eq!(output.status.code(), Some(2), "{args:?}: {stderr}");
     assert!(stderr.contains(key), "{args:?} should name {key}: {stderr}");
-    assert!(stderr.contains(&*file), "{args:?} should name the file: {stderr}");
+    assert!(
+        stderr.contains(&*file),
+        "{args:?} should name the file: {stderr}"
+    );
     assert!(!stderr.contains("panicked"), "{stderr}");
 }

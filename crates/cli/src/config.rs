@@ -304,16 +304,21 @@ algo = "lmcdqn"
 
     #[test]
     fn robust_and_delay_sections_are_strict() {
-        let robust = format!("{BASE}[robust]\np = 0.01\n[delay]\nkind = \"poisson\"\nlambda = 2.0\n");
+        let robust =
+            format!("{BASE}[robust]\np = 0.01\n[delay]\nkind = \"poisson\"\nlambda = 2.0\n");
         let c = RunConfig::parse(&robust, &[]).unwrap();
         assert_eq!(c.delay, DelayConfig::Poisson { lambda: 2.0 });
         assert_eq!(c.adversary_config(), c.agent);
         assert!(err(&robust, &["robust.p=2"]).contains("`robust.p`"));
-        assert!(err(&robust, &["robust.episodes_per_phase=0"]).contains("`robust.episodes_per_phase`"));
+        assert!(
+            err(&robust, &["robust.episodes_per_phase=0"]).contains("`robust.episodes_per_phase`")
+        );
         assert!(err(&robust, &["robust.bogus=1"]).contains("bogus"));
         assert!(err(&robust, &["delay.lambda=-1"]).contains("`delay.lambda`"));
         assert!(err(&robust, &["delay.kind=\"sometimes\""]).contains("sometimes"));
-        assert!(err(&robust, &["adversary.algo=\"dqn\"", "adversary.lr=0"]).contains("`adversary.lr`"));
+        assert!(
+            err(&robust, &["adversary.algo=\"dqn\"", "adversary.lr=0"]).contains("`adversary.lr`")
+        );
         let again = RunConfig::parse(&c.to_toml().unwrap(), &[]).unwrap();
         assert_eq!(again, c.resolved());
     }
@@ -321,7 +326,10 @@ algo = "lmcdqn"
     #[test]
     fn protagonist_is_another_name_for_agent() {
         let text = BASE.replace("[agent]", "[protagonist]");
-        assert_eq!(RunConfig::parse(&text, &[]).unwrap().agent.algo.name(), "lmcdqn");
+        assert_eq!(
+            RunConfig::parse(&text, &[]).unwrap().agent.algo.name(),
+            "lmcdqn"
+        );
     }
 
     #[test]

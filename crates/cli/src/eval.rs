@@ -176,7 +176,7 @@ pub fn train_fresh_attacker<E: Env + Clone>(
         config.backend,
     )?;
     let mut on_progress = |step: u64| {
-        if step % 10_000 == 0 {
+        if step.is_multiple_of(10_000) {
             eprintln!("attack: {step}/{env_steps} adversary steps");
         }
     };

@@ -164,7 +164,13 @@ fn resume<E: Env + Clone + Serialize + DeserializeOwned>(
     let ckpt: Checkpoint<E> = Checkpoint::read(dir)?;
     let env = ckpt.state.env();
     let (obs_dim, n_actions) = (env.observation_dim(), env.n_actions());
-    let agent = build_agent(&config.agent, obs_dim, n_actions, &ckpt.seeds, config.backend)?;
+    let agent = build_agent(
+        &config.agent,
+        obs_dim,
+        n_actions,
+        &ckpt.seeds,
+        config.backend,
+    )?;
     let adversary = adversary_setup(config, obs_dim, n_actions, &ckpt.seeds)?;
     let trainer = Trainer::resume(config.train.clone(), agent, adversary, ckpt.state)?;
     let layout = Layout {

@@ -9,8 +9,8 @@ use real_agent::rng::stream;
 use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
-use crate::stats;
 use crate::rollout::{Opponent, Scratch, Side, SideStreams, learning_step, play_episodes};
+use crate::stats;
 use crate::{DelayConfig, RobustError};
 
 const ATTACK_STREAMS: SideStreams = SideStreams {
@@ -82,7 +82,7 @@ pub fn train_attacker<E: Env + Clone>(
             &mut scratch,
             bootstrap_on_truncation,
         )?;
-        if side.env_steps % 100 == 0 {
+        if side.env_steps.is_multiple_of(100) {
             on_progress(side.env_steps);
         }
     }

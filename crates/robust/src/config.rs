@@ -124,7 +124,10 @@ impl RobustConfig {
             return Err(invalid("p", format!("must be in [0, 1], got {}", self.p)));
         }
         if let Some(p) = self.attack_train_p.filter(|p| !(0.0..=1.0).contains(p)) {
-            return Err(invalid("attack_train_p", format!("must be in [0, 1], got {p}")));
+            return Err(invalid(
+                "attack_train_p",
+                format!("must be in [0, 1], got {p}"),
+            ));
         }
         if self.episodes_per_phase == 0 {
             return Err(invalid("episodes_per_phase", "must be >= 1, got 0".into()));

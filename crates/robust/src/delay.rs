@@ -172,7 +172,11 @@ impl DelayedFeedback {
 
     /// Trajectories not yet released (the current one included, if it is being held).
     pub fn pending_trajectories(&self) -> usize {
-        self.pending.len() + self.current.as_ref().map_or(0, |t| (!t.is_empty()) as usize)
+        self.pending.len()
+            + self
+                .current
+                .as_ref()
+                .map_or(0, |t| (!t.is_empty()) as usize)
     }
 
     /// Transitions not yet released.
@@ -278,7 +282,10 @@ mod tests {
                 DelayConfig::Geometric { p } => (1.0 - p) / p,
                 _ => unreachable!(),
             };
-            assert!((mean - expected).abs() < 0.6, "{config:?}: mean delay {mean}");
+            assert!(
+                (mean - expected).abs() < 0.6,
+                "{config:?}: mean delay {mean}"
+            );
         }
     }
 }

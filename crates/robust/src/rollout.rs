@@ -86,7 +86,6 @@ impl<E: Env + Clone> Side<E> {
         }
         Ok(side)
     }
-
 }
 
 impl<E: Env> Side<E> {

@@ -298,15 +298,15 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
             }
             self.protagonist_step()?;
             let env_step = self.side.env_steps;
-            if env_step % 100 == 0 {
+            if env_step.is_multiple_of(100) {
                 report(on_event(Event::Progress { env_step }))?;
             }
-            if env_step % self.config.eval_every == 0 {
+            if env_step.is_multiple_of(self.config.eval_every) {
                 self.evaluate()?;
                 report(on_event(Event::Eval { evals: &self.evals }))?;
             }
             let every = self.config.checkpoint_every;
-            if every > 0 && env_step % every == 0 && env_step < self.config.env_steps {
+            if every > 0 && env_step.is_multiple_of(every) && env_step < self.config.env_steps {
                 let state = self.state()?;
                 report(on_event(Event::Checkpoint(&state)))?;
             }

@@ -4,14 +4,18 @@
 use real_agent::{Agent, AgentConfig, Algo, BackendKind, build_agent};
 use real_env::{NChain, NChainConfig};
 use real_robust::{
-    AdversarySetup, Attacker, DelayConfig, Event, RobustConfig, TrainConfig, Trainer,
-    TrainerState, agent_seeds, test_protagonist, train_attacker,
+    AdversarySetup, Attacker, DelayConfig, Event, RobustConfig, TrainConfig, Trainer, TrainerState,
+    agent_seeds, test_protagonist, train_attacker,
 };
 
 const N: usize = 10;
 
 fn chain() -> NChain {
-    NChain::new(&NChainConfig { n: N, horizon: None }).unwrap()
+    NChain::new(&NChainConfig {
+        n: N,
+        horizon: None,
+    })
+    .unwrap()
 }
 
 /// DQN with the learning rate that solves N = 10 (tests/train.rs).
@@ -80,7 +84,10 @@ fn the_adversary_learns_to_push_left() {
     .unwrap();
     for (lane, actions) in greedy_actions(attacker.as_mut(), 3).iter().enumerate() {
         let left = actions.iter().filter(|&&a| a == 0).count();
-        eprintln!("seed {}: attacker's greedy actions {actions:?}", seeds[lane]);
+        eprintln!(
+            "seed {}: attacker's greedy actions {actions:?}",
+            seeds[lane]
+        );
         assert!(left * 10 >= 7 * N, "seed {}: {actions:?}", seeds[lane]);
     }
     let mut test = |who: Attacker, trained: Option<&mut (dyn Agent + 'static)>| {
@@ -90,8 +97,15 @@ fn the_adversary_learns_to_push_left() {
     let trained = test(Attacker::Trained, Some(attacker.as_mut()));
     for lane in 0..3 {
         let (r, t) = (random[lane].mean_return(), trained[lane].mean_return());
-        eprintln!("seed {}: return under random {r:.2}, under trained {t:.2}", seeds[lane]);
-        assert!(t < r - 0.5, "seed {}: trained {t} vs random {r}", seeds[lane]);
+        eprintln!(
+            "seed {}: return under random {r:.2}, under trained {t:.2}",
+            seeds[lane]
+        );
+        assert!(
+            t < r - 0.5,
+            "seed {}: trained {t} vs random {r}",
+            seeds[lane]
+        );
     }
 }
 
@@ -145,7 +159,10 @@ fn resume_mid_protocol_with_pending_delays_equals_the_uninterrupted_run() {
     let adversary = state.adversary.as_ref().unwrap();
     assert!(adversary.phase.iteration > 0, "checkpoint is mid-protocol");
     for feedback in state.side.feedback.iter().chain(&adversary.side.feedback) {
-        assert!(feedback.pending_trajectories() > 0, "trajectories are pending");
+        assert!(
+            feedback.pending_trajectories() > 0,
+            "trajectories are pending"
+        );
     }
     let adversary = AdversarySetup {
         config: RobustConfig {
@@ -155,8 +172,8 @@ fn resume_mid_protocol_with_pending_delays_equals_the_uninterrupted_run() {
         },
         agent: dqn(&agent_seeds(&seeds, "adversary")),
     };
-    let mut resumed = Trainer::resume(train_config(3000), dqn(&seeds), Some(adversary), state)
-        .unwrap();
+    let mut resumed =
+        Trainer::resume(train_config(3000), dqn(&seeds), Some(adversary), state).unwrap();
     resumed.run(&mut |_| Ok(())).unwrap();
     assert_eq!(resumed.evals(), full.evals());
 
@@ -167,7 +184,10 @@ fn resume_mid_protocol_with_pending_delays_equals_the_uninterrupted_run() {
     }
     for lane in 0..2 {
         let report = full.lane_report(lane);
-        assert!(report.released_trajectories > 0 && report.iterations > 10, "{report:?}");
+        assert!(
+            report.released_trajectories > 0 && report.iterations > 10,
+            "{report:?}"
+        );
         assert!(full.delay_log(lane).len() as u64 > 2 * report.iterations * 3);
     }
 }
@@ -200,11 +220,17 @@ fn iterations_alternate_k_episodes_of_each_learner() {
     let horizon = (N + 8) as u64;
     assert_eq!(trainer.env_step(), 4 * 3 * horizon);
     let phase = trainer.phase().unwrap();
-    assert_eq!((phase.iteration, phase.episodes_done.clone()), (4, vec![0, 0]));
+    assert_eq!(
+        (phase.iteration, phase.episodes_done.clone()),
+        (4, vec![0, 0])
+    );
     for lane in 0..2 {
         let report = trainer.lane_report(lane);
         assert_eq!(report.adversary_env_steps, 4 * 3 * horizon);
         // Binomial(216, 0.5) takeovers in the protagonist's phases.
-        assert!((70..150).contains(&report.adversary_takeovers), "{report:?}");
+        assert!(
+            (70..150).contains(&report.adversary_takeovers),
+            "{report:?}"
+        );
     }
 }
