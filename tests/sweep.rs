@@ -118,3 +118,51 @@ fn a_failing_combination_is_reported_and_the_others_finish() {
     );
     assert!(rows[2].starts_with("7,ok,2,"), "{}", rows[2]);
 }
+
+#[test]
+fn runs_with_an_attack_test_tabulate_it_per_attacker() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sw");
+    let run = real()
+        .arg("sweep")
+        .arg("--config")
+        .arg(config("nchain/real-dqn.toml"))
+        .args(["--set", "env.n=6", "--set", "train.env_steps=2000"])
+        .args([
+            "--set",
+            "robust.attack_env_steps=500",
+            "--set",
+            "robust.test_episodes=5",
+        ])
+        .args(["--seeds", "1..2", "--out"])
+        .arg(&out)
+        .output()
+        .expect("the real binary runs");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let (header, rows) = table(&out);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    // The column is the mean over seeds of each seed's own attack summary.
+    let per_seed: Vec<f64> = [1, 2]
+        .iter()
+        .map(|seed| {
+            let dir = out.join(format!("runs/base/nchain-real-dqn-seed{seed}"));
+            let attack = &common::summary(&dir)["attack"];
+            let trained = attack
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|a| a["attacker"] == "trained")
+                .expect("a trained attacker was tested");
+            trained["mean_return"].as_f64().unwrap()
+        })
+        .collect();
+    let mean: f64 = rows[0][col("attack_trained_mean")].parse().unwrap();
+    assert!((mean - (per_seed[0] + per_seed[1]) / 2.0).abs() < 1e-12);
+    for name in ["none", "random"] {
+        assert!(!rows[0][col(&format!("attack_{name}_mean"))].is_empty());
+    }
+}

@@ -509,19 +509,34 @@ fn status(combo: &Combination, done: usize, seeds: usize) -> String {
 }
 
 /// The sweep's table: one row per combination, its axis values, status, statistics of the
-/// seeds' final returns, throughput, then every seed's final return.
+/// seeds' final returns, throughput; for runs with an attack test (a `[robust]` section), the
+/// statistics over seeds of the protagonist's test return under each attacker; then every
+/// seed's final return.
 fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
+    let all: Vec<Vec<Option<Summary>>> = combos.iter().map(|c| summaries(c, seeds)).collect();
+    let mut attackers: Vec<String> = Vec::new();
+    for summary in all.iter().flatten().flatten() {
+        for a in &summary.attack {
+            if !attackers.contains(&a.attacker) {
+                attackers.push(a.attacker.clone());
+            }
+        }
+    }
     let mut out = String::new();
     for axis in axes {
         let _ = write!(out, "{},", csv_field(&axis.key));
     }
     out.push_str("status,seeds,mean,se,ci95_low,ci95_high,iqm,env_steps_per_cpu_s");
+    for name in &attackers {
+        for stat in ["mean", "se", "ci95_low", "ci95_high"] {
+            let _ = write!(out, ",attack_{name}_{stat}");
+        }
+    }
     for seed in seeds {
         let _ = write!(out, ",seed_{seed}");
     }
     out.push('\n');
-    for combo in combos {
-        let sums = summaries(combo, seeds);
+    for (combo, sums) in combos.iter().zip(&all) {
         let values: Vec<f64> = sums.iter().flatten().map(|s| s.final_return).collect();
         for (_, value) in &combo.assignment {
             let _ = write!(out, "{},", csv_field(value));
@@ -554,7 +569,25 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
                 let _ = write!(out, ",{:.0}", real_robust::stats::mean(&speeds));
             }
         }
-        for s in &sums {
+        for name in &attackers {
+            let returns: Vec<f64> = sums
+                .iter()
+                .flatten()
+                .filter_map(|s| s.attack.iter().find(|a| &a.attacker == name))
+                .map(|a| a.mean_return)
+                .collect();
+            match SeedStats::of(&returns) {
+                Some(s) => {
+                    let _ = write!(
+                        out,
+                        ",{},{},{},{}",
+                        s.mean, s.standard_error, s.ci95.0, s.ci95.1
+                    );
+                }
+                None => out.push_str(",,,,"),
+            }
+        }
+        for s in sums {
             match s {
                 Some(s) => {
                     let _ = write!(out, ",{}", s.final_return);
