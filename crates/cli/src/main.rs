@@ -2,6 +2,7 @@
 
 mod bgm;
 mod config;
+mod eval;
 mod output;
 mod sweep;
 mod train;
@@ -31,6 +32,8 @@ struct Cli {
 enum Command {
     /// Train an agent from a TOML config (or resume a killed run).
     Train(train::TrainArgs),
+    /// Test a saved run's protagonist, without or under a PR-MDP adversary (paper Fig. 1).
+    Eval(eval::EvalArgs),
     /// Run every combination of a grid of config values over a set of seeds, in parallel
     /// processes, and tabulate the final returns.
     Sweep(sweep::SweepArgs),
@@ -42,6 +45,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Bgm(args) => bgm::run(args),
     };

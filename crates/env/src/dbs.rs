@@ -1,0 +1,1046 @@
+//! Closed-loop deep brain stimulation (paper section 3.2) on the basal-ganglia model of
+//! [`crate::bgm`]: the controller picks the frequency of the DBS pulse train on the STN once
+//! per control step and sees only the beta-band power of GPi spiking.
+//!
+//! One episode: a fresh network (initial state and SMC pulses drawn from the episode's seed),
+//! a warm-up without stimulation that the agent does not see, then
+//! [`DbsConfig::steps_per_episode`] control steps, the last reported as truncation.
+//!
+//! **P_beta of a step.** The beta power is estimated on a trailing window
+//! ([`DbsConfig::beta_window_ms`], 500 ms), longer than a step (100 ms) because a 100 ms
+//! window resolves the 13-35 Hz band into two FFT bins. The step's value P̄_t is that trailing
+//! estimate evaluated at [`DbsConfig::beta_evaluations_per_step`] evenly spaced ends inside
+//! the step (the last at the step's end) and averaged: the paper's "average P_beta over the
+//! sampling period". Consecutive windows 20 ms apart share 96 % of their bins, so five points
+//! sample this smooth curve well, and averaging them halves the estimate's step-to-step
+//! noise compared with the end point alone at a cost of about 1 % of the simulation.
+//! Normalised P_beta is P̄_t divided by the untreated-PD reference of [`BetaCalibration`].
+//!
+//! **Observation** is the last [`DbsConfig::history_len`] normalised P̄ values, oldest
+//! first, optionally quantised. **Reward** is `-P̄_t/reference - C i_t` for stimulation at
+//! `15 i_t` Hz. EI is never part of either; [`DbsEnv::info`] records it for evaluation.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::bgm::{
+    BatchedNetwork, BetaPowerEstimator, Condition, DT_MS, DbsTrain, ExpKind, InitialState,
+    LaneSetup, Nucleus, RESPONSE_WINDOW_MS, SmcPulses, TRANSIENT_MS, TimeWindow, error_index,
+    stable_hash,
+};
+use crate::{Env, EnvError, Step};
+
+/// Number of actions: action `a` stimulates at `15 (a + 1)` Hz, 15 to 180 Hz (paper: i in
+/// 1..=12, F = 15 i).
+pub const N_FREQUENCIES: usize = 12;
+/// The frequency step between actions, Hz.
+pub const FREQUENCY_STEP_HZ: f64 = 15.0;
+
+/// The stimulation frequency of action `a` (0-based), Hz: `15 (a + 1)`.
+pub fn action_frequency_hz(action: usize) -> f64 {
+    FREQUENCY_STEP_HZ * (action + 1) as f64
+}
+
+fn invalid(key: &str, message: String) -> EnvError {
+    EnvError::InvalidConfig {
+        key: key.into(),
+        message,
+    }
+}
+
+/// Configuration of [`DbsEnv`]. Every field has a default (SPEC.md, "DBS environment").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DbsConfig {
+    /// Healthy or Parkinsonian (`"pd"`, the default). Healthy is for reference runs.
+    pub condition: Condition,
+    /// Neurons per nucleus (paper: 10).
+    pub n_neurons: usize,
+    /// Simulated time of one control step, ms (SPEC: 100). A multiple of 0.01 ms.
+    pub step_ms: f64,
+    /// Control steps per episode (SPEC: 100, i.e. 10 s); the last is a truncation.
+    pub steps_per_episode: usize,
+    /// Time simulated without stimulation at every reset and not shown to the agent, ms
+    /// (SPEC: 1000). At least 200 (the transient) + `beta_window_ms` + `step_ms`, so that
+    /// the first observation is measured on full windows after the transient.
+    pub warmup_ms: f64,
+    /// C, the cost per 15 Hz of stimulation: an action at `15 i` Hz costs `C i`, for i in
+    /// 1..=12, as the paper writes `C a_t` with `a_t` in [1, 12] (paper tunes C in
+    /// [0.09, 0.17]). The index, not the frequency in Hz over 180, is what makes that range
+    /// a real trade-off: untreated PD reads about 1, 90 Hz about 0.5 and 135 Hz about 0.13
+    /// (seeds 3 and 4), so at the default C = 0.09 constant 135 Hz earns about -0.94 a step
+    /// against -1.09 for 15 Hz, and from C = 0.11 on the two are even; a cost of C i / 12
+    /// would make the highest frequency best for every C in the range.
+    pub stimulation_cost: f64,
+    /// Past per-step normalised P_beta values in the observation (SPEC: 8).
+    pub history_len: usize,
+    /// Quantise each observed value to this many evenly spaced levels on
+    /// [0, `observation_max`] (values above are clipped), or not at all (the default).
+    pub observation_levels: Option<usize>,
+    /// The top quantisation level, in units of untreated PD (used only with
+    /// `observation_levels`; 45 Hz DBS reads 1.5-1.8).
+    pub observation_max: f64,
+    /// Trailing window of the P_beta estimate, whole ms (bgm-model.md: 500).
+    pub beta_window_ms: f64,
+    /// Trailing-window estimates averaged into one step's P_beta, at evenly spaced ends
+    /// inside the step; must divide the step's samples (default 5: every 20 ms).
+    pub beta_evaluations_per_step: usize,
+    /// The sliding window of the Error Index that [`DbsEnv::info`] reports, ms, ending at
+    /// the step's end (issue 6: 1000).
+    pub ei_window_ms: f64,
+    /// The simulator's exponential.
+    pub exp: ExpKind,
+}
+
+impl Default for DbsConfig {
+    fn default() -> Self {
+        Self {
+            condition: Condition::Parkinsonian,
+            n_neurons: 10,
+            step_ms: 100.0,
+            steps_per_episode: 100,
+            warmup_ms: 1000.0,
+            stimulation_cost: 0.09,
+            history_len: 8,
+            observation_levels: None,
+            observation_max: 2.0,
+            beta_window_ms: crate::bgm::DEFAULT_BETA_WINDOW_MS,
+            beta_evaluations_per_step: 5,
+            ei_window_ms: 1000.0,
+            exp: ExpKind::Fast,
+        }
+    }
+}
+
+/// A duration in ms as a whole number of samples, or an error naming `key`.
+fn samples_of(key: &str, duration_ms: f64) -> Result<u64, EnvError> {
+    let samples = (duration_ms / DT_MS).round();
+    if !(duration_ms.is_finite() && (1.0..=1e12).contains(&samples))
+        || (samples * DT_MS - duration_ms).abs() > 1e-9 * duration_ms.max(1.0)
+    {
+        return Err(invalid(
+            key,
+            format!("{duration_ms} ms is not a positive multiple of {DT_MS} ms"),
+        ));
+    }
+    Ok(samples as u64)
+}
+
+impl DbsConfig {
+    /// Checks ranges; the error names the offending key.
+    pub fn validate(&self) -> Result<(), EnvError> {
+        self.timing().map(|_| ())
+    }
+
+    /// Validates and derives the sample counts the environment runs on.
+    fn timing(&self) -> Result<Timing, EnvError> {
+        if self.n_neurons == 0 {
+            return Err(invalid("n_neurons", "must be at least 1, got 0".into()));
+        }
+        let step_samples = samples_of("step_ms", self.step_ms)?;
+        if self.steps_per_episode == 0 {
+            return Err(invalid(
+                "steps_per_episode",
+                "must be at least 1, got 0".into(),
+            ));
+        }
+        // Checks beta_window_ms and names it.
+        BetaPowerEstimator::new(self.beta_window_ms)?;
+        let warmup_samples = samples_of("warmup_ms", self.warmup_ms)?;
+        let min_warmup_ms = TRANSIENT_MS + self.beta_window_ms + self.step_ms;
+        if self.warmup_ms < min_warmup_ms {
+            return Err(invalid(
+                "warmup_ms",
+                format!(
+                    "{} ms is shorter than the {TRANSIENT_MS} ms transient + beta_window_ms + \
+                     step_ms = {min_warmup_ms} ms",
+                    self.warmup_ms
+                ),
+            ));
+        }
+        if !(self.stimulation_cost.is_finite() && self.stimulation_cost >= 0.0) {
+            return Err(invalid(
+                "stimulation_cost",
+                format!("must be finite and >= 0, got {}", self.stimulation_cost),
+            ));
+        }
+        if self.history_len == 0 {
+            return Err(invalid("history_len", "must be at least 1, got 0".into()));
+        }
+        if let Some(levels) = self.observation_levels
+            && levels < 2
+        {
+            return Err(invalid(
+                "observation_levels",
+                format!("must be at least 2, got {levels}"),
+            ));
+        }
+        if !(self.observation_max.is_finite() && self.observation_max > 0.0) {
+            return Err(invalid(
+                "observation_max",
+                format!("must be finite and > 0, got {}", self.observation_max),
+            ));
+        }
+        let evaluations = self.beta_evaluations_per_step as u64;
+        if evaluations == 0 || step_samples % evaluations != 0 {
+            return Err(invalid(
+                "beta_evaluations_per_step",
+                format!(
+                    "{evaluations} does not divide the step's {step_samples} samples (and must \
+                     be at least 1)"
+                ),
+            ));
+        }
+        if !(self.ei_window_ms.is_finite() && self.ei_window_ms > RESPONSE_WINDOW_MS) {
+            return Err(invalid(
+                "ei_window_ms",
+                format!(
+                    "must be finite and longer than the {RESPONSE_WINDOW_MS} ms response \
+                     window, got {}",
+                    self.ei_window_ms
+                ),
+            ));
+        }
+        Ok(Timing {
+            step_samples,
+            warmup_samples,
+        })
+    }
+}
+
+/// The sample counts of a validated config.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct Timing {
+    step_samples: u64,
+    warmup_samples: u64,
+}
+
+impl Timing {
+    /// The last sample of the episode's simulation.
+    fn episode_samples(&self, steps_per_episode: usize) -> u64 {
+        self.warmup_samples + self.step_samples * steps_per_episode as u64
+    }
+}
+
+/// P_beta of one control step, raw: the trailing-window estimate at evenly spaced ends inside
+/// the step, averaged (see the module documentation).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct StepBetaReadout {
+    estimator: BetaPowerEstimator,
+    step_samples: u64,
+    evaluations: u64,
+}
+
+impl StepBetaReadout {
+    fn new(config: &DbsConfig, timing: Timing) -> Result<Self, EnvError> {
+        Ok(Self {
+            estimator: BetaPowerEstimator::new(config.beta_window_ms)?,
+            step_samples: timing.step_samples,
+            evaluations: config.beta_evaluations_per_step as u64,
+        })
+    }
+
+    /// The raw P_beta, (spikes/ms)^2, of the step of `lane` that ends at `end_sample`.
+    fn step_beta(&mut self, network: &BatchedNetwork, lane: usize, end_sample: u64) -> f64 {
+        let gpi = network.nucleus_spike_samples(lane, Nucleus::Gpi);
+        let stride = self.step_samples / self.evaluations;
+        let window_ms = self.estimator.window_ms();
+        let total: f64 = (0..self.evaluations)
+            .map(|k| {
+                let window_end_ms = (end_sample - k * stride) as f64 * DT_MS;
+                self.estimator
+                    .beta_power(gpi, window_end_ms - window_ms)
+                    .expect("a validated network has at least one GPi neuron")
+            })
+            .sum();
+        total / self.evaluations as f64
+    }
+}
+
+/// The seed of episode `episode_index` of the stream `stream_seed`: each episode draws its
+/// network from its own ChaCha8 stream, so an episode is reproducible from these two numbers.
+fn episode_seed(stream_seed: u64, episode_index: u64) -> u64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(stream_seed);
+    rng.set_stream(episode_index);
+    rng.next_u64()
+}
+
+/// The networks of `seeds`, warmed up without stimulation: one lane per seed, SMC pulses
+/// drawn for `total_samples`.
+fn warmed_up_network(
+    config: &DbsConfig,
+    condition: Condition,
+    seeds: &[u64],
+    timing: Timing,
+    total_samples: u64,
+) -> Result<BatchedNetwork, EnvError> {
+    let total_ms = total_samples as f64 * DT_MS;
+    let lanes: Vec<LaneSetup> = seeds
+        .iter()
+        .map(|&seed| LaneSetup {
+            condition,
+            initial: InitialState::from_seed(seed, config.n_neurons),
+            smc: SmcPulses::from_seed(seed, total_ms),
+        })
+        .collect();
+    let mut network = BatchedNetwork::new(&lanes, config.exp)?;
+    let no_stimulation = vec![0.0; seeds.len()];
+    for _ in 0..timing.warmup_samples {
+        network.step(&no_stimulation)?;
+    }
+    Ok(network)
+}
+
+/// The computation of the P_beta normalisation constant: the mean raw step P_beta of the
+/// untreated Parkinsonian model over `n_seeds` episodes of `n_steps` steps without
+/// stimulation, measured exactly as [`DbsEnv`] measures a step. It depends on the config's
+/// simulation and read-out parameters only (not on C, the observation or the episode length),
+/// so training and evaluation envs of one model share it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BetaCalibration {
+    /// Untreated episodes, simulated as one batch (their seeds come from a stream of their
+    /// own, `dbs/calibration`, which no training or evaluation seed reaches by chance).
+    pub n_seeds: usize,
+    /// Measured steps per episode, after the warm-up.
+    pub n_steps: usize,
+}
+
+impl Default for BetaCalibration {
+    /// 16 episodes of 5 s (after the warm-up), one batch: 9 s on the shared dev machine; the
+    /// default config then gives 1.775e-3 (spikes/ms)^2.
+    fn default() -> Self {
+        Self {
+            n_seeds: 16,
+            n_steps: 50,
+        }
+    }
+}
+
+/// Bumped whenever the simulator or the read-out changes what a calibration returns, so that
+/// cached constants are recomputed.
+const CALIBRATION_VERSION: u32 = 1;
+
+impl BetaCalibration {
+    /// Every parameter the constant depends on, as a stable, human-readable string: a cache
+    /// key (see also [`BetaCalibration::key_hash`]).
+    pub fn key(&self, config: &DbsConfig) -> String {
+        let exp = match config.exp {
+            ExpKind::Fast => "fast",
+            ExpKind::Libm => "libm",
+        };
+        format!(
+            "dbs-beta-reference-v{CALIBRATION_VERSION};n_neurons={};step_ms={};warmup_ms={};\
+             beta_window_ms={};beta_evaluations_per_step={};exp={exp};n_seeds={};n_steps={}",
+            config.n_neurons,
+            config.step_ms,
+            config.warmup_ms,
+            config.beta_window_ms,
+            config.beta_evaluations_per_step,
+            self.n_seeds,
+            self.n_steps,
+        )
+    }
+
+    /// A stable 64-bit hash (FNV-1a) of [`BetaCalibration::key`], e.g. for a file name.
+    pub fn key_hash(&self, config: &DbsConfig) -> u64 {
+        stable_hash(&self.key(config))
+    }
+
+    /// Runs the untreated episodes and returns the mean raw P_beta, (spikes/ms)^2: the
+    /// `beta_reference` of [`DbsEnv::new`].
+    pub fn run(&self, config: &DbsConfig) -> Result<f64, EnvError> {
+        let timing = config.timing()?;
+        if self.n_seeds == 0 {
+            return Err(invalid("n_seeds", "must be at least 1, got 0".into()));
+        }
+        if self.n_steps == 0 {
+            return Err(invalid("n_steps", "must be at least 1, got 0".into()));
+        }
+        let stream_seed = stable_hash("dbs/calibration");
+        let seeds: Vec<u64> = (0..self.n_seeds as u64)
+            .map(|index| episode_seed(stream_seed, index))
+            .collect();
+        let total_samples = timing.episode_samples(self.n_steps);
+        let mut network = warmed_up_network(
+            config,
+            Condition::Parkinsonian,
+            &seeds,
+            timing,
+            total_samples,
+        )?;
+        let mut readout = StepBetaReadout::new(config, timing)?;
+        let no_stimulation = vec![0.0; seeds.len()];
+        let mut total = 0.0;
+        for _ in 0..self.n_steps {
+            for _ in 0..timing.step_samples {
+                network.step(&no_stimulation)?;
+            }
+            for lane in 0..seeds.len() {
+                total += readout.step_beta(&network, lane, network.sample());
+            }
+        }
+        Ok(total / (self.n_steps * self.n_seeds) as f64)
+    }
+}
+
+/// What the last control step measured, for evaluation logs. After a reset it describes the
+/// warm-up's last step-length interval (no stimulation).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DbsStepInfo {
+    /// Simulated time at the end of the step since the episode's start (warm-up included), ms.
+    pub time_ms: f64,
+    /// The stimulation frequency in force during the step, Hz (0 for none).
+    pub frequency_hz: f64,
+    /// The step's P_beta, raw, (spikes/ms)^2.
+    pub beta_power: f64,
+    /// The step's P_beta divided by the untreated-PD reference: the observed value.
+    pub beta_normalised: f64,
+    /// The Error Index on the sliding window of `ei_window_ms` that ends with the step
+    /// (clipped to start after the 200 ms transient); `None` if no SMC pulse falls in it.
+    pub error_index: Option<f64>,
+}
+
+/// The closed-loop DBS environment (see the module documentation). Serialisable whole,
+/// mid-episode included, for checkpoints.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DbsEnv {
+    config: DbsConfig,
+    timing: Timing,
+    beta_reference: f64,
+    /// The seed stream episodes are drawn from, and the index of the next episode in it.
+    stream_seed: u64,
+    next_episode: u64,
+    episode_seed: u64,
+    network: BatchedNetwork,
+    smc: SmcPulses,
+    dbs: DbsTrain,
+    readout: StepBetaReadout,
+    steps: usize,
+    done: bool,
+    info: DbsStepInfo,
+    observation: Vec<f32>,
+}
+
+impl DbsEnv {
+    /// Builds the environment. `beta_reference` is the untreated-PD P_beta of
+    /// [`BetaCalibration::run`] for this config, (spikes/ms)^2. No episode runs until the
+    /// first [`Env::reset`]; stepping before it is [`EnvError::EpisodeOver`].
+    pub fn new(config: &DbsConfig, beta_reference: f64) -> Result<Self, EnvError> {
+        let timing = config.timing()?;
+        if !(beta_reference.is_finite() && beta_reference > 0.0) {
+            return Err(invalid(
+                "beta_reference",
+                format!("must be finite and > 0, got {beta_reference}"),
+            ));
+        }
+        let smc = SmcPulses::new(Vec::new())?;
+        let network = BatchedNetwork::new(
+            &[LaneSetup {
+                condition: config.condition,
+                initial: InitialState::from_seed(0, config.n_neurons),
+                smc: smc.clone(),
+            }],
+            config.exp,
+        )?;
+        Ok(Self {
+            config: config.clone(),
+            timing,
+            beta_reference,
+            stream_seed: 0,
+            next_episode: 0,
+            episode_seed: 0,
+            network,
+            smc,
+            dbs: DbsTrain::new(0.0)?,
+            readout: StepBetaReadout::new(config, timing)?,
+            steps: 0,
+            done: true,
+            info: DbsStepInfo {
+                time_ms: 0.0,
+                frequency_hz: 0.0,
+                beta_power: 0.0,
+                beta_normalised: 0.0,
+                error_index: None,
+            },
+            observation: vec![0.0; config.history_len],
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DbsConfig {
+        &self.config
+    }
+
+    /// The untreated-PD P_beta that normalises the observation and reward, (spikes/ms)^2.
+    pub fn beta_reference(&self) -> f64 {
+        self.beta_reference
+    }
+
+    /// The seed the current episode's initial state and SMC pulses were drawn from
+    /// ([`InitialState::from_seed`], [`SmcPulses::from_seed`]).
+    pub fn episode_seed(&self) -> u64 {
+        self.episode_seed
+    }
+
+    /// What the last step (or the reset) measured: EI, P_beta raw and normalised, the
+    /// frequency in force.
+    pub fn info(&self) -> &DbsStepInfo {
+        &self.info
+    }
+
+    /// Advances one control step at any frequency in 0..=[`crate::bgm::MAX_DBS_HZ`] Hz, 0
+    /// meaning no stimulation: the open-loop and untreated baselines of the evaluation. The
+    /// cost is `C f / 15 Hz`, which is `C i` for the actions' frequencies `15 i`.
+    pub fn step_hz(&mut self, frequency_hz: f64) -> Result<Step<'_>, EnvError> {
+        self.step_hz_observed(frequency_hz, |_| {})
+    }
+
+    /// [`DbsEnv::step_hz`], calling `on_sample` with the DBS current of every sample.
+    fn step_hz_observed(
+        &mut self,
+        frequency_hz: f64,
+        mut on_sample: impl FnMut(f64),
+    ) -> Result<Step<'_>, EnvError> {
+        if self.done {
+            return Err(EnvError::EpisodeOver);
+        }
+        self.dbs.set_frequency(frequency_hz)?;
+        for _ in 0..self.timing.step_samples {
+            let current = self.dbs.current_at(self.network.sample() + 1);
+            on_sample(current);
+            self.network.step(std::slice::from_ref(&current))?;
+        }
+        self.steps += 1;
+        self.done = self.steps >= self.config.steps_per_episode;
+        self.measure_step(frequency_hz);
+        self.observation.copy_within(1.., 0);
+        let newest = self.observed_value(self.info.beta_normalised);
+        *self.observation.last_mut().expect("history_len >= 1") = newest;
+        // f / 15 is exactly i for the actions' frequencies, so the cost is exactly C i.
+        let cost = self.config.stimulation_cost * (frequency_hz / FREQUENCY_STEP_HZ);
+        Ok(Step {
+            observation: &self.observation,
+            reward: -self.info.beta_normalised - cost,
+            terminated: false,
+            truncated: self.done,
+        })
+    }
+
+    /// Records the step that just ended in `info`, then forgets the spikes that no later
+    /// read-out will look at.
+    fn measure_step(&mut self, frequency_hz: f64) {
+        let end_sample = self.network.sample();
+        let end_ms = end_sample as f64 * DT_MS;
+        let beta_power = self.readout.step_beta(&self.network, 0, end_sample);
+        let ei_window = TimeWindow {
+            start_ms: (end_ms - self.config.ei_window_ms).max(TRANSIENT_MS),
+            end_ms,
+        };
+        self.info = DbsStepInfo {
+            time_ms: end_ms,
+            frequency_hz,
+            beta_power,
+            beta_normalised: beta_power / self.beta_reference,
+            error_index: error_index(
+                self.network.nucleus_spike_samples(0, Nucleus::Thalamus),
+                self.smc.onsets_ms(),
+                ei_window,
+            ),
+        };
+        // The next step's windows all start after `end_ms - lookback_ms`.
+        let lookback_ms = self.config.beta_window_ms.max(self.config.ei_window_ms);
+        let lookback_samples = (lookback_ms / DT_MS).ceil() as u64;
+        self.network
+            .forget_spikes_before(end_sample.saturating_sub(lookback_samples));
+    }
+
+    /// A normalised P_beta as the agent sees it: as is, or quantised.
+    fn observed_value(&self, beta_normalised: f64) -> f32 {
+        match self.config.observation_levels {
+            None => beta_normalised as f32,
+            Some(levels) => {
+                let top = self.config.observation_max;
+                let steps = (levels - 1) as f64;
+                let level = (beta_normalised.clamp(0.0, top) / top * steps).round();
+                (level / steps * top) as f32
+            }
+        }
+    }
+}
+
+impl Env for DbsEnv {
+    fn observation_dim(&self) -> usize {
+        self.config.history_len
+    }
+
+    fn n_actions(&self) -> usize {
+        N_FREQUENCIES
+    }
+
+    /// Draws a new network from the next seed of the env's stream (`Some(seed)` restarts the
+    /// stream at `seed`), warms it up without stimulation, and fills the whole history with
+    /// the P_beta of the warm-up's last step-length interval.
+    fn reset(&mut self, seed: Option<u64>) -> &[f32] {
+        if let Some(seed) = seed {
+            self.stream_seed = seed;
+            self.next_episode = 0;
+        }
+        self.episode_seed = episode_seed(self.stream_seed, self.next_episode);
+        self.next_episode += 1;
+        let total_samples = self.timing.episode_samples(self.config.steps_per_episode);
+        self.network = warmed_up_network(
+            &self.config,
+            self.config.condition,
+            &[self.episode_seed],
+            self.timing,
+            total_samples,
+        )
+        .expect("a validated config builds a valid network");
+        self.smc = SmcPulses::from_seed(self.episode_seed, total_samples as f64 * DT_MS);
+        self.dbs = DbsTrain::new(0.0).expect("0 Hz is a valid frequency");
+        self.steps = 0;
+        self.done = false;
+        self.measure_step(0.0);
+        let value = self.observed_value(self.info.beta_normalised);
+        self.observation.iter_mut().for_each(|x| *x = value);
+        &self.observation
+    }
+
+    fn step(&mut self, action: usize) -> Result<Step<'_>, EnvError> {
+        if action >= N_FREQUENCIES {
+            return Err(EnvError::InvalidAction {
+                action,
+                n_actions: N_FREQUENCIES,
+            });
+        }
+        self.step_hz(action_frequency_hz(action))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bgm::{DBS_PULSE_SAMPLES, MAX_DBS_HZ};
+
+    /// The default model with `steps` steps per episode.
+    fn config(steps: usize) -> DbsConfig {
+        DbsConfig {
+            steps_per_episode: steps,
+            ..DbsConfig::default()
+        }
+    }
+
+    /// Runs `frequencies_hz` from a reset with `seed`; returns each step's reward and info and
+    /// the observation after it.
+    fn run(
+        env: &mut DbsEnv,
+        seed: u64,
+        frequencies_hz: &[f64],
+    ) -> Vec<(f64, DbsStepInfo, Vec<f32>)> {
+        env.reset(Some(seed));
+        frequencies_hz
+            .iter()
+            .map(|&hz| {
+                let step = env.step_hz(hz).unwrap();
+                let (reward, observation) = (step.reward, step.observation.to_vec());
+                (reward, *env.info(), observation)
+            })
+            .collect()
+    }
+
+    fn mean_beta(steps: &[(f64, DbsStepInfo, Vec<f32>)]) -> f64 {
+        steps
+            .iter()
+            .map(|(_, info, _)| info.beta_normalised)
+            .sum::<f64>()
+            / steps.len() as f64
+    }
+
+    #[test]
+    fn pulse_train_stays_continuous_when_the_frequency_changes() {
+        let actions = [8, 0, 11, 3, 3, 5, 1, 10, 0, 0, 7, 2];
+        let mut env = DbsEnv::new(&config(actions.len()), 1.0).unwrap();
+        env.reset(Some(11));
+        let first_sample = env.network.sample() + 1;
+        // Per sample: the DBS current the network got and the frequency in force.
+        let mut currents = Vec::new();
+        let mut in_force_hz = Vec::new();
+        for &action in &actions {
+            let hz = action_frequency_hz(action);
+            env.step_hz_observed(hz, |current| {
+                currents.push(current);
+                in_force_hz.push(hz);
+            })
+            .unwrap();
+        }
+        let onsets: Vec<usize> = (0..currents.len())
+            .filter(|&k| currents[k] > 0.0 && (k == 0 || currents[k - 1] == 0.0))
+            .collect();
+        assert_eq!(onsets[0], 0, "stimulation starts with the first step");
+        assert_eq!(first_sample, env.timing.warmup_samples + 1);
+        for pair in onsets.windows(2) {
+            let scheduled_hz = in_force_hz[pair[0]];
+            let period = (1000.0 / scheduled_hz / DT_MS).round() as usize;
+            assert_eq!(
+                pair[1] - pair[0],
+                period,
+                "pulse at {} ({scheduled_hz} Hz)",
+                pair[0]
+            );
+        }
+        // Every step boundary crossed a pulse interval rather than restarting the train.
+        let step_samples = env.timing.step_samples as usize;
+        let restarts = (1..actions.len())
+            .filter(|&step| onsets.contains(&(step * step_samples)))
+            .count();
+        assert!(
+            restarts <= 1,
+            "{restarts} pulses fall exactly on step boundaries"
+        );
+        let on_samples = currents.iter().filter(|&&c| c > 0.0).count();
+        assert_eq!(on_samples, onsets.len() * DBS_PULSE_SAMPLES as usize);
+    }
+
+    #[test]
+    fn calibration_makes_untreated_pd_read_about_one_on_fresh_seeds() {
+        let config = config(20);
+        let calibration = BetaCalibration {
+            n_seeds: 8,
+            n_steps: 20,
+        };
+        let reference = calibration.run(&config).unwrap();
+        let mut env = DbsEnv::new(&config, reference).unwrap();
+        let per_episode: Vec<f64> = (100..106)
+            .map(|seed| mean_beta(&run(&mut env, seed, &[0.0; 20])))
+            .collect();
+        let mean = per_episode.iter().sum::<f64>() / per_episode.len() as f64;
+        assert!((0.75..1.25).contains(&mean), "{per_episode:?}");
+    }
+
+    #[test]
+    fn stimulation_at_130_hz_removes_most_beta_power() {
+        let mut env = DbsEnv::new(&config(30), 1.0).unwrap();
+        for seed in [3, 4] {
+            let untreated = mean_beta(&run(&mut env, seed, &[0.0; 30])[10..]);
+            let treated = mean_beta(&run(&mut env, seed, &[130.0; 30])[10..]);
+            assert!(
+                treated < 0.3 * untreated,
+                "seed {seed}: {treated} vs {untreated}"
+            );
+        }
+    }
+
+    /// The episode recomputed from the simulator and the metrics functions alone, on the full
+    /// spike record: each step's (reward, observation, EI).
+    fn expected_episode(
+        config: &DbsConfig,
+        beta_reference: f64,
+        seed: u64,
+        actions: &[usize],
+    ) -> Vec<(f64, Vec<f32>, Option<f64>)> {
+        let total_ms = config.warmup_ms + config.step_ms * actions.len() as f64;
+        let smc = SmcPulses::from_seed(seed, total_ms);
+        let lane = LaneSetup {
+            condition: Condition::Parkinsonian,
+            initial: InitialState::from_seed(seed, config.n_neurons),
+            smc: smc.clone(),
+        };
+        let mut network = BatchedNetwork::new(&[lane], ExpKind::Fast).unwrap();
+        let mut train = DbsTrain::new(0.0).unwrap();
+        let mut estimator = BetaPowerEstimator::new(config.beta_window_ms).unwrap();
+        let advance = |network: &mut BatchedNetwork, train: &mut DbsTrain, ms: f64| {
+            for _ in 0..(ms / DT_MS).round() as u64 {
+                let current = train.current_at(network.sample() + 1);
+                network.step(&[current]).unwrap();
+            }
+        };
+        // The trailing 500 ms estimate ending 0, 20, 40, 60 and 80 ms before the step's end.
+        let step_beta = |network: &BatchedNetwork, estimator: &mut BetaPowerEstimator| {
+            let gpi: Vec<Vec<u64>> = (0..config.n_neurons)
+                .map(|j| network.spike_samples(0, Nucleus::Gpi, j).to_vec())
+                .collect();
+            let end_ms = network.time_ms();
+            let sum: f64 = [0.0, 20.0, 40.0, 60.0, 80.0]
+                .iter()
+                .map(|back_ms| {
+                    estimator
+                        .beta_power(&gpi, end_ms - back_ms - 500.0)
+                        .unwrap()
+                })
+                .sum();
+            sum / 5.0 / beta_reference
+        };
+        advance(&mut network, &mut train, config.warmup_ms);
+        let mut history = vec![step_beta(&network, &mut estimator) as f32; config.history_len];
+        actions
+            .iter()
+            .map(|&action| {
+                let hz = 15.0 * (action + 1) as f64;
+                train.set_frequency(hz).unwrap();
+                advance(&mut network, &mut train, config.step_ms);
+                let beta = step_beta(&network, &mut estimator);
+                history.remove(0);
+                history.push(beta as f32);
+                let th: Vec<Vec<u64>> = (0..config.n_neurons)
+                    .map(|j| network.spike_samples(0, Nucleus::Thalamus, j).to_vec())
+                    .collect();
+                let end_ms = network.time_ms();
+                // The sliding 1000 ms, after the 200 ms transient.
+                let window = TimeWindow {
+                    start_ms: (end_ms - 1000.0).max(200.0),
+                    end_ms,
+                };
+                let ei = error_index(&th, smc.onsets_ms(), window);
+                let reward = -beta - config.stimulation_cost * (action + 1) as f64;
+                (reward, history.clone(), ei)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn reward_and_observation_follow_the_definition_on_a_short_episode() {
+        let config = DbsConfig {
+            history_len: 3,
+            stimulation_cost: 0.1,
+            ..config(14)
+        };
+        let beta_reference = 2.5e-3;
+        let actions = [8, 2, 11, 0, 5, 5, 9, 1, 0, 11, 4, 8, 8, 3];
+        let mut env = DbsEnv::new(&config, beta_reference).unwrap();
+        env.reset(Some(5));
+        let seed = env.episode_seed();
+        let expected = expected_episode(&config, beta_reference, seed, &actions);
+        for (step_index, (&action, (reward, observation, ei))) in
+            actions.iter().zip(&expected).enumerate()
+        {
+            let step = env.step(action).unwrap();
+            assert_eq!(step.reward, *reward, "step {step_index}");
+            assert_eq!(
+                step.observation,
+                observation.as_slice(),
+                "step {step_index}"
+            );
+            assert_eq!(step.truncated, step_index + 1 == actions.len());
+            assert!(!step.terminated);
+            let info = env.info();
+            assert_eq!(info.error_index, *ei, "step {step_index}");
+            assert_eq!(info.frequency_hz, action_frequency_hz(action));
+            let beta_power = info.beta_normalised * beta_reference;
+            assert!((beta_power - info.beta_power).abs() <= 1e-15 * info.beta_power);
+        }
+        // By hand, from the last two steps: C i costs 0.1 * 9 and 0.1 * 4.
+        let last = &expected[expected.len() - 1];
+        assert!((last.0 + 0.1 * 4.0 + last.1[2] as f64).abs() < 1e-6);
+        assert!(expected.iter().all(|(_, _, ei)| ei.is_some()));
+    }
+
+    #[test]
+    fn quantised_observations_take_the_nearest_level() {
+        let config = DbsConfig {
+            observation_levels: Some(5),
+            observation_max: 2.0,
+            ..config(3)
+        };
+        let env = DbsEnv::new(&config, 1.0).unwrap();
+        let observed: Vec<f32> = [0.0, 0.24, 0.26, 0.74, 1.0, 1.9, 7.0, -0.1]
+            .iter()
+            .map(|&x| env.observed_value(x))
+            .collect();
+        assert_eq!(observed, [0.0, 0.0, 0.5, 0.5, 1.0, 2.0, 2.0, 0.0]);
+    }
+
+    #[test]
+    fn the_same_seed_reproduces_an_episode_and_none_continues_the_stream() {
+        let actions = [11.0 * 15.0, 45.0, 90.0, 15.0];
+        let mut env = DbsEnv::new(&config(4), 1.0).unwrap();
+        let first = run(&mut env, 9, &actions);
+        let first_seed = env.episode_seed();
+        assert_eq!(run(&mut env, 9, &actions), first);
+        env.reset(None);
+        let second_seed = env.episode_seed();
+        assert_ne!(second_seed, first_seed);
+        let mut other = DbsEnv::new(&config(4), 1.0).unwrap();
+        other.reset(Some(9));
+        other.reset(None);
+        assert_eq!(other.episode_seed(), second_seed);
+        assert_ne!(run(&mut env, 10, &actions), first);
+    }
+
+    #[test]
+    fn a_checkpointed_env_continues_identically() {
+        let mut env = DbsEnv::new(&config(8), 3e-3).unwrap();
+        env.reset(Some(21));
+        for action in [8, 3, 11] {
+            env.step(action).unwrap();
+        }
+        let bytes = postcard::to_stdvec(&env).unwrap();
+        let mut restored: DbsEnv = postcard::from_bytes(&bytes).unwrap();
+        for action in [0, 5, 9, 9, 2] {
+            let expected = env.step(action).unwrap();
+            let (reward, observation) = (expected.reward, expected.observation.to_vec());
+            let got = restored.step(action).unwrap();
+            assert_eq!(
+                (got.reward, got.observation),
+                (reward, observation.as_slice())
+            );
+            assert_eq!(restored.info(), env.info());
+        }
+        assert_eq!(restored.reset(None), env.reset(None));
+    }
+
+    #[test]
+    fn stepping_outside_an_episode_or_the_action_space_is_an_error() {
+        let mut env = DbsEnv::new(&config(2), 1.0).unwrap();
+        assert_eq!(env.step(0).unwrap_err(), EnvError::EpisodeOver);
+        env.reset(Some(1));
+        assert_eq!(
+            env.step(N_FREQUENCIES).unwrap_err(),
+            EnvError::InvalidAction {
+                action: 12,
+                n_actions: 12
+            }
+        );
+        assert!(matches!(
+            env.step_hz(MAX_DBS_HZ + 1.0),
+            Err(EnvError::InvalidDbsFrequency { .. })
+        ));
+        assert!(!env.step(0).unwrap().truncated);
+        assert!(env.step(11).unwrap().truncated);
+        assert_eq!(env.step(0).unwrap_err(), EnvError::EpisodeOver);
+        assert_eq!((env.observation_dim(), env.n_actions()), (8, 12));
+    }
+
+    #[test]
+    fn config_errors_name_the_key() {
+        let cases: [(&str, DbsConfig); 11] = [
+            (
+                "n_neurons",
+                DbsConfig {
+                    n_neurons: 0,
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "step_ms",
+                DbsConfig {
+                    step_ms: 0.0,
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "step_ms",
+                DbsConfig {
+                    step_ms: 100.005,
+                    ..DbsConfig::default()
+                },
+            ),
+            ("steps_per_episode", config(0)),
+            (
+                "warmup_ms",
+                DbsConfig {
+                    warmup_ms: 700.0,
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "stimulation_cost",
+                DbsConfig {
+                    stimulation_cost: -0.1,
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "history_len",
+                DbsConfig {
+                    history_len: 0,
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "observation_levels",
+                DbsConfig {
+                    observation_levels: Some(1),
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "beta_window_ms",
+                DbsConfig {
+                    beta_window_ms: 50.0,
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "beta_evaluations_per_step",
+                DbsConfig {
+                    beta_evaluations_per_step: 7,
+                    ..DbsConfig::default()
+                },
+            ),
+            (
+                "ei_window_ms",
+                DbsConfig {
+                    ei_window_ms: f64::NAN,
+                    ..DbsConfig::default()
+                },
+            ),
+        ];
+        for (key, config) in cases {
+            match DbsEnv::new(&config, 1.0) {
+                Err(EnvError::InvalidConfig { key: found, .. }) => assert_eq!(found, key),
+                other => panic!("{key}: {other:?}"),
+            }
+        }
+        let reference_error = DbsEnv::new(&DbsConfig::default(), 0.0).unwrap_err();
+        assert!(reference_error.to_string().contains("`beta_reference`"));
+        let typo = serde_json::from_str::<DbsConfig>(r#"{"stimulation_cots": 0.1}"#);
+        assert!(typo.unwrap_err().to_string().contains("stimulation_cots"));
+        let partial: DbsConfig = serde_json::from_str(r#"{"step_ms": 50.0}"#).unwrap();
+        assert_eq!(
+            partial,
+            DbsConfig {
+                step_ms: 50.0,
+                ..DbsConfig::default()
+            }
+        );
+    }
+
+    #[test]
+    fn the_calibration_key_names_exactly_what_the_constant_depends_on() {
+        let calibration = BetaCalibration::default();
+        let base = DbsConfig::default();
+        assert_eq!(
+            calibration.key(&base),
+            "dbs-beta-reference-v1;n_neurons=10;step_ms=100;warmup_ms=1000;beta_window_ms=500;\
+             beta_evaluations_per_step=5;exp=fast;n_seeds=16;n_steps=50"
+        );
+        let unaffected = DbsConfig {
+            stimulation_cost: 0.17,
+            steps_per_episode: 60,
+            history_len: 4,
+            observation_levels: Some(10),
+            ei_window_ms: 500.0,
+            condition: Condition::Healthy,
+            ..base.clone()
+        };
+        assert_eq!(
+            calibration.key_hash(&unaffected),
+            calibration.key_hash(&base)
+        );
+        let affected = DbsConfig {
+            step_ms: 50.0,
+            ..base.clone()
+        };
+        assert_ne!(calibration.key_hash(&affected), calibration.key_hash(&base));
+        assert!(
+            BetaCalibration {
+                n_seeds: 0,
+                n_steps: 1
+            }
+            .run(&base)
+            .is_err()
+        );
+    }
+}
