@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, anyhow, bail};
 use real_agent::{AgentConfig, AgentError, BackendKind};
-use real_env::{EnvError, NChainConfig};
+use real_env::{DbsConfig, EnvError, NChainConfig};
 use real_robust::{DelayConfig, RobustConfig, RobustError, TrainConfig};
 use serde::{Deserialize, Serialize};
 
@@ -49,12 +49,15 @@ fn default_seed() -> u64 {
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum EnvConfig {
     Nchain(NChainConfig),
+    /// The basal-ganglia DBS gym (`kind = "dbs"`).
+    Dbs(DbsConfig),
 }
 
 impl EnvConfig {
     pub fn label(&self) -> String {
         match self {
             EnvConfig::Nchain(c) => format!("nchain-{}", c.n),
+            EnvConfig::Dbs(_) => "dbs".into(),
         }
     }
 }
@@ -92,6 +95,7 @@ impl RunConfig {
         }
         match &self.env {
             EnvConfig::Nchain(c) => c.validate().map_err(|e| keyed("env", env_key(&e), e))?,
+            EnvConfig::Dbs(c) => c.validate().map_err(|e| keyed("env", env_key(&e), e))?,
         }
         self.agent
             .validate()

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
-use real_env::{Env, NChain};
+use real_env::{DbsEnv, Env, NChain};
 use real_robust::{Attacker, TestOutcome, agent_seeds, test_protagonist, train_attacker};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -47,6 +47,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let config = RunConfig::load(&args.run.join(CONFIG), &args.set)?;
     match &config.env {
         EnvConfig::Nchain(_) => evaluate::<NChain>(&config, &args),
+        EnvConfig::Dbs(_) => evaluate::<DbsEnv>(&config, &args),
     }
 }
 

@@ -2,6 +2,7 @@
 
 mod bgm;
 mod config;
+mod dbs;
 mod eval;
 mod output;
 mod sweep;
@@ -37,6 +38,9 @@ enum Command {
     /// Run every combination of a grid of config values over a set of seeds, in parallel
     /// processes, and tabulate the final returns.
     Sweep(sweep::SweepArgs),
+    /// Recompute and cache the P_beta normalisation of a DBS config's model (untreated
+    /// Parkinsonian runs); `real train` computes it on first use.
+    CalibrateDbs(dbs::CalibrateArgs),
     /// Simulate the basal-ganglia model open loop and print EI, beta power and firing rates.
     Bgm(bgm::BgmArgs),
 }
@@ -47,6 +51,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Sweep(args) => sweep::run(args),
+        Command::CalibrateDbs(args) => dbs::run(args),
         Command::Bgm(args) => bgm::run(args),
     };
     match result {

@@ -61,7 +61,9 @@ pub struct Summary {
     pub name: String,
     pub algo: String,
     pub env: String,
-    pub n: usize,
+    /// Chain length (N-Chain only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub n: Option<usize>,
     pub seed: u64,
     pub backend: String,
     /// Seeds trained together in this process (their wall and CPU time are shared).

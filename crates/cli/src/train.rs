@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use real_agent::{BackendKind, build_agent, flush_denormals};
-use real_env::{Env, NChain};
+use real_env::{DbsEnv, Env, NChain};
 use real_robust::{AdversarySetup, Event, Trainer, TrainerState, agent_seeds};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -107,6 +107,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         let config = RunConfig::load(&dir.join(CONFIG), &[])?;
         return match &config.env {
             EnvConfig::Nchain(_) => resume::<NChain>(&config, dir),
+            EnvConfig::Dbs(_) => resume::<DbsEnv>(&config, dir),
         };
     }
     let path = args
@@ -133,28 +134,35 @@ pub fn run(args: TrainArgs) -> Result<()> {
         config.to_toml()?.as_bytes(),
     )?;
     match &config.env {
-        EnvConfig::Nchain(c) => {
-            let env = NChain::new(c)?;
-            let agent = build_agent(
-                &config.agent,
-                env.observation_dim(),
-                env.n_actions(),
-                &seeds,
-                config.backend,
-            )?;
-            let adversary =
-                adversary_setup(&config, env.observation_dim(), env.n_actions(), &seeds)?;
-            let trainer = Trainer::new(
-                config.train.clone(),
-                config.delay,
-                agent,
-                adversary,
-                env,
-                &seeds,
-            )?;
-            drive(&config, trainer, layout, 0.0, 0.0)
-        }
+        EnvConfig::Nchain(c) => start(&config, NChain::new(c)?, &seeds, layout),
+        EnvConfig::Dbs(c) => start(&config, crate::dbs::calibrated_env(c)?, &seeds, layout),
     }
+}
+
+/// A fresh run on `env`, one lane per seed.
+fn start<E: Env + Clone + Serialize>(
+    config: &RunConfig,
+    env: E,
+    seeds: &[u64],
+    layout: Layout,
+) -> Result<()> {
+    let agent = build_agent(
+        &config.agent,
+        env.observation_dim(),
+        env.n_actions(),
+        seeds,
+        config.backend,
+    )?;
+    let adversary = adversary_setup(config, env.observation_dim(), env.n_actions(), seeds)?;
+    let trainer = Trainer::new(
+        config.train.clone(),
+        config.delay,
+        agent,
+        adversary,
+        env,
+        seeds,
+    )?;
+    drive(config, trainer, layout, 0.0, 0.0)
 }
 
 fn resume<E: Env + Clone + Serialize + DeserializeOwned>(
@@ -275,7 +283,8 @@ fn drive<E: Env + Clone + Serialize>(
     let (_, peak_rss_mb) = process_usage();
     let counters = trainer.agent().counters();
     let n = match &config.env {
-        EnvConfig::Nchain(c) => c.n,
+        EnvConfig::Nchain(c) => Some(c.n),
+        EnvConfig::Dbs(_) => None,
     };
     for (lane, ((dir, &seed), evals)) in layout
         .seed_dirs
