@@ -24,12 +24,27 @@ enum Task {
         /// Env steps per run.
         #[arg(long, default_value_t = 100_000)]
         env_steps: u64,
+        /// Strategies (configs/nchain/<algo>.toml), comma-separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "lmcdqn,dqn,bootstrapped,noisynet,phe"
+        )]
+        algos: Vec<String>,
+        /// Backends, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "ndarray,flex")]
+        backends: Vec<String>,
     },
 }
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Task::Speed { n, env_steps } => speed(n, env_steps),
+        Task::Speed {
+            n,
+            env_steps,
+            algos,
+            backends,
+        } => speed(n, env_steps, &algos, &backends),
     }
 }
 
@@ -37,7 +52,7 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn speed(n: usize, env_steps: u64) -> Result<()> {
+fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Result<()> {
     let root = repo();
     let status = Command::new("cargo")
         .args(["build", "--release", "-p", "real-cli"])
@@ -46,13 +61,16 @@ fn speed(n: usize, env_steps: u64) -> Result<()> {
     if !status.success() {
         bail!("building real failed");
     }
-    let real = root.join("target/release/real");
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"));
+    let real = target.join("release/real");
     let mut rows = vec![
         "algo,backend,lanes,env_steps,cpu_s,env_steps_per_cpu_s,peak_rss_mb,final_return"
             .to_string(),
     ];
-    for algo in ["lmcdqn", "dqn"] {
-        for backend in ["ndarray", "flex"] {
+    for algo in algos {
+        for backend in backends {
             for seeds in ["1", "1..10"] {
                 let out = std::env::temp_dir().join(format!(
                     "real-speed-{algo}-{backend}-{}",
