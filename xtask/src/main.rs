@@ -35,6 +35,19 @@ enum Task {
         #[arg(long, value_delimiter = ',', default_value = "ndarray,flex")]
         backends: Vec<String>,
     },
+    /// Collect the paper's Fig. 1 table from the sweeps `results/sweeps/fig1b-<algo>` (trained
+    /// without adversary: its final return is setting (a), its return under the trained
+    /// attacker setting (b)) and `fig1c-<algo>` (REAL training, under the trained attacker:
+    /// setting (c)); writes results/tables/fig1.csv.
+    Fig1Table {
+        /// Strategies, comma-separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "dqn,bootstrapped,noisynet,lmcdqn,phe"
+        )]
+        algos: Vec<String>,
+    },
 }
 
 fn main() -> Result<()> {
@@ -45,6 +58,7 @@ fn main() -> Result<()> {
             algos,
             backends,
         } => speed(n, env_steps, &algos, &backends),
+        Task::Fig1Table { algos } => fig1_table(&algos),
     }
 }
 
@@ -122,11 +136,122 @@ fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Res
     }
     let path = root.join("results/speed.csv");
     // Temp file and rename: an interrupted task never leaves a half-written table.
+    write_table(&path, &rows)
+}
+
+/// Writes `rows` as lines through a temp file and a rename: an interrupted task never leaves
+/// a half-written table.
+fn write_table(path: &Path, rows: &[String]) -> Result<()> {
     let tmp = path.with_extension("csv.tmp");
+    std::fs::create_dir_all(path.parent().expect("tables live in a folder"))?;
     std::fs::write(&tmp, rows.join("\n") + "\n")
         .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path)
+    std::fs::rename(&tmp, path)
         .with_context(|| format!("cannot move {} into place", path.display()))?;
     println!("wrote {}", path.display());
     Ok(())
+}
+
+/// One `real sweep` table.csv: header and rows, by column name. The values this task reads
+/// hold no commas (a status with one is quoted and only compared to "ok").
+struct SweepTable {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+}
+
+impl SweepTable {
+    fn read(path: &Path) -> Result<Option<Self>> {
+        let Ok(text) = std::fs::read_to_string(path) else {
+            return Ok(None);
+        };
+        let mut lines = text.lines().map(split_csv_line);
+        let header = lines
+            .next()
+            .with_context(|| format!("{} is empty", path.display()))?;
+        Ok(Some(Self {
+            header,
+            rows: lines.collect(),
+        }))
+    }
+
+    /// The row whose `key` column equals `value`, if it completed.
+    fn row(&self, key: &str, value: &str) -> Option<&Vec<String>> {
+        let (k, status) = (self.col(key)?, self.col("status")?);
+        self.rows
+            .iter()
+            .find(|r| r.get(k).map(String::as_str) == Some(value) && r[status] == "ok")
+    }
+
+    fn col(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+
+    /// `mean,se` of `prefix` (`""` for the final return, `attack_trained_` for the attack).
+    fn mean_se(&self, row: &[String], prefix: &str) -> String {
+        let get = |name: String| self.col(&name).map_or("", |c| row[c].as_str()).to_string();
+        format!(
+            "{},{}",
+            get(format!("{prefix}mean")),
+            get(format!("{prefix}se"))
+        )
+    }
+}
+
+/// Splits a CSV line, honouring double-quoted fields.
+fn split_csv_line(line: &str) -> Vec<String> {
+    let (mut fields, mut field, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '"' if quoted && chars.peek() == Some(&'"') => {
+                field.push('"');
+                chars.next();
+            }
+            '"' => quoted = !quoted,
+            ',' if !quoted => fields.push(std::mem::take(&mut field)),
+            _ => field.push(c),
+        }
+    }
+    fields.push(field);
+    fields
+}
+
+fn fig1_table(algos: &[String]) -> Result<()> {
+    let root = repo();
+    let sweeps = root.join("results/sweeps");
+    let mut rows =
+        vec!["algo,n,a_mean,a_se,b_mean,b_se,c_mean,c_se,c_train_mean,c_train_se".to_string()];
+    for algo in algos {
+        let b = SweepTable::read(&sweeps.join(format!("fig1b-{algo}/table.csv")))?;
+        let c = SweepTable::read(&sweeps.join(format!("fig1c-{algo}/table.csv")))?;
+        for n in ["25", "50", "75"] {
+            let b_row = b.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
+            let c_row = c.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
+            if b_row.is_none() && c_row.is_none() {
+                continue;
+            }
+            let (a, b) = b_row.map_or((",".into(), ",".into()), |(t, r)| {
+                (t.mean_se(r, ""), t.mean_se(r, "attack_trained_"))
+            });
+            let (c, c_train) = c_row.map_or((",".into(), ",".into()), |(t, r)| {
+                (t.mean_se(r, "attack_trained_"), t.mean_se(r, ""))
+            });
+            rows.push(format!("{algo},{n},{a},{b},{c},{c_train}"));
+        }
+    }
+    write_table(&root.join("results/tables/fig1.csv"), &rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_csv_line;
+
+    #[test]
+    fn quoted_csv_fields_keep_their_commas_and_quotes() {
+        assert_eq!(
+            split_csv_line(r#"25,"failed: a, b ""c""",3"#),
+            vec!["25", r#"failed: a, b "c""#, "3"]
+        );
+        assert_eq!(split_csv_line("a,,b"), vec!["a", "", "b"]);
+    }
 }
