@@ -38,7 +38,9 @@ enum Task {
     /// Collect the paper's Fig. 1 table from the sweeps `results/sweeps/fig1b-<algo>` (trained
     /// without adversary: its final return is setting (a), its return under the trained
     /// attacker setting (b)) and `fig1c-<algo>` (REAL training, under the trained attacker:
-    /// setting (c)); writes results/tables/fig1.csv.
+    /// setting (c)); where fig1b lacks an N, (a) comes from a plain `fig1a-<algo>` sweep (the
+    /// same training: a (b) run trains exactly as a standard run). Writes
+    /// results/tables/fig1.csv.
     Fig1Table {
         /// Strategies, comma-separated.
         #[arg(
@@ -222,17 +224,20 @@ fn fig1_table(algos: &[String]) -> Result<()> {
     let mut rows =
         vec!["algo,n,a_mean,a_se,b_mean,b_se,c_mean,c_se,c_train_mean,c_train_se".to_string()];
     for algo in algos {
+        let a = SweepTable::read(&sweeps.join(format!("fig1a-{algo}/table.csv")))?;
         let b = SweepTable::read(&sweeps.join(format!("fig1b-{algo}/table.csv")))?;
         let c = SweepTable::read(&sweeps.join(format!("fig1c-{algo}/table.csv")))?;
         for n in ["25", "50", "75"] {
+            let a_row = a.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
             let b_row = b.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
             let c_row = c.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
-            if b_row.is_none() && c_row.is_none() {
+            if a_row.is_none() && b_row.is_none() && c_row.is_none() {
                 continue;
             }
-            let (a, b) = b_row.map_or((",".into(), ",".into()), |(t, r)| {
-                (t.mean_se(r, ""), t.mean_se(r, "attack_trained_"))
-            });
+            let a = b_row
+                .or(a_row)
+                .map_or(",".into(), |(t, r)| t.mean_se(r, ""));
+            let b = b_row.map_or(",".into(), |(t, r)| t.mean_se(r, "attack_trained_"));
             let (c, c_train) = c_row.map_or((",".into(), ",".into()), |(t, r)| {
                 (t.mean_se(r, "attack_trained_"), t.mean_se(r, ""))
             });
