@@ -56,14 +56,15 @@ impl LaneLinear {
     /// `b = mu_b + sigma_b * e_out`, computed without forming `W`:
     /// `x (sigma_w * e_in e_out^T) = ((x * e_in) sigma_w) * e_out`.
     fn forward(&self, x: Tensor<3>, noise: Option<&LayerNoise>) -> Tensor<3> {
-        let mean = x.clone().matmul(self.weight.val()) + self.bias.val();
         match (&self.sigma, noise) {
             (Some(sigma), Some(noise)) => {
+                let mean = x.clone().matmul(self.weight.val()) + self.bias.val();
                 let scaled =
                     (x * noise.input.clone()).matmul(sigma.weight.val()) + sigma.bias.val();
                 mean + scaled * noise.output.clone()
             }
-            _ => mean,
+            // Only a sampled forward needs `x` twice; the plain one keeps it unshared.
+            _ => x.matmul(self.weight.val()) + self.bias.val(),
         }
     }
 }
