@@ -128,10 +128,7 @@ impl Agent for BootstrappedDqn {
         &mut self.learner
     }
 
-    fn act(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
-        if self.learner.random_phase_actions(actions) {
-            return Ok(());
-        }
+    fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         let q = self.learner.q_values(obs, Weights::Mean)?;
         let n_actions = self.learner.n_actions();
         let per_lane = self.config.n_heads * n_actions;

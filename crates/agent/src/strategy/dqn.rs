@@ -89,10 +89,7 @@ impl Agent for Dqn {
         &mut self.learner
     }
 
-    fn act(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
-        if self.learner.random_phase_actions(actions) {
-            return Ok(());
-        }
+    fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         let epsilon = self.schedule.epsilon(self.learner.counters().env_steps);
         self.learner.greedy(obs, Weights::Mean, actions)?;
         for (lane, action) in actions.iter_mut().enumerate() {

@@ -31,8 +31,9 @@ pub trait Agent: Send {
     /// The shared value-learning core (networks, replay, cadence).
     fn learner(&self) -> &QLearner;
     fn learner_mut(&mut self) -> &mut QLearner;
-    /// Exploratory actions, one per lane; `obs` is `[lanes * obs_dim]`.
-    fn act(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError>;
+    /// The strategy's own exploratory actions, one per lane; `obs` is `[lanes * obs_dim]`.
+    /// Called by [`Agent::act`] once the uniform warm-up is over.
+    fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError>;
     /// Everything needed to continue exactly where the agent is.
     fn snapshot(&self) -> Result<AgentSnapshot, AgentError>;
     /// Continues from a snapshot of an agent with the same config and lanes.
@@ -41,6 +42,14 @@ pub trait Agent: Send {
     /// The strategy, as in configs (`"dqn"`, `"lmcdqn"`, ...).
     fn algo(&self) -> Algo {
         self.learner().config.algo
+    }
+    /// Exploratory actions, one per lane: uniformly random during the config's
+    /// `random_steps` (whatever the strategy), then the strategy's [`Agent::explore`].
+    fn act(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
+        if self.learner_mut().random_phase_actions(actions) {
+            return Ok(());
+        }
+        self.explore(obs, actions)
     }
     /// Number of lanes.
     fn lanes(&self) -> usize {

@@ -81,10 +81,7 @@ impl Agent for NoisyNetDqn {
         &mut self.learner
     }
 
-    fn act(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
-        if self.learner.random_phase_actions(actions) {
-            return Ok(());
-        }
+    fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         self.learner.greedy(obs, Weights::Sampled, actions)
     }
 

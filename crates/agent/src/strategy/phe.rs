@@ -136,10 +136,7 @@ impl Agent for Phe {
         &mut self.learner
     }
 
-    fn act(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
-        if self.learner.random_phase_actions(actions) {
-            return Ok(());
-        }
+    fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         self.greedy_on_max(obs, actions)
     }
 
