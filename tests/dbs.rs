@@ -57,6 +57,55 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
     assert_eq!(s["env"], "dbs");
     let ret = s["final_return"].as_f64().unwrap();
     assert!((-120.0..-30.0).contains(&ret), "final_return {ret}");
+
+    // `real eval --timeline` on the run: the Fig. 3 time lines of its controller and of
+    // open-loop 130 Hz, as CSV rows per step and a summary with standard errors.
+    let timeline = |stimulation: &str| {
+        let out = real()
+            .current_dir(tmp.path())
+            .args([
+                "eval",
+                "--run",
+                "b",
+                "--timeline",
+                "--stimulation",
+                stimulation,
+            ])
+            .args(["--off-ms", "1300", "--on-ms", "500", "--episodes", "2"])
+            .output()
+            .expect("the real binary runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let dir = tmp.path().join("b");
+        let csv = std::fs::read_to_string(dir.join(format!("timeline-{stimulation}.csv")));
+        let json = std::fs::read_to_string(dir.join(format!("timeline-{stimulation}.json")));
+        (
+            csv.unwrap(),
+            serde_json::from_str::<serde_json::Value>(&json.unwrap()).unwrap(),
+        )
+    };
+    let (csv, json) = timeline("130");
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward")
+    );
+    // 2 time lines of 3 steps off and 5 on.
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 16);
+    assert_eq!(rows[2][2..6], ["1300", "0", "0", "0"]);
+    assert_eq!(rows[3][2..6], ["1400", "1", "0", "130"]);
+    assert_eq!(json["timelines"], 2);
+    assert_eq!(json["frequency_hz"]["mean"], 130.0);
+    assert_eq!(json["frequency_hz"]["se"], 0.0);
+    assert!(json["beta_normalised"]["se"].as_f64().unwrap() > 0.0);
+    let (_, agent) = timeline("agent");
+    let hz = agent["frequency_hz"]["mean"].as_f64().unwrap();
+    assert!((15.0..=180.0).contains(&hz), "controller frequency {hz}");
+    assert_eq!(agent["per_timeline"].as_array().unwrap().len(), 2);
 }
 
 #[test]

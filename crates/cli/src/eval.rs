@@ -6,8 +6,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
-use real_env::{DbsEnv, Env, NChain};
-use real_robust::{Attacker, TestOutcome, agent_seeds, test_protagonist, train_attacker};
+use real_env::bgm::Condition;
+use real_env::{DbsConfig, DbsEnv, Env, NChain};
+use real_robust::{
+    Attacker, Stimulation, TestOutcome, TimelineSpec, TimelineStep, TimelineSummary, agent_seeds,
+    dbs_timelines, stats, test_protagonist, train_attacker,
+};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
@@ -40,21 +44,41 @@ pub struct EvalArgs {
     /// `--set robust.attack_env_steps=50000 --set robust.attack_train_p=0.5`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// DBS runs: record the time lines of paper Fig. 3 (`--off-ms` without stimulation, then
+    /// `--stimulation` on for `--on-ms`, P_beta and EI at every control step) instead of
+    /// the return test; writes timeline-<stimulation>[-<adversary>-p<P>].{csv,json}.
+    #[arg(long)]
+    timeline: bool,
+    /// With --timeline, what stimulates after switch-on: `agent` (the run's controller),
+    /// `untreated`, `healthy` (the healthy model, unstimulated), or an open-loop frequency in
+    /// Hz (e.g. 130). An adversary can only attack `agent`.
+    #[arg(long, default_value = "agent", requires = "timeline")]
+    stimulation: String,
+    /// With --timeline: time from the network's start to switch-on, ms (the env's warm-up
+    /// included; the rest is recorded at 0 Hz).
+    #[arg(long, default_value_t = 4000.0, requires = "timeline")]
+    off_ms: f64,
+    /// With --timeline: time with the stimulation on, ms.
+    #[arg(long, default_value_t = 6000.0, requires = "timeline")]
+    on_ms: f64,
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
     flush_denormals();
     let config = RunConfig::load(&args.run.join(CONFIG), &args.set)?;
-    match &config.env {
-        EnvConfig::Nchain(_) => evaluate::<NChain>(&config, &args),
-        EnvConfig::Dbs(_) => evaluate::<DbsEnv>(&config, &args),
+    match (&config.env, args.timeline) {
+        (EnvConfig::Dbs(_), true) => timeline(&config, &args),
+        (other, true) => bail!(
+            "--timeline: only DBS runs (`env.kind = \"dbs\"`) have one; this run's env is {}",
+            other.label()
+        ),
+        (EnvConfig::Nchain(_), false) => evaluate::<NChain>(&config, &args),
+        (EnvConfig::Dbs(_), false) => evaluate::<DbsEnv>(&config, &args),
     }
 }
 
-fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
-    config: &RunConfig,
-    args: &EvalArgs,
-) -> Result<()> {
+/// The test probability and episodes per seed: the flags, else the run's `[robust]`.
+fn test_settings(config: &RunConfig, args: &EvalArgs) -> Result<(f64, usize)> {
     let defaults = config.robust.clone().unwrap_or_default();
     let p = args.p.unwrap_or(defaults.p);
     if !(0.0..=1.0).contains(&p) {
@@ -64,8 +88,15 @@ fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
     if episodes == 0 {
         bail!("--episodes: must be >= 1");
     }
-    let ckpt: Checkpoint<E> = Checkpoint::read(&args.run)?;
-    let env = ckpt.state.env().clone();
+    Ok((p, episodes))
+}
+
+/// The run's final protagonist, restored from its checkpoint.
+fn restored_protagonist<E: Env>(
+    config: &RunConfig,
+    ckpt: Checkpoint<E>,
+    env: &E,
+) -> Result<Box<dyn Agent>> {
     let mut protagonist = build_agent(
         &config.agent,
         env.observation_dim(),
@@ -74,39 +105,64 @@ fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
         config.backend,
     )?;
     protagonist.restore(ckpt.state.agent)?;
-    let seeds = &ckpt.seeds;
-    let (attacker, mut trained, label) = match args.adversary.as_str() {
+    Ok(protagonist)
+}
+
+/// The attacker `--adversary` names, its trained agent if it has one, and its label.
+fn attacker_of<E: Env + Clone>(
+    config: &RunConfig,
+    args: &EvalArgs,
+    protagonist: &mut dyn Agent,
+    env: &E,
+    seeds: &[u64],
+    p: f64,
+) -> Result<(Attacker, Option<Box<dyn Agent>>, String)> {
+    Ok(match args.adversary.as_str() {
         "none" => (Attacker::None, None, "none".to_string()),
         "random" => (Attacker::Random, None, "random".to_string()),
         "trained" => {
-            if defaults.attack_env_steps == 0 {
+            let robust = config.robust.clone().unwrap_or_default();
+            if robust.attack_env_steps == 0 {
                 bail!("--adversary trained: the run's `robust.attack_env_steps` is 0");
             }
             let trained = train_fresh_attacker(
                 config,
-                protagonist.as_mut(),
-                &env,
+                protagonist,
+                env,
                 seeds,
-                defaults.attack_train_p.unwrap_or(p),
-                defaults.attack_env_steps,
+                robust.attack_train_p.unwrap_or(p),
+                robust.attack_env_steps,
             )?;
             (Attacker::Trained, trained, "trained".to_string())
         }
         dir => {
             let dir = Path::new(dir);
-            let saved = load_attacker(dir, &env, seeds.len())?;
+            let saved = load_attacker(dir, env, seeds.len())?;
             let name = dir
                 .file_name()
                 .map_or("saved".into(), |n| n.to_string_lossy().to_string());
             (Attacker::Trained, Some(saved), format!("from-{name}"))
         }
-    };
+    })
+}
+
+fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
+    config: &RunConfig,
+    args: &EvalArgs,
+) -> Result<()> {
+    let (p, episodes) = test_settings(config, args)?;
+    let ckpt: Checkpoint<E> = Checkpoint::read(&args.run)?;
+    let env = ckpt.state.env().clone();
+    let seeds = ckpt.seeds.clone();
+    let mut protagonist = restored_protagonist(config, ckpt, &env)?;
+    let (attacker, mut trained, label) =
+        attacker_of(config, args, protagonist.as_mut(), &env, &seeds, p)?;
     let outcomes = test_protagonist(
         protagonist.as_mut(),
         attacker,
         trained.as_deref_mut(),
         &env,
-        seeds,
+        &seeds,
         p,
         episodes,
     )?;
@@ -114,7 +170,7 @@ fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
     let stem = format!("eval-{label}-p{p}");
     write_atomic(
         &args.run.join(format!("{stem}.csv")),
-        outcomes_csv(seeds, &per_lane).as_bytes(),
+        outcomes_csv(&seeds, &per_lane).as_bytes(),
     )?;
     let summaries: Vec<_> = seeds
         .iter()
@@ -124,8 +180,190 @@ fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
         .collect();
     let json = serde_json::to_string_pretty(&summaries)? + "\n";
     write_atomic(&args.run.join(format!("{stem}.json")), json.as_bytes())?;
-    print!("{}", outcomes_csv(seeds, &per_lane));
+    print!("{}", outcomes_csv(&seeds, &per_lane));
     Ok(())
+}
+
+/// `real eval --timeline`: the Fig. 3 time lines of a DBS run's controller or a baseline, on
+/// the run's model and seeds.
+fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
+    let (p, episodes) = test_settings(config, args)?;
+    let ckpt: Checkpoint<DbsEnv> = Checkpoint::read(&args.run)?;
+    let env = ckpt.state.env().clone();
+    let seeds = ckpt.seeds.clone();
+    let mut protagonist = restored_protagonist(config, ckpt, &env)?;
+    let (attacker, mut trained, attacker_label) =
+        attacker_of(config, args, protagonist.as_mut(), &env, &seeds, p)?;
+    let healthy = DbsConfig {
+        condition: Condition::Healthy,
+        ..env.config().clone()
+    };
+    let (stimulation, model) = match args.stimulation.as_str() {
+        "agent" => (Stimulation::Controller(protagonist.as_mut()), env.clone()),
+        "untreated" => (Stimulation::Off, env.clone()),
+        // Normalised by the Parkinsonian reference, so that healthy reads below 1.
+        "healthy" => (
+            Stimulation::Off,
+            DbsEnv::new(&healthy, env.beta_reference())?,
+        ),
+        other => match other.parse::<f64>() {
+            Ok(hz) if hz > 0.0 => (Stimulation::Constant(hz), env.clone()),
+            _ => bail!(
+                "--stimulation {other}: expected agent, untreated, healthy or a frequency in \
+                 Hz above 0"
+            ),
+        },
+    };
+    let spec = TimelineSpec {
+        off_ms: args.off_ms,
+        on_ms: args.on_ms,
+        episodes,
+        p,
+    };
+    let timelines = dbs_timelines(
+        stimulation,
+        attacker,
+        trained.as_deref_mut(),
+        &model,
+        &seeds,
+        &spec,
+    )?;
+    let stem = match attacker {
+        Attacker::None => format!("timeline-{}", args.stimulation),
+        _ => format!("timeline-{}-{attacker_label}-p{p}", args.stimulation),
+    };
+    write_atomic(
+        &args.run.join(format!("{stem}.csv")),
+        timeline_csv(&seeds, &timelines).as_bytes(),
+    )?;
+    let summary = timeline_summary(&seeds, &timelines, &spec, env.config().ei_window_ms);
+    let json = serde_json::json!({
+        "stimulation": args.stimulation,
+        "adversary": attacker_label,
+        "p": if attacker == Attacker::None { 0.0 } else { p },
+        "off_ms": spec.off_ms,
+        "on_ms": spec.on_ms,
+        "ei_window_ms": env.config().ei_window_ms,
+        "timelines": summary.per_timeline.len(),
+        "error_index": summary.error_index,
+        "beta_normalised": summary.beta_normalised,
+        "frequency_hz": summary.frequency_hz,
+        "reward": summary.reward,
+        "per_timeline": summary.per_timeline,
+    });
+    let text = serde_json::to_string_pretty(&json)? + "\n";
+    write_atomic(&args.run.join(format!("{stem}.json")), text.as_bytes())?;
+    println!(
+        "{stem}: after switch-on, over {} time lines: EI {}, P_beta {}, frequency {} Hz, \
+         reward {}",
+        summary.per_timeline.len(),
+        summary.error_index,
+        summary.beta_normalised,
+        summary.frequency_hz,
+        summary.reward
+    );
+    Ok(())
+}
+
+/// `seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward`: one
+/// row per control step (error_index empty where no SMC pulse fell in the window).
+fn timeline_csv(seeds: &[u64], timelines: &[Vec<Vec<TimelineStep>>]) -> String {
+    let mut out = String::from(
+        "seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward\n",
+    );
+    for (seed, episodes) in seeds.iter().zip(timelines) {
+        for (episode, steps) in episodes.iter().enumerate() {
+            for s in steps {
+                let ei = s.error_index.map_or(String::new(), |e| e.to_string());
+                let _ = writeln!(
+                    out,
+                    "{seed},{episode},{},{},{},{},{},{ei},{}",
+                    s.time_ms,
+                    u8::from(s.on),
+                    u8::from(s.attacked),
+                    s.frequency_hz,
+                    s.beta_normalised,
+                    s.reward
+                );
+            }
+        }
+    }
+    out
+}
+
+/// A mean and its standard error over evaluation time lines.
+#[derive(Debug, Serialize)]
+struct MeanSe {
+    mean: f64,
+    se: f64,
+}
+
+impl MeanSe {
+    fn of(values: &[f64]) -> Self {
+        Self {
+            mean: stats::mean(values),
+            se: stats::standard_error(values),
+        }
+    }
+}
+
+impl std::fmt::Display for MeanSe {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.4} (se {:.4})", self.mean, self.se)
+    }
+}
+
+/// One time line's summary, labelled.
+#[derive(Debug, Serialize)]
+struct LabelledSummary {
+    seed: u64,
+    episode: usize,
+    #[serde(flatten)]
+    summary: TimelineSummary,
+}
+
+/// The summaries of every time line, and their means with standard errors: every time line
+/// (seed and episode) is one evaluation sample.
+struct TimelineTable {
+    per_timeline: Vec<LabelledSummary>,
+    error_index: MeanSe,
+    beta_normalised: MeanSe,
+    frequency_hz: MeanSe,
+    reward: MeanSe,
+}
+
+fn timeline_summary(
+    seeds: &[u64],
+    timelines: &[Vec<Vec<TimelineStep>>],
+    spec: &TimelineSpec,
+    ei_window_ms: f64,
+) -> TimelineTable {
+    let mut per_timeline = Vec::new();
+    for (&seed, episodes) in seeds.iter().zip(timelines) {
+        for (episode, steps) in episodes.iter().enumerate() {
+            let summary = TimelineSummary::of(steps, spec.off_ms, ei_window_ms);
+            per_timeline.push(LabelledSummary {
+                seed,
+                episode,
+                summary,
+            });
+        }
+    }
+    let column = |f: fn(&TimelineSummary) -> Option<f64>| {
+        MeanSe::of(
+            &per_timeline
+                .iter()
+                .filter_map(|t| f(&t.summary))
+                .collect::<Vec<_>>(),
+        )
+    };
+    TimelineTable {
+        error_index: column(|s| s.error_index),
+        beta_normalised: column(|s| Some(s.beta_normalised)),
+        frequency_hz: column(|s| Some(s.frequency_hz)),
+        reward: column(|s| Some(s.reward)),
+        per_timeline,
+    }
 }
 
 /// The attacker saved in `dir` (its config.toml says which strategy built it).

@@ -5,7 +5,7 @@
 
 use rand::RngExt;
 use real_agent::Agent;
-use real_agent::rng::stream;
+use real_agent::rng::{StreamRng, stream};
 use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
@@ -117,17 +117,7 @@ pub fn test_protagonist<E: Env + Clone>(
         .iter()
         .map(|&seed| stream(seed, "attack/random-adversary"))
         .collect();
-    let mut opponent = match (attacker, trained) {
-        (Attacker::None, _) => Opponent::None,
-        (Attacker::Random, _) => Opponent::Uniform(&mut random),
-        (Attacker::Trained, Some(agent)) => Opponent::Greedy(agent),
-        (Attacker::Trained, None) => {
-            return Err(RobustError::InvalidConfig {
-                key: "adversary".into(),
-                message: "a trained attacker was asked for but none was given".into(),
-            });
-        }
-    };
+    let mut opponent = opponent(attacker, trained, &mut random)?;
     let returns = play_episodes(protagonist, &mut opponent, &mut envs, &test_seeds, episodes)?;
     Ok(returns
         .into_iter()
@@ -137,4 +127,22 @@ pub fn test_protagonist<E: Env + Clone>(
             returns,
         })
         .collect())
+}
+
+/// The [`Opponent`] that plays `attacker`: the random one draws from `random` (one stream
+/// per lane), the trained one is `trained`, which must then be given.
+pub(crate) fn opponent<'a>(
+    attacker: Attacker,
+    trained: Option<&'a mut (dyn Agent + 'static)>,
+    random: &'a mut [StreamRng],
+) -> Result<Opponent<'a>, RobustError> {
+    match (attacker, trained) {
+        (Attacker::None, _) => Ok(Opponent::None),
+        (Attacker::Random, _) => Ok(Opponent::Uniform(random)),
+        (Attacker::Trained, Some(agent)) => Ok(Opponent::Greedy(agent)),
+        (Attacker::Trained, None) => Err(RobustError::InvalidConfig {
+            key: "adversary".into(),
+            message: "a trained attacker was asked for but none was given".into(),
+        }),
+    }
 }

@@ -13,6 +13,7 @@ mod delay;
 mod error;
 mod rollout;
 pub mod stats;
+mod timeline;
 mod trainer;
 
 pub use attack::{Attacker, TestOutcome, test_protagonist, train_attacker};
@@ -20,6 +21,7 @@ pub use config::{DelayConfig, RobustConfig, TrainConfig};
 pub use delay::{DelayRecord, DelayedFeedback, Trajectory};
 pub use error::RobustError;
 pub use rollout::{Opponent, Side, agent_seeds, play_episodes};
+pub use timeline::{Stimulation, TimelineSpec, TimelineStep, TimelineSummary, dbs_timelines};
 pub use trainer::{
     AdversarySetup, AdversaryState, EvalRecord, Event, LaneReport, Phase, Trainer, TrainerState,
 };

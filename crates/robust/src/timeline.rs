@@ -1,0 +1,262 @@
+//! The DBS evaluation of paper Fig. 3: a time line of `off_ms` without stimulation, then a
+//! stimulation (a trained controller, an open-loop frequency, or none) switched on for
+//! `on_ms`, with P_beta and the sliding-window Error Index recorded at every control step.
+//!
+//! The time line is one long episode of the run's [`DbsEnv`]: the env's warm-up (not
+//! recorded: it holds the model's start-up transient) is the first part of the off period,
+//! and the remaining `off_ms - warmup_ms` are recorded steps at 0 Hz, so a controller's first
+//! observation after switch-on is real untreated history, as in the paper's figure. Episode
+//! `i` of lane `k` is drawn from the stream of seed `k` alone, so every stimulation (and
+//! every attacker) is tested on the same networks: differences between them are paired.
+
+use rand::RngExt;
+use real_agent::rng::stream;
+use real_agent::{Agent, AgentError};
+use real_env::{DbsConfig, DbsEnv, Env, action_frequency_hz};
+use serde::Serialize;
+
+use crate::attack::{Attacker, opponent};
+use crate::rollout::Opponent;
+use crate::{RobustError, stats};
+
+/// What stimulates once the time line switches on.
+pub enum Stimulation<'a> {
+    /// Nothing (untreated PD, or the healthy model).
+    Off,
+    /// Open-loop DBS at a fixed frequency, Hz.
+    Constant(f64),
+    /// A trained controller, acting greedily on the observation (one lane per seed).
+    Controller(&'a mut dyn Agent),
+}
+
+/// The shape of the time line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimelineSpec {
+    /// Time from the network's start to switch-on, ms (paper: 4000), warm-up included.
+    pub off_ms: f64,
+    /// Time with the stimulation on, ms (default 6000).
+    pub on_ms: f64,
+    /// Time lines per seed.
+    pub episodes: usize,
+    /// Probability that the attacker sets the step's frequency while the stimulation is on.
+    pub p: f64,
+}
+
+impl Default for TimelineSpec {
+    fn default() -> Self {
+        Self {
+            off_ms: 4000.0,
+            on_ms: 6000.0,
+            episodes: 10,
+            p: 0.1,
+        }
+    }
+}
+
+/// One recorded control step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TimelineStep {
+    /// End of the step since the network's start, ms.
+    pub time_ms: f64,
+    /// The stimulation is switched on.
+    pub on: bool,
+    /// The attacker set this step's frequency.
+    pub attacked: bool,
+    /// The frequency in force, Hz (0: none).
+    pub frequency_hz: f64,
+    /// The step's P_beta over the untreated-PD reference.
+    pub beta_normalised: f64,
+    /// EI on the sliding window ending with the step; `None` if no SMC pulse falls in it.
+    pub error_index: Option<f64>,
+    /// The env's reward for the step (`-beta - C f / 15 Hz`).
+    pub reward: f64,
+}
+
+/// One time line's means over its switched-on part.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TimelineSummary {
+    /// Mean EI over the windows that lie wholly after switch-on (a window reaching back into
+    /// the off period would mix in untreated behaviour); `None` if there are none.
+    pub error_index: Option<f64>,
+    pub beta_normalised: f64,
+    pub frequency_hz: f64,
+    pub reward: f64,
+}
+
+impl TimelineSummary {
+    /// The summary of `steps`, switched on at `switch_on_ms`, whose EI windows are
+    /// `ei_window_ms` long.
+    pub fn of(steps: &[TimelineStep], switch_on_ms: f64, ei_window_ms: f64) -> Self {
+        let on: Vec<&TimelineStep> = steps.iter().filter(|s| s.on).collect();
+        let mean_of =
+            |f: fn(&TimelineStep) -> f64| stats::mean(&on.iter().map(|s| f(s)).collect::<Vec<_>>());
+        // Half a sample of slack for the rounding of step ends.
+        let ei: Vec<f64> = on
+            .iter()
+            .filter(|s| s.time_ms - ei_window_ms >= switch_on_ms - 0.005)
+            .filter_map(|s| s.error_index)
+            .collect();
+        Self {
+            error_index: (!ei.is_empty()).then(|| stats::mean(&ei)),
+            beta_normalised: mean_of(|s| s.beta_normalised),
+            frequency_hz: mean_of(|s| s.frequency_hz),
+            reward: mean_of(|s| s.reward),
+        }
+    }
+}
+
+/// Whole ms as a count of `step_ms` steps, or an error naming `key`.
+fn whole_steps(key: &str, duration_ms: f64, step_ms: f64) -> Result<usize, RobustError> {
+    let steps = (duration_ms / step_ms).round();
+    if !(duration_ms.is_finite() && steps >= 0.0 && (steps * step_ms - duration_ms).abs() < 1e-6) {
+        return Err(RobustError::InvalidConfig {
+            key: key.into(),
+            message: format!("{duration_ms} ms is not a whole number of {step_ms} ms steps"),
+        });
+    }
+    Ok(steps as usize)
+}
+
+/// Records `spec.episodes` time lines per seed of `env`'s model under `stimulation`, with
+/// `attacker` (`trained` must then be given) taking over with probability `spec.p` while it
+/// is on. Returns the steps of every time line, per lane and episode.
+pub fn dbs_timelines(
+    mut stimulation: Stimulation,
+    attacker: Attacker,
+    trained: Option<&mut (dyn Agent + 'static)>,
+    env: &DbsEnv,
+    seeds: &[u64],
+    spec: &TimelineSpec,
+) -> Result<Vec<Vec<Vec<TimelineStep>>>, RobustError> {
+    let base = env.config();
+    if !(spec.off_ms >= base.warmup_ms) {
+        return Err(RobustError::InvalidConfig {
+            key: "off_ms".into(),
+            message: format!(
+                "{} ms is shorter than the env's warm-up of {} ms",
+                spec.off_ms, base.warmup_ms
+            ),
+        });
+    }
+    let off_steps =
+        whole_steps("off_ms", spec.off_ms - base.warmup_ms, base.step_ms).map_err(|_| {
+            RobustError::InvalidConfig {
+                key: "off_ms".into(),
+                message: format!(
+                    "{} ms minus the warm-up of {} ms is not a whole number of {} ms steps",
+                    spec.off_ms, base.warmup_ms, base.step_ms
+                ),
+            }
+        })?;
+    let on_steps = whole_steps("on_ms", spec.on_ms, base.step_ms)?;
+    if on_steps == 0 {
+        return Err(RobustError::InvalidConfig {
+            key: "on_ms".into(),
+            message: "must be at least one control step".into(),
+        });
+    }
+    if let Stimulation::Controller(agent) = &stimulation
+        && agent.lanes() != seeds.len()
+    {
+        return Err(RobustError::LaneMismatch {
+            agent: agent.lanes(),
+            run: seeds.len(),
+        });
+    }
+    if attacker != Attacker::None && !matches!(stimulation, Stimulation::Controller(_)) {
+        return Err(RobustError::InvalidConfig {
+            key: "adversary".into(),
+            message: "an attacker can only be tested against a trained controller".into(),
+        });
+    }
+    let config = DbsConfig {
+        steps_per_episode: off_steps + on_steps,
+        ..base.clone()
+    };
+    let mut envs = vec![DbsEnv::new(&config, env.beta_reference())?; seeds.len()];
+    let mut env_seeds: Vec<_> = seeds.iter().map(|&s| stream(s, "timeline/env")).collect();
+    let mut coins: Vec<_> = seeds.iter().map(|&s| stream(s, "timeline/coin")).collect();
+    let mut random: Vec<_> = seeds
+        .iter()
+        .map(|&s| stream(s, "timeline/random-adversary"))
+        .collect();
+    let mut opponent = opponent(attacker, trained, &mut random)?;
+    let p = if attacker == Attacker::None {
+        0.0
+    } else {
+        spec.p
+    };
+
+    let (lanes, d) = (seeds.len(), config.history_len);
+    let mut obs = vec![0.0; lanes * d];
+    let (mut own, mut other) = (vec![0; lanes], vec![0; lanes]);
+    let mut attacked = vec![false; lanes];
+    let mut timelines = vec![Vec::with_capacity(spec.episodes); lanes];
+    for _ in 0..spec.episodes {
+        for (lane, env) in envs.iter_mut().enumerate() {
+            let seed = env_seeds[lane].random::<u64>();
+            obs[lane * d..(lane + 1) * d].copy_from_slice(env.reset(Some(seed)));
+        }
+        let mut steps = vec![Vec::with_capacity(off_steps + on_steps); lanes];
+        for t in 0..off_steps + on_steps {
+            let on = t >= off_steps;
+            if on {
+                if let Stimulation::Controller(agent) = &mut stimulation {
+                    agent.act_greedy(&obs, &mut own)?;
+                }
+                for (lane, coin) in coins.iter_mut().enumerate() {
+                    attacked[lane] = p > 0.0 && coin.random::<f64>() < p;
+                }
+                adversary_actions(&mut opponent, &obs, &attacked, &mut other)?;
+            }
+            for (lane, env) in envs.iter_mut().enumerate() {
+                let frequency_hz = match (&stimulation, on) {
+                    (_, false) | (Stimulation::Off, true) => 0.0,
+                    _ if attacked[lane] => action_frequency_hz(other[lane]),
+                    (Stimulation::Constant(hz), true) => *hz,
+                    (Stimulation::Controller(_), true) => action_frequency_hz(own[lane]),
+                };
+                let step = env.step_hz(frequency_hz)?;
+                let reward = step.reward;
+                obs[lane * d..(lane + 1) * d].copy_from_slice(step.observation);
+                let info = env.info();
+                steps[lane].push(TimelineStep {
+                    time_ms: info.time_ms,
+                    on,
+                    attacked: on && attacked[lane],
+                    frequency_hz,
+                    beta_normalised: info.beta_normalised,
+                    error_index: info.error_index,
+                    reward,
+                });
+            }
+        }
+        for (lane, steps) in steps.into_iter().enumerate() {
+            timelines[lane].push(steps);
+        }
+    }
+    Ok(timelines)
+}
+
+/// The attacker's actions for the lanes it takes over this step (the trained one is asked
+/// only if some lane needs it; the random one draws only for those lanes).
+fn adversary_actions(
+    opponent: &mut Opponent,
+    obs: &[f32],
+    attacked: &[bool],
+    actions: &mut [usize],
+) -> Result<(), AgentError> {
+    match opponent {
+        Opponent::None => {}
+        Opponent::Greedy(agent) if attacked.iter().any(|&a| a) => agent.act_greedy(obs, actions)?,
+        Opponent::Greedy(_) => {}
+        Opponent::Uniform(rngs) => {
+            for (lane, rng) in rngs.iter_mut().enumerate() {
+                if attacked[lane] {
+                    actions[lane] = rng.random_range(0..real_env::N_FREQUENCIES);
+                }
+            }
+        }
+    }
+    Ok(())
+}
