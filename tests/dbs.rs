@@ -5,6 +5,16 @@ mod common;
 
 use common::{config, real, summary};
 
+/// Time lines of 3 steps off (after the 1000 ms warm-up) and 5 on, one per seed.
+const SHORT_TIMELINES: [&str; 6] = [
+    "--set",
+    "timeline.off_ms=1300",
+    "--set",
+    "timeline.on_ms=500",
+    "--set",
+    "timeline.episodes=1",
+];
+
 #[test]
 fn dbs_training_calibrates_once_and_reuses_the_cache() {
     let tmp = tempfile::tempdir().unwrap();
@@ -32,6 +42,7 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
                 "--set",
                 "agent.learning_starts=100",
             ])
+            .args(SHORT_TIMELINES)
             .args(["--out", out])
             .output()
             .expect("the real binary runs")
@@ -57,6 +68,14 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
     assert_eq!(s["env"], "dbs");
     let ret = s["final_return"].as_f64().unwrap();
     assert!((-120.0..-30.0).contains(&ret), "final_return {ret}");
+    // After training, the final controller's time line (no attack test: unattacked only).
+    let timelines = s["timeline"].as_array().unwrap();
+    assert_eq!(timelines.len(), 1);
+    assert_eq!(timelines[0]["adversary"], "none");
+    assert_eq!(timelines[0]["timelines"], 1);
+    assert!(timelines[0].get("per_timeline").is_none());
+    let rows = std::fs::read_to_string(tmp.path().join("b/timeline-agent.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 1 + 8);
 
     // `real eval --timeline` on the run: the Fig. 3 time lines of its controller and of
     // open-loop 130 Hz, as CSV rows per step and a summary with standard errors.
@@ -71,7 +90,7 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
                 "--stimulation",
                 stimulation,
             ])
-            .args(["--off-ms", "1300", "--on-ms", "500", "--episodes", "2"])
+            .args(["--episodes", "2"]) // --off-ms and --on-ms from the run's [timeline]
             .output()
             .expect("the real binary runs");
         assert!(
@@ -120,4 +139,101 @@ fn dbs_config_errors_name_the_key() {
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("`env.step_ms`"), "{stderr}");
+}
+
+#[test]
+fn timeline_config_errors_name_the_key() {
+    let run = |config_file: &str, set: &str| {
+        let out = real()
+            .arg("train")
+            .arg("--config")
+            .arg(config(config_file))
+            .args(["--set", set])
+            .output()
+            .expect("the real binary runs");
+        assert_eq!(out.status.code(), Some(2));
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let stderr = run("dbs/dqn.toml", "timeline.off_ms=1350");
+    assert!(stderr.contains("`timeline.off_ms`"), "{stderr}");
+    let stderr = run("dbs/dqn.toml", "timeline.on_ms=0");
+    assert!(stderr.contains("`timeline.on_ms`"), "{stderr}");
+    let stderr = run("dbs/dqn.toml", "timeline.episode=3");
+    assert!(
+        stderr.contains("timeline") && stderr.contains("episode"),
+        "{stderr}"
+    );
+    let stderr = run("nchain/dqn.toml", "timeline.episodes=3");
+    assert!(stderr.contains("`timeline`: only DBS runs"), "{stderr}");
+}
+
+/// `real sweep` over C on the DBS gym tabulates the final controller's time lines: what
+/// tuning C by EI and frequency reads.
+#[test]
+fn a_dbs_sweep_tabulates_ei_and_frequency() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = real()
+        .current_dir(tmp.path())
+        .arg("sweep")
+        .arg("--config")
+        .arg(config("dbs/dqn.toml"))
+        .args([
+            "--grid",
+            "env.stimulation_cost=0.09,0.17",
+            "--seeds",
+            "1..2",
+        ])
+        .args([
+            "--set",
+            "train.env_steps=120",
+            "--set",
+            "train.eval_every=120",
+        ])
+        .args([
+            "--set",
+            "train.eval_episodes=1",
+            "--set",
+            "env.steps_per_episode=40",
+        ])
+        .args([
+            "--set",
+            "agent.random_steps=100",
+            "--set",
+            "agent.learning_starts=100",
+        ])
+        .args(SHORT_TIMELINES)
+        // EI windows short enough to lie wholly inside the 500 ms switched on.
+        .args(["--set", "env.ei_window_ms=300"])
+        .args(["--out", "sweep"])
+        .output()
+        .expect("the real binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = std::fs::read_to_string(tmp.path().join("sweep/table.csv")).unwrap();
+    let mut lines = table.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+    };
+    let (ei, hz, hz_se) = (
+        column("timeline_none_ei_mean"),
+        column("timeline_none_hz_mean"),
+        column("timeline_none_hz_se"),
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2);
+    for row in rows {
+        let ei: f64 = row[ei].parse().unwrap();
+        let hz: f64 = row[hz].parse().unwrap();
+        let hz_se: f64 = row[hz_se].parse().unwrap();
+        assert!((0.0..=1.0).contains(&ei), "EI {ei}");
+        assert!((15.0..=180.0).contains(&hz), "frequency {hz}");
+        assert!(hz_se >= 0.0 && hz_se.is_finite());
+    }
 }

@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result, anyhow, bail};
 use real_agent::{AgentConfig, AgentError, BackendKind};
 use real_env::{DbsConfig, EnvError, NChainConfig};
-use real_robust::{DelayConfig, RobustConfig, RobustError, TrainConfig};
+use real_robust::{DelayConfig, RobustConfig, RobustError, TimelineSpec, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 /// A whole run.
@@ -38,6 +38,10 @@ pub struct RunConfig {
     /// Episodic delayed feedback for the learners in training.
     #[serde(default)]
     pub delay: DelayConfig,
+    /// DBS runs: the Fig. 3 time lines recorded after training (and by `real eval
+    /// --timeline`); default [`TimelineSpec::default`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timeline: Option<TimelineSpec>,
 }
 
 fn default_seed() -> u64 {
@@ -116,7 +120,24 @@ impl RunConfig {
         self.delay
             .validate()
             .map_err(|e| keyed("delay", robust_key(&e), e))?;
+        match (&self.env, &self.timeline) {
+            (EnvConfig::Dbs(dbs), timeline) => {
+                timeline
+                    .unwrap_or_default()
+                    .steps(dbs)
+                    .map_err(|e| keyed("timeline", robust_key(&e), e))?;
+            }
+            (_, Some(_)) => {
+                bail!("`timeline`: only DBS runs (`env.kind = \"dbs\"`) have time lines")
+            }
+            (_, None) => {}
+        }
         Ok(())
+    }
+
+    /// The Fig. 3 time lines of a DBS run: `[timeline]`, else the defaults.
+    pub fn timeline_spec(&self) -> TimelineSpec {
+        self.timeline.unwrap_or_default()
     }
 
     /// The adversary's (and attacker's) agent config: `[adversary]`, else the protagonist's.

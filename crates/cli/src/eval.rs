@@ -9,14 +9,15 @@ use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
 use real_env::bgm::Condition;
 use real_env::{DbsConfig, DbsEnv, Env, NChain};
 use real_robust::{
-    Attacker, Stimulation, TestOutcome, TimelineSpec, TimelineStep, TimelineSummary, agent_seeds,
-    dbs_timelines, stats, test_protagonist, train_attacker,
+    Attacker, Stimulation, TestOutcome, TimelineSpec, agent_seeds, dbs_timelines, test_protagonist,
+    train_attacker,
 };
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::config::{EnvConfig, RunConfig};
 use crate::output::{AttackSummary, write_atomic};
+use crate::timeline::{TimelineReport, attack_label};
 use crate::train::{CONFIG, Checkpoint};
 
 /// The attacker trained against a run's final protagonist, saved next to its checkpoint.
@@ -37,7 +38,8 @@ pub struct EvalArgs {
     /// Adversary probability (default: the run's `robust.p`, else 0.01).
     #[arg(long)]
     p: Option<f64>,
-    /// Test episodes per seed (default: the run's `robust.test_episodes`, else 100).
+    /// Test episodes per seed (default: the run's `robust.test_episodes`, else 100; with
+    /// --timeline, time lines per seed: the run's `timeline.episodes`, else 10).
     #[arg(long)]
     episodes: Option<usize>,
     /// Override a key of the run's config for this evaluation, e.g.
@@ -55,12 +57,14 @@ pub struct EvalArgs {
     #[arg(long, default_value = "agent", requires = "timeline")]
     stimulation: String,
     /// With --timeline: time from the network's start to switch-on, ms (the env's warm-up
-    /// included; the rest is recorded at 0 Hz).
-    #[arg(long, default_value_t = 4000.0, requires = "timeline")]
-    off_ms: f64,
-    /// With --timeline: time with the stimulation on, ms.
-    #[arg(long, default_value_t = 6000.0, requires = "timeline")]
-    on_ms: f64,
+    /// included; the rest is recorded at 0 Hz; default: the run's `timeline.off_ms`, else
+    /// 4000).
+    #[arg(long, requires = "timeline")]
+    off_ms: Option<f64>,
+    /// With --timeline: time with the stimulation on, ms (default: the run's
+    /// `timeline.on_ms`, else 6000).
+    #[arg(long, requires = "timeline")]
+    on_ms: Option<f64>,
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
@@ -187,7 +191,7 @@ fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
 /// `real eval --timeline`: the Fig. 3 time lines of a DBS run's controller or a baseline, on
 /// the run's model and seeds.
 fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
-    let (p, episodes) = test_settings(config, args)?;
+    let (p, _) = test_settings(config, args)?;
     let ckpt: Checkpoint<DbsEnv> = Checkpoint::read(&args.run)?;
     let env = ckpt.state.env().clone();
     let seeds = ckpt.seeds.clone();
@@ -214,11 +218,11 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
             ),
         },
     };
+    let run_spec = config.timeline_spec();
     let spec = TimelineSpec {
-        off_ms: args.off_ms,
-        on_ms: args.on_ms,
-        episodes,
-        p,
+        off_ms: args.off_ms.unwrap_or(run_spec.off_ms),
+        on_ms: args.on_ms.unwrap_or(run_spec.on_ms),
+        episodes: args.episodes.unwrap_or(run_spec.episodes),
     };
     let timelines = dbs_timelines(
         stimulation,
@@ -227,143 +231,21 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
         &model,
         &seeds,
         &spec,
+        p,
     )?;
-    let stem = match attacker {
-        Attacker::None => format!("timeline-{}", args.stimulation),
-        _ => format!("timeline-{}-{attacker_label}-p{p}", args.stimulation),
-    };
-    write_atomic(
-        &args.run.join(format!("{stem}.csv")),
-        timeline_csv(&seeds, &timelines).as_bytes(),
-    )?;
-    let summary = timeline_summary(&seeds, &timelines, &spec, env.config().ei_window_ms);
-    let json = serde_json::json!({
-        "stimulation": args.stimulation,
-        "adversary": attacker_label,
-        "p": if attacker == Attacker::None { 0.0 } else { p },
-        "off_ms": spec.off_ms,
-        "on_ms": spec.on_ms,
-        "ei_window_ms": env.config().ei_window_ms,
-        "timelines": summary.per_timeline.len(),
-        "error_index": summary.error_index,
-        "beta_normalised": summary.beta_normalised,
-        "frequency_hz": summary.frequency_hz,
-        "reward": summary.reward,
-        "per_timeline": summary.per_timeline,
-    });
-    let text = serde_json::to_string_pretty(&json)? + "\n";
-    write_atomic(&args.run.join(format!("{stem}.json")), text.as_bytes())?;
-    println!(
-        "{stem}: after switch-on, over {} time lines: EI {}, P_beta {}, frequency {} Hz, \
-         reward {}",
-        summary.per_timeline.len(),
-        summary.error_index,
-        summary.beta_normalised,
-        summary.frequency_hz,
-        summary.reward
+    let (adversary, p) = attack_label(attacker, &attacker_label, p);
+    let report = TimelineReport::new(
+        &args.stimulation,
+        &adversary,
+        p,
+        &seeds,
+        &timelines,
+        &spec,
+        env.config().ei_window_ms,
     );
+    report.write(&args.run, &seeds, &timelines)?;
+    println!("{}", report.line());
     Ok(())
-}
-
-/// `seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward`: one
-/// row per control step (error_index empty where no SMC pulse fell in the window).
-fn timeline_csv(seeds: &[u64], timelines: &[Vec<Vec<TimelineStep>>]) -> String {
-    let mut out = String::from(
-        "seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward\n",
-    );
-    for (seed, episodes) in seeds.iter().zip(timelines) {
-        for (episode, steps) in episodes.iter().enumerate() {
-            for s in steps {
-                let ei = s.error_index.map_or(String::new(), |e| e.to_string());
-                let _ = writeln!(
-                    out,
-                    "{seed},{episode},{},{},{},{},{},{ei},{}",
-                    s.time_ms,
-                    u8::from(s.on),
-                    u8::from(s.attacked),
-                    s.frequency_hz,
-                    s.beta_normalised,
-                    s.reward
-                );
-            }
-        }
-    }
-    out
-}
-
-/// A mean and its standard error over evaluation time lines.
-#[derive(Debug, Serialize)]
-struct MeanSe {
-    mean: f64,
-    se: f64,
-}
-
-impl MeanSe {
-    fn of(values: &[f64]) -> Self {
-        Self {
-            mean: stats::mean(values),
-            se: stats::standard_error(values),
-        }
-    }
-}
-
-impl std::fmt::Display for MeanSe {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{:.4} (se {:.4})", self.mean, self.se)
-    }
-}
-
-/// One time line's summary, labelled.
-#[derive(Debug, Serialize)]
-struct LabelledSummary {
-    seed: u64,
-    episode: usize,
-    #[serde(flatten)]
-    summary: TimelineSummary,
-}
-
-/// The summaries of every time line, and their means with standard errors: every time line
-/// (seed and episode) is one evaluation sample.
-struct TimelineTable {
-    per_timeline: Vec<LabelledSummary>,
-    error_index: MeanSe,
-    beta_normalised: MeanSe,
-    frequency_hz: MeanSe,
-    reward: MeanSe,
-}
-
-fn timeline_summary(
-    seeds: &[u64],
-    timelines: &[Vec<Vec<TimelineStep>>],
-    spec: &TimelineSpec,
-    ei_window_ms: f64,
-) -> TimelineTable {
-    let mut per_timeline = Vec::new();
-    for (&seed, episodes) in seeds.iter().zip(timelines) {
-        for (episode, steps) in episodes.iter().enumerate() {
-            let summary = TimelineSummary::of(steps, spec.off_ms, ei_window_ms);
-            per_timeline.push(LabelledSummary {
-                seed,
-                episode,
-                summary,
-            });
-        }
-    }
-    let column = |f: fn(&TimelineSummary) -> Option<f64>| {
-        MeanSe::of(
-            &per_timeline
-                .iter()
-                .filter_map(|t| f(&t.summary))
-                .collect::<Vec<_>>(),
-        )
-    };
-    TimelineTable {
-        error_index: column(|s| s.error_index),
-        beta_normalised: column(|s| Some(s.beta_normalised)),
-        frequency_hz: column(|s| Some(s.frequency_hz)),
-        reward: column(|s| Some(s.reward)),
-        per_timeline,
-    }
 }
 
 /// The attacker saved in `dir` (its config.toml says which strategy built it).
@@ -437,7 +319,7 @@ pub fn train_fresh_attacker<E: Env + Clone>(
 /// per lane, one outcome per attacker.
 pub fn attack_outcomes<E: Env + Clone>(
     protagonist: &mut dyn Agent,
-    mut trained: Option<Box<dyn Agent>>,
+    mut trained: Option<&mut (dyn Agent + 'static)>,
     env: &E,
     seeds: &[u64],
     p: f64,

@@ -6,6 +6,7 @@ mod dbs;
 mod eval;
 mod output;
 mod sweep;
+mod timeline;
 mod train;
 
 use std::process::ExitCode;

@@ -84,6 +84,10 @@ pub struct Summary {
     /// The attack test (runs with a `[robust]` section): one entry per attacker.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub attack: Vec<AttackSummary>,
+    /// DBS runs: the Fig. 3 time lines of the final controller, unattacked and (with an
+    /// attack test) under the trained attacker.
+    #[serde(skip_serializing_if = "Vec::is_empty", default)]
+    pub timeline: Vec<crate::timeline::TimelineReport>,
 }
 
 /// The protagonist's test return under one attacker.

@@ -22,6 +22,7 @@ use serde::Serialize;
 
 use crate::config::RunConfig;
 use crate::output::{Summary, write_atomic};
+use crate::timeline::{MeanSe, TimelineReport};
 use crate::train::{CHECKPOINT, CONFIG, group_dir_name, parse_seeds, seed_dir_name};
 
 #[derive(clap::Args)]
@@ -510,8 +511,10 @@ fn status(combo: &Combination, done: usize, seeds: usize) -> String {
 
 /// The sweep's table: one row per combination, its axis values, status, statistics of the
 /// seeds' final returns, throughput; for runs with an attack test (a `[robust]` section), the
-/// statistics over seeds of the protagonist's test return under each attacker; then every
-/// seed's final return.
+/// statistics over seeds of the protagonist's test return under each attacker; for DBS runs,
+/// the Fig. 3 time lines' EI, frequency (Hz), P_beta and reward after switch-on, mean and
+/// standard error over all time lines of all seeds, per attacker; then every seed's final
+/// return.
 fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
     let all: Vec<Vec<Option<Summary>>> = combos.iter().map(|c| summaries(c, seeds)).collect();
     let mut attackers: Vec<String> = Vec::new();
@@ -519,6 +522,16 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
         for a in &summary.attack {
             if !attackers.contains(&a.attacker) {
                 attackers.push(a.attacker.clone());
+            }
+        }
+    }
+    // DBS runs: each time-line test (by adversary) gets its metrics, over all time lines of
+    // all seeds.
+    let mut timelines: Vec<String> = Vec::new();
+    for summary in all.iter().flatten().flatten() {
+        for t in &summary.timeline {
+            if !timelines.contains(&t.adversary) {
+                timelines.push(t.adversary.clone());
             }
         }
     }
@@ -530,6 +543,14 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
     for name in &attackers {
         for stat in ["mean", "se", "ci95_low", "ci95_high"] {
             let _ = write!(out, ",attack_{name}_{stat}");
+        }
+    }
+    for name in &timelines {
+        for (metric, _) in TIMELINE_METRICS {
+            let _ = write!(
+                out,
+                ",timeline_{name}_{metric}_mean,timeline_{name}_{metric}_se"
+            );
         }
     }
     for seed in seeds {
@@ -587,6 +608,26 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
                 None => out.push_str(",,,,"),
             }
         }
+        for name in &timelines {
+            let reports: Vec<&TimelineReport> = sums
+                .iter()
+                .flatten()
+                .filter_map(|s| s.timeline.iter().find(|t| &t.adversary == name))
+                .collect();
+            for (_, value) in TIMELINE_METRICS {
+                let groups: Vec<(usize, MeanSe)> = reports
+                    .iter()
+                    .filter_map(|r| value(r).map(|m| (r.timelines, m)))
+                    .collect();
+                match groups.is_empty() {
+                    true => out.push_str(",,"),
+                    false => {
+                        let m = MeanSe::pooled(&groups);
+                        let _ = write!(out, ",{},{}", m.mean, m.se);
+                    }
+                }
+            }
+        }
         for s in sums {
             match s {
                 Some(s) => {
@@ -599,6 +640,15 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
     }
     out
 }
+
+/// The time-line metrics of the table: column name, value.
+type TimelineMetric = (&'static str, fn(&TimelineReport) -> Option<MeanSe>);
+const TIMELINE_METRICS: [TimelineMetric; 4] = [
+    ("ei", |r| r.error_index),
+    ("hz", |r| Some(r.frequency_hz)),
+    ("beta", |r| Some(r.beta_normalised)),
+    ("reward", |r| Some(r.reward)),
+];
 
 /// The table for a reader: label, mean +- se, CI, IQM.
 fn table_text(combos: &[Combination], seeds: &[u64]) -> String {

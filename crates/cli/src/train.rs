@@ -6,15 +6,19 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use real_agent::{BackendKind, build_agent, flush_denormals};
+use real_agent::{Agent, BackendKind, build_agent, flush_denormals};
 use real_env::{DbsEnv, Env, NChain};
-use real_robust::{AdversarySetup, Event, Trainer, TrainerState, agent_seeds};
+use real_robust::{
+    AdversarySetup, Attacker, Event, Stimulation, TimelineStep, Trainer, TrainerState, agent_seeds,
+    dbs_timelines,
+};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{EnvConfig, RunConfig};
 use crate::eval::{ATTACKER, attack_outcomes, outcomes_csv, train_fresh_attacker};
 use crate::output::{Summary, delays_csv, evals_csv, final_return, process_usage, write_atomic};
+use crate::timeline::{TimelineReport, attack_label};
 
 pub(crate) const CHECKPOINT: &str = "checkpoint.bin";
 pub(crate) const CONFIG: &str = "config.toml";
@@ -140,12 +144,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
 }
 
 /// A fresh run on `env`, one lane per seed.
-fn start<E: Env + Clone + Serialize>(
-    config: &RunConfig,
-    env: E,
-    seeds: &[u64],
-    layout: Layout,
-) -> Result<()> {
+fn start<E: RunEnv>(config: &RunConfig, env: E, seeds: &[u64], layout: Layout) -> Result<()> {
     let agent = build_agent(
         &config.agent,
         env.observation_dim(),
@@ -165,10 +164,7 @@ fn start<E: Env + Clone + Serialize>(
     drive(config, trainer, layout, 0.0, 0.0)
 }
 
-fn resume<E: Env + Clone + Serialize + DeserializeOwned>(
-    config: &RunConfig,
-    dir: &Path,
-) -> Result<()> {
+fn resume<E: RunEnv>(config: &RunConfig, dir: &Path) -> Result<()> {
     let ckpt: Checkpoint<E> = Checkpoint::read(dir)?;
     let env = ckpt.state.env();
     let (obs_dim, n_actions) = (env.observation_dim(), env.n_actions());
@@ -190,7 +186,7 @@ fn resume<E: Env + Clone + Serialize + DeserializeOwned>(
 }
 
 /// Runs the loop to the end, writing evals, checkpoints and summaries as it goes.
-fn drive<E: Env + Clone + Serialize>(
+fn drive<E: RunEnv>(
     config: &RunConfig,
     mut trainer: Trainer<E>,
     layout: Layout,
@@ -248,25 +244,28 @@ fn drive<E: Env + Clone + Serialize>(
     save_checkpoint(&state, &started)?;
     // Wall and CPU time of training only: the attack test that follows is not counted.
     let (wall_s, cpu_s) = spent(&started);
+    let env = trainer.env().clone();
+    let mut attacker = match &config.robust {
+        Some(robust) => train_fresh_attacker(
+            config,
+            trainer.agent_mut(),
+            &env,
+            &layout.seeds,
+            robust.attack_train_p(),
+            robust.attack_env_steps,
+        )?,
+        None => None,
+    };
+    if let Some(attacker) = &attacker {
+        let bytes =
+            postcard::to_stdvec(&attacker.snapshot()?).context("cannot serialise the attacker")?;
+        write_atomic(&layout.checkpoint_dir.join(ATTACKER), &bytes)?;
+    }
     let attack = match &config.robust {
         Some(robust) => {
-            let env = trainer.env().clone();
-            let attacker = train_fresh_attacker(
-                config,
-                trainer.agent_mut(),
-                &env,
-                &layout.seeds,
-                robust.attack_train_p(),
-                robust.attack_env_steps,
-            )?;
-            if let Some(attacker) = &attacker {
-                let bytes = postcard::to_stdvec(&attacker.snapshot()?)
-                    .context("cannot serialise the attacker")?;
-                write_atomic(&layout.checkpoint_dir.join(ATTACKER), &bytes)?;
-            }
             let outcomes = attack_outcomes(
                 trainer.agent_mut(),
-                attacker,
+                attacker.as_deref_mut(),
                 &env,
                 &layout.seeds,
                 robust.p,
@@ -280,6 +279,12 @@ fn drive<E: Env + Clone + Serialize>(
         }
         None => None,
     };
+    let lane_tests = env.final_test(
+        config,
+        trainer.agent_mut(),
+        attacker.as_deref_mut(),
+        &layout.seeds,
+    )?;
     let (_, peak_rss_mb) = process_usage();
     let counters = trainer.agent().counters();
     let n = match &config.env {
@@ -299,6 +304,12 @@ fn drive<E: Env + Clone + Serialize>(
                 &dir.join("attack.csv"),
                 outcomes_csv(&[seed], std::slice::from_ref(&lane_attack)).as_bytes(),
             )?;
+        }
+        let mut timeline = Vec::new();
+        for test in lane_tests.get(lane).into_iter().flatten() {
+            test.report
+                .write(dir, &[seed], std::slice::from_ref(&test.steps))?;
+            timeline.push(test.report.brief());
         }
         let delay_log = trainer.delay_log(lane);
         if !delay_log.is_empty() {
@@ -322,6 +333,7 @@ fn drive<E: Env + Clone + Serialize>(
             peak_rss_mb,
             training: trainer.lane_report(lane),
             attack: lane_attack.iter().map(Into::into).collect(),
+            timeline,
         };
         let json = serde_json::to_string_pretty(&summary)? + "\n";
         write_atomic(&dir.join("summary.json"), json.as_bytes())?;
@@ -336,6 +348,74 @@ fn drive<E: Env + Clone + Serialize>(
         }
     }
     Ok(())
+}
+
+/// One lane's time lines of one test: its report and its steps, per episode.
+pub struct LaneTimelines {
+    pub report: TimelineReport,
+    pub steps: Vec<Vec<TimelineStep>>,
+}
+
+/// An environment a run can train on, with what it adds to the final test.
+pub trait RunEnv: Env + Clone + Serialize + DeserializeOwned {
+    /// Per lane, the env's own tests of the final protagonist (none by default).
+    fn final_test(
+        &self,
+        _config: &RunConfig,
+        _protagonist: &mut dyn Agent,
+        _attacker: Option<&mut (dyn Agent + 'static)>,
+        _seeds: &[u64],
+    ) -> Result<Vec<Vec<LaneTimelines>>> {
+        Ok(Vec::new())
+    }
+}
+
+impl RunEnv for NChain {}
+
+/// DBS: the Fig. 3 time lines of the final controller, unattacked and, for a run with an
+/// attack test, under its trained attacker at `robust.p`.
+impl RunEnv for DbsEnv {
+    fn final_test(
+        &self,
+        config: &RunConfig,
+        protagonist: &mut dyn Agent,
+        mut attacker: Option<&mut (dyn Agent + 'static)>,
+        seeds: &[u64],
+    ) -> Result<Vec<Vec<LaneTimelines>>> {
+        let spec = config.timeline_spec();
+        let p = config.robust.as_ref().map_or(0.0, |r| r.p);
+        let mut per_lane: Vec<Vec<LaneTimelines>> = (0..seeds.len()).map(|_| Vec::new()).collect();
+        let mut tests = vec![Attacker::None];
+        if attacker.is_some() {
+            tests.push(Attacker::Trained);
+        }
+        for who in tests {
+            let timelines = dbs_timelines(
+                Stimulation::Controller(&mut *protagonist),
+                who,
+                attacker.as_deref_mut(),
+                self,
+                seeds,
+                &spec,
+                p,
+            )?;
+            let (adversary, p) = attack_label(who, who.name(), p);
+            for (lane, steps) in timelines.into_iter().enumerate() {
+                let report = TimelineReport::new(
+                    "agent",
+                    &adversary,
+                    p,
+                    &seeds[lane..=lane],
+                    std::slice::from_ref(&steps),
+                    &spec,
+                    self.config().ei_window_ms,
+                );
+                eprintln!("seed {}: {}", seeds[lane], report.line());
+                per_lane[lane].push(LaneTimelines { report, steps });
+            }
+        }
+        Ok(per_lane)
+    }
 }
 
 /// Backend of a run, as the summary spells it.

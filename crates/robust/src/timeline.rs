@@ -13,7 +13,7 @@ use rand::RngExt;
 use real_agent::rng::stream;
 use real_agent::{Agent, AgentError};
 use real_env::{DbsConfig, DbsEnv, Env, action_frequency_hz};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::attack::{Attacker, opponent};
 use crate::rollout::Opponent;
@@ -29,17 +29,17 @@ pub enum Stimulation<'a> {
     Controller(&'a mut dyn Agent),
 }
 
-/// The shape of the time line.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The shape of the time lines: the `[timeline]` section of a DBS run's config.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct TimelineSpec {
-    /// Time from the network's start to switch-on, ms (paper: 4000), warm-up included.
+    /// Time from the network's start to switch-on, ms (paper: 4000), the env's warm-up
+    /// included.
     pub off_ms: f64,
-    /// Time with the stimulation on, ms (default 6000).
+    /// Time with the stimulation on, ms.
     pub on_ms: f64,
     /// Time lines per seed.
     pub episodes: usize,
-    /// Probability that the attacker sets the step's frequency while the stimulation is on.
-    pub p: f64,
 }
 
 impl Default for TimelineSpec {
@@ -48,8 +48,51 @@ impl Default for TimelineSpec {
             off_ms: 4000.0,
             on_ms: 6000.0,
             episodes: 10,
-            p: 0.1,
         }
+    }
+}
+
+impl TimelineSpec {
+    /// The recorded steps before and after switch-on on `env`'s model, or an error naming
+    /// the key that does not fit it.
+    pub fn steps(&self, env: &DbsConfig) -> Result<(usize, usize), RobustError> {
+        let invalid = |key: &str, message: String| RobustError::InvalidConfig {
+            key: key.into(),
+            message,
+        };
+        if !(self.off_ms >= env.warmup_ms) {
+            return Err(invalid(
+                "off_ms",
+                format!(
+                    "{} ms is shorter than the env's warm-up of {} ms",
+                    self.off_ms, env.warmup_ms
+                ),
+            ));
+        }
+        let off_steps = whole_steps(self.off_ms - env.warmup_ms, env.step_ms).ok_or_else(|| {
+            invalid(
+                "off_ms",
+                format!(
+                    "{} ms minus the warm-up of {} ms is not a whole number of {} ms steps",
+                    self.off_ms, env.warmup_ms, env.step_ms
+                ),
+            )
+        })?;
+        let on_steps = whole_steps(self.on_ms, env.step_ms)
+            .filter(|&n| n > 0)
+            .ok_or_else(|| {
+                invalid(
+                    "on_ms",
+                    format!(
+                        "{} ms is not a positive whole number of {} ms steps",
+                        self.on_ms, env.step_ms
+                    ),
+                )
+            })?;
+        if self.episodes == 0 {
+            return Err(invalid("episodes", "must be >= 1, got 0".into()));
+        }
+        Ok((off_steps, on_steps))
     }
 }
 
@@ -73,7 +116,7 @@ pub struct TimelineStep {
 }
 
 /// One time line's means over its switched-on part.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimelineSummary {
     /// Mean EI over the windows that lie wholly after switch-on (a window reaching back into
     /// the off period would mix in untreated behaviour); `None` if there are none.
@@ -105,21 +148,16 @@ impl TimelineSummary {
     }
 }
 
-/// Whole ms as a count of `step_ms` steps, or an error naming `key`.
-fn whole_steps(key: &str, duration_ms: f64, step_ms: f64) -> Result<usize, RobustError> {
+/// `duration_ms` as a whole number of `step_ms` steps, if it is one.
+fn whole_steps(duration_ms: f64, step_ms: f64) -> Option<usize> {
     let steps = (duration_ms / step_ms).round();
-    if !(duration_ms.is_finite() && steps >= 0.0 && (steps * step_ms - duration_ms).abs() < 1e-6) {
-        return Err(RobustError::InvalidConfig {
-            key: key.into(),
-            message: format!("{duration_ms} ms is not a whole number of {step_ms} ms steps"),
-        });
-    }
-    Ok(steps as usize)
+    (duration_ms.is_finite() && steps >= 0.0 && (steps * step_ms - duration_ms).abs() < 1e-6)
+        .then_some(steps as usize)
 }
 
 /// Records `spec.episodes` time lines per seed of `env`'s model under `stimulation`, with
-/// `attacker` (`trained` must then be given) taking over with probability `spec.p` while it
-/// is on. Returns the steps of every time line, per lane and episode.
+/// `attacker` (`trained` must then be given) taking over with probability `p` while it is
+/// on. Returns the steps of every time line, per lane and episode.
 pub fn dbs_timelines(
     mut stimulation: Stimulation,
     attacker: Attacker,
@@ -127,34 +165,10 @@ pub fn dbs_timelines(
     env: &DbsEnv,
     seeds: &[u64],
     spec: &TimelineSpec,
+    p: f64,
 ) -> Result<Vec<Vec<Vec<TimelineStep>>>, RobustError> {
     let base = env.config();
-    if !(spec.off_ms >= base.warmup_ms) {
-        return Err(RobustError::InvalidConfig {
-            key: "off_ms".into(),
-            message: format!(
-                "{} ms is shorter than the env's warm-up of {} ms",
-                spec.off_ms, base.warmup_ms
-            ),
-        });
-    }
-    let off_steps =
-        whole_steps("off_ms", spec.off_ms - base.warmup_ms, base.step_ms).map_err(|_| {
-            RobustError::InvalidConfig {
-                key: "off_ms".into(),
-                message: format!(
-                    "{} ms minus the warm-up of {} ms is not a whole number of {} ms steps",
-                    spec.off_ms, base.warmup_ms, base.step_ms
-                ),
-            }
-        })?;
-    let on_steps = whole_steps("on_ms", spec.on_ms, base.step_ms)?;
-    if on_steps == 0 {
-        return Err(RobustError::InvalidConfig {
-            key: "on_ms".into(),
-            message: "must be at least one control step".into(),
-        });
-    }
+    let (off_steps, on_steps) = spec.steps(base)?;
     if let Stimulation::Controller(agent) = &stimulation
         && agent.lanes() != seeds.len()
     {
@@ -181,11 +195,7 @@ pub fn dbs_timelines(
         .map(|&s| stream(s, "timeline/random-adversary"))
         .collect();
     let mut opponent = opponent(attacker, trained, &mut random)?;
-    let p = if attacker == Attacker::None {
-        0.0
-    } else {
-        spec.p
-    };
+    let p = if attacker == Attacker::None { 0.0 } else { p };
 
     let (lanes, d) = (seeds.len(), config.history_len);
     let mut obs = vec![0.0; lanes * d];

@@ -17,12 +17,11 @@ fn env() -> DbsEnv {
 }
 
 /// 3 recorded steps off (after the 1000 ms warm-up), 5 on, one time line per seed.
-fn spec(p: f64) -> TimelineSpec {
+fn spec() -> TimelineSpec {
     TimelineSpec {
         off_ms: 1300.0,
         on_ms: 500.0,
         episodes: 1,
-        p,
     }
 }
 
@@ -32,7 +31,7 @@ fn controller() -> Box<dyn Agent> {
 }
 
 fn run(stimulation: Stimulation, attacker: Attacker, p: f64) -> Vec<Vec<Vec<TimelineStep>>> {
-    dbs_timelines(stimulation, attacker, None, &env(), &SEEDS, &spec(p)).unwrap()
+    dbs_timelines(stimulation, attacker, None, &env(), &SEEDS, &spec(), p).unwrap()
 }
 
 #[test]
@@ -121,27 +120,33 @@ fn bad_time_lines_are_errors_naming_their_key() {
         &env(),
         &SEEDS,
         &spec,
+        0.1,
     ) {
         Err(RobustError::InvalidConfig { key, .. }) => key,
         other => panic!("expected a config error, got {:?}", other.map(|t| t.len())),
     };
     let short = TimelineSpec {
         off_ms: 900.0,
-        ..spec(0.0)
+        ..spec()
     };
     assert_eq!(key(short, Stimulation::Off, Attacker::None), "off_ms");
     let ragged = TimelineSpec {
         off_ms: 1350.0,
-        ..spec(0.0)
+        ..spec()
     };
     assert_eq!(key(ragged, Stimulation::Off, Attacker::None), "off_ms");
     let empty = TimelineSpec {
         on_ms: 0.0,
-        ..spec(0.0)
+        ..spec()
     };
     assert_eq!(key(empty, Stimulation::Off, Attacker::None), "on_ms");
+    let none = TimelineSpec {
+        episodes: 0,
+        ..spec()
+    };
+    assert_eq!(key(none, Stimulation::Off, Attacker::None), "episodes");
     assert_eq!(
-        key(spec(0.1), Stimulation::Constant(130.0), Attacker::Random),
+        key(spec(), Stimulation::Constant(130.0), Attacker::Random),
         "adversary"
     );
     let one_lane_config = AgentConfig::new(Algo::Dqn);
@@ -159,7 +164,8 @@ fn bad_time_lines_are_errors_naming_their_key() {
         None,
         &env(),
         &SEEDS,
-        &spec(0.0),
+        &spec(),
+        0.0,
     );
     assert!(matches!(
         mismatch,
