@@ -237,3 +237,64 @@ fn a_dbs_sweep_tabulates_ei_and_frequency() {
         assert!(hz_se >= 0.0 && hz_se.is_finite());
     }
 }
+
+/// Issue 6: Adam LMCDQN trained for 3000 steps (30 episodes) earns more reward than every
+/// constant frequency at or below its own mean frequency, on the same test networks (the
+/// time lines of a seed are the same networks whatever stimulates them). It does so by
+/// varying the frequency: at C = 0.09 its 3 time lines average about 105 Hz and -0.99 a step,
+/// against -1.14 for the best such constant (15 Hz; 90 Hz earns -1.23).
+#[test]
+fn a_trained_controller_beats_constant_stimulation_of_no_higher_mean_frequency() {
+    let tmp = tempfile::tempdir().unwrap();
+    // Time lines that are exactly training episodes: the warm-up, then 10 s switched on.
+    let timeline = [
+        "--set",
+        "timeline.off_ms=1000",
+        "--set",
+        "timeline.on_ms=10000",
+        "--set",
+        "timeline.episodes=3",
+    ];
+    let out = real()
+        .current_dir(tmp.path())
+        .arg("train")
+        .arg("--config")
+        .arg(config("dbs/lmcdqn.toml"))
+        .args(["--set", "train.env_steps=3000", "--set", "train.eval_every=3000"])
+        .args(["--set", "train.eval_episodes=1", "--set", "train.final_window=1"])
+        .args(timeline)
+        .args(["--out", "run"])
+        .output()
+        .expect("the real binary runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = summary(&tmp.path().join("run"));
+    let controller = &s["timeline"][0];
+    let hz = controller["frequency_hz"]["mean"].as_f64().unwrap();
+    let reward = controller["reward"]["mean"].as_f64().unwrap();
+    let mut compared = Vec::new();
+    for i in 1..=12 {
+        let constant_hz = 15 * i;
+        if constant_hz as f64 > hz {
+            break;
+        }
+        let out = real()
+            .current_dir(tmp.path())
+            .args(["eval", "--run", "run", "--timeline"])
+            .args(["--stimulation", &constant_hz.to_string()])
+            .output()
+            .expect("the real binary runs");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let path = tmp.path().join(format!("run/timeline-{constant_hz}.json"));
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        compared.push((constant_hz, json["reward"]["mean"].as_f64().unwrap()));
+    }
+    assert!(!compared.is_empty(), "the controller averages {hz} Hz");
+    for (constant_hz, constant_reward) in &compared {
+        assert!(
+            reward > *constant_reward,
+            "controller ({hz:.1} Hz) earns {reward:.4} a step, constant {constant_hz} Hz \
+             {constant_reward:.4}; all: {compared:?}"
+        );
+    }
+}
