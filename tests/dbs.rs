@@ -260,13 +260,27 @@ fn a_trained_controller_beats_constant_stimulation_of_no_higher_mean_frequency()
         .arg("train")
         .arg("--config")
         .arg(config("dbs/lmcdqn.toml"))
-        .args(["--set", "train.env_steps=3000", "--set", "train.eval_every=3000"])
-        .args(["--set", "train.eval_episodes=1", "--set", "train.final_window=1"])
+        .args([
+            "--set",
+            "train.env_steps=3000",
+            "--set",
+            "train.eval_every=3000",
+        ])
+        .args([
+            "--set",
+            "train.eval_episodes=1",
+            "--set",
+            "train.final_window=1",
+        ])
         .args(timeline)
         .args(["--out", "run"])
         .output()
         .expect("the real binary runs");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s = summary(&tmp.path().join("run"));
     let controller = &s["timeline"][0];
     let hz = controller["frequency_hz"]["mean"].as_f64().unwrap();
@@ -283,7 +297,11 @@ fn a_trained_controller_beats_constant_stimulation_of_no_higher_mean_frequency()
             .args(["--stimulation", &constant_hz.to_string()])
             .output()
             .expect("the real binary runs");
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let path = tmp.path().join(format!("run/timeline-{constant_hz}.json"));
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
@@ -297,4 +315,72 @@ fn a_trained_controller_beats_constant_stimulation_of_no_higher_mean_frequency()
              {constant_reward:.4}; all: {compared:?}"
         );
     }
+}
+
+/// REAL (p = 0.1) with delayed feedback on the DBS gym, through the same loop as N-Chain:
+/// the attack test and the time lines under the trained attacker follow training.
+#[test]
+fn real_with_delayed_feedback_trains_on_the_dbs_gym() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = real()
+        .current_dir(tmp.path())
+        .arg("train")
+        .arg("--config")
+        .arg(config("dbs/real-dqn.toml"))
+        .args([
+            "--set",
+            "train.env_steps=300",
+            "--set",
+            "train.eval_every=300",
+        ])
+        .args([
+            "--set",
+            "train.eval_episodes=1",
+            "--set",
+            "env.steps_per_episode=20",
+        ])
+        .args([
+            "--set",
+            "agent.random_steps=100",
+            "--set",
+            "agent.learning_starts=100",
+        ])
+        .args([
+            "--set",
+            "robust.attack_env_steps=40",
+            "--set",
+            "robust.test_episodes=1",
+        ])
+        .args(["--set", "delay.kind=constant", "--set", "delay.episodes=2"])
+        .args(SHORT_TIMELINES)
+        .args(["--out", "run"])
+        .output()
+        .expect("the real binary runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = summary(&tmp.path().join("run"));
+    assert!(s["iterations"].as_u64().unwrap() >= 1);
+    assert!(s["adversary_env_steps"].as_u64().unwrap() > 0);
+    // A delay of 2 episodes: the last 2 trajectories are still held at the end, counted.
+    assert_eq!(s["pending_trajectories"], 2);
+    let attackers: Vec<&str> = s["attack"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["attacker"].as_str().unwrap())
+        .collect();
+    assert_eq!(attackers, ["none", "random", "trained"]);
+    let timelines: Vec<(&str, f64)> = s["timeline"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| (t["adversary"].as_str().unwrap(), t["p"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(timelines, [("none", 0.0), ("trained", 0.1)]);
+    let attacked = std::fs::read_to_string(tmp.path().join("run/timeline-agent-trained-p0.1.csv"));
+    assert_eq!(attacked.unwrap().lines().count(), 1 + 8);
+    assert!(tmp.path().join("run/delays.csv").exists());
 }
