@@ -50,6 +50,19 @@ enum Task {
         )]
         algos: Vec<String>,
     },
+    /// Collect the DBS results (paper Fig. 3): the C-tuning sweeps `results/sweeps/dbs-c-<algo>`
+    /// (trained without adversary at several C; each run's final controller recorded on the
+    /// Fig. 3 time lines, unattacked and under an attacker trained against it) into
+    /// results/tables/dbs-c.csv; per strategy the C with the lowest mean frequency whose EI
+    /// stays below 0.1 (else the lowest EI); at that C, that run and the REAL run of
+    /// `results/sweeps/fig3-<algo>`, unattacked and attacked, plus the baselines (untreated,
+    /// healthy, open-loop 130 Hz, recorded with `real eval --timeline` on the same test
+    /// networks if missing) into results/tables/fig3.csv.
+    Fig3Table {
+        /// Strategies, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "dqn,bootstrapped,lmcdqn")]
+        algos: Vec<String>,
+    },
 }
 
 fn main() -> Result<()> {
@@ -61,6 +74,7 @@ fn main() -> Result<()> {
             backends,
         } => speed(n, env_steps, &algos, &backends),
         Task::Fig1Table { algos } => fig1_table(&algos),
+        Task::Fig3Table { algos } => fig3_table(&algos),
     }
 }
 
@@ -68,11 +82,11 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Result<()> {
-    let root = repo();
+/// Builds the `real` binary (release) and returns its path.
+fn real_binary(root: &Path) -> Result<PathBuf> {
     let status = Command::new("cargo")
         .args(["build", "--release", "-p", "real-cli"])
-        .current_dir(&root)
+        .current_dir(root)
         .status()?;
     if !status.success() {
         bail!("building real failed");
@@ -80,7 +94,12 @@ fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Res
     let target = std::env::var_os("CARGO_TARGET_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| root.join("target"));
-    let real = target.join("release/real");
+    Ok(target.join("release/real"))
+}
+
+fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Result<()> {
+    let root = repo();
+    let real = real_binary(&root)?;
     let mut rows = vec![
         "algo,backend,lanes,env_steps,cpu_s,env_steps_per_cpu_s,peak_rss_mb,final_return"
             .to_string(),
@@ -245,6 +264,138 @@ fn fig1_table(algos: &[String]) -> Result<()> {
         }
     }
     write_table(&root.join("results/tables/fig1.csv"), &rows)
+}
+
+/// The metrics of a Fig. 3 test, as `real sweep` names its columns and as the time-line
+/// JSON names its fields.
+const FIG3_METRICS: [(&str, &str); 4] = [
+    ("ei", "error_index"),
+    ("hz", "frequency_hz"),
+    ("beta", "beta_normalised"),
+    ("reward", "reward"),
+];
+
+/// The EI threshold of the paper's choice of C (Gao et al. 2020).
+const EI_THRESHOLD: f64 = 0.1;
+
+fn fig3_table(algos: &[String]) -> Result<()> {
+    let root = repo();
+    let sweeps = root.join("results/sweeps");
+    let mut header = "algo,stimulation_cost,final_return_mean".to_string();
+    for test in ["none", "trained"] {
+        for (metric, _) in FIG3_METRICS {
+            header += &format!(",{test}_{metric}_mean,{test}_{metric}_se");
+        }
+    }
+    let mut tuning = vec![header];
+    let mut fig3 = vec![
+        "stimulation,training,stimulation_cost,test,timelines,ei_mean,ei_se,hz_mean,hz_se,\
+         beta_mean,beta_se,reward_mean,reward_se"
+            .to_string(),
+    ];
+    let mut baseline_run = None;
+    for algo in algos {
+        let Some(table) = SweepTable::read(&sweeps.join(format!("dbs-c-{algo}/table.csv")))? else {
+            continue;
+        };
+        let key = "env.stimulation_cost";
+        let (Some(k), Some(status)) = (table.col(key), table.col("status")) else {
+            bail!("dbs-c-{algo}/table.csv has no {key} or status column");
+        };
+        let value = |row: &[String], name: &str| -> Option<f64> {
+            table.col(name).and_then(|c| row[c].parse().ok())
+        };
+        let mut candidates = Vec::new();
+        for row in table.rows.iter().filter(|r| r[status] == "ok") {
+            let mut line = format!(
+                "{algo},{},{}",
+                row[k],
+                table.mean_se(row, "").split(',').next().unwrap_or("")
+            );
+            for test in ["none", "trained"] {
+                for (metric, _) in FIG3_METRICS {
+                    line += &format!(
+                        ",{}",
+                        table.mean_se(row, &format!("timeline_{test}_{metric}_"))
+                    );
+                }
+            }
+            tuning.push(line);
+            if let (Some(ei), Some(hz)) = (
+                value(row, "timeline_none_ei_mean"),
+                value(row, "timeline_none_hz_mean"),
+            ) {
+                candidates.push((row[k].clone(), ei, hz));
+            }
+        }
+        // The paper's rule: the lowest mean frequency among the C that keep EI below 0.1;
+        // if none does, the lowest EI.
+        let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
+        let chosen = match below.is_empty() {
+            false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
+            true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
+        };
+        let Some((cost, ..)) = chosen else { continue };
+        println!("{algo}: chosen C = {cost}");
+        let standard = sweeps.join(format!(
+            "dbs-c-{algo}/runs/{key}={cost}/dbs-real-{algo}-seed1"
+        ));
+        let real = sweeps.join(format!(
+            "fig3-{algo}/runs/robust.adversarial_training=true/dbs-real-{algo}-seed1"
+        ));
+        for (training, dir) in [("standard", &standard), ("real", &real)] {
+            for (test, file) in [
+                ("none", "timeline-agent.json"),
+                ("trained", "timeline-agent-trained-p0.1.json"),
+            ] {
+                if let Some(line) = fig3_row(&dir.join(file))? {
+                    fig3.push(format!("{algo},{training},{cost},{test},{line}"));
+                }
+            }
+        }
+        baseline_run.get_or_insert(standard);
+    }
+    write_table(&root.join("results/tables/dbs-c.csv"), &tuning)?;
+    if let Some(dir) = baseline_run {
+        let mut real = None;
+        for stimulation in ["untreated", "healthy", "130"] {
+            let file = dir.join(format!("timeline-{stimulation}.json"));
+            if !file.exists() {
+                let binary = match &real {
+                    Some(binary) => binary,
+                    None => real.insert(real_binary(&root)?),
+                };
+                let status = Command::new(binary)
+                    .args(["eval", "--timeline", "--stimulation", stimulation, "--run"])
+                    .arg(&dir)
+                    .status()?;
+                if !status.success() {
+                    bail!("real eval --timeline --stimulation {stimulation} failed");
+                }
+            }
+            if let Some(line) = fig3_row(&file)? {
+                fig3.push(format!("{stimulation},none,,none,{line}"));
+            }
+        }
+    }
+    write_table(&root.join("results/tables/fig3.csv"), &fig3)
+}
+
+/// `timelines,ei_mean,ei_se,...` of a time-line report, if it exists.
+fn fig3_row(path: &Path) -> Result<Option<String>> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(None);
+    };
+    let json: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a time-line report", path.display()))?;
+    let mut line = json["timelines"].to_string();
+    for (_, field) in FIG3_METRICS {
+        let (mean, se) = (&json[field]["mean"], &json[field]["se"]);
+        // An EI of null (no SMC pulse in any window) stays an empty cell.
+        let cell = |v: &serde_json::Value| v.as_f64().map_or(String::new(), |x| x.to_string());
+        line += &format!(",{},{}", cell(mean), cell(se));
+    }
+    Ok(Some(line))
 }
 
 #[cfg(test)]
