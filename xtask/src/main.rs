@@ -328,14 +328,9 @@ fn fig3_table(algos: &[String]) -> Result<()> {
                 candidates.push((row[k].clone(), ei, hz));
             }
         }
-        // The paper's rule: the lowest mean frequency among the C that keep EI below 0.1;
-        // if none does, the lowest EI.
-        let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
-        let chosen = match below.is_empty() {
-            false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
-            true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
+        let Some(cost) = choose_cost(&candidates) else {
+            continue;
         };
-        let Some((cost, ..)) = chosen else { continue };
         println!("{algo}: chosen C = {cost}");
         let standard = sweeps.join(format!(
             "dbs-c-{algo}/runs/{key}={cost}/dbs-real-{algo}-seed1"
@@ -381,6 +376,17 @@ fn fig3_table(algos: &[String]) -> Result<()> {
     write_table(&root.join("results/tables/fig3.csv"), &fig3)
 }
 
+/// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency
+/// among the C that keep EI below 0.1; if none does, the lowest EI.
+fn choose_cost(candidates: &[(String, f64, f64)]) -> Option<&str> {
+    let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
+    let chosen = match below.is_empty() {
+        false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
+        true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
+    };
+    chosen.map(|c| c.0.as_str())
+}
+
 /// `timelines,ei_mean,ei_se,...` of a time-line report, if it exists.
 fn fig3_row(path: &Path) -> Result<Option<String>> {
     let Ok(text) = std::fs::read_to_string(path) else {
@@ -400,7 +406,25 @@ fn fig3_row(path: &Path) -> Result<Option<String>> {
 
 #[cfg(test)]
 mod tests {
-    use super::split_csv_line;
+    use super::{choose_cost, split_csv_line};
+
+    #[test]
+    fn the_cost_is_the_lowest_frequency_below_the_ei_threshold_else_the_lowest_ei() {
+        let c = |cost: &str, ei: f64, hz: f64| (cost.to_string(), ei, hz);
+        let some_below = [
+            c("0.09", 0.05, 120.0),
+            c("0.13", 0.08, 90.0),
+            c("0.17", 0.2, 40.0),
+        ];
+        assert_eq!(choose_cost(&some_below), Some("0.13"));
+        let none_below = [
+            c("0.09", 0.15, 120.0),
+            c("0.13", 0.3, 90.0),
+            c("0.17", 0.4, 40.0),
+        ];
+        assert_eq!(choose_cost(&none_below), Some("0.09"));
+        assert_eq!(choose_cost(&[]), None);
+    }
 
     #[test]
     fn quoted_csv_fields_keep_their_commas_and_quotes() {
