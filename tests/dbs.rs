@@ -1,9 +1,40 @@
-//! `real train` on the DBS gym: the P_beta calibration is computed once per model
-//! configuration and cached; a run writes the usual outputs.
+//! `real train`, `real sweep` and `real eval --timeline` on the DBS gym: the P_beta
+//! calibration is computed once per model configuration and cached; runs write the usual
+//! outputs plus the Fig. 3 time lines; a trained controller beats constant stimulation.
 
 mod common;
 
+use std::path::Path;
+use std::process::Output;
+
 use common::{config, real, summary};
+
+/// `real <command> --config configs/<config_file>` in `dir`, shortened to `env_steps`
+/// steps of `steps_per_episode`-step episodes with 100 random warm-up steps and one test
+/// episode per evaluation, plus `extra` arguments.
+fn short_dbs(
+    dir: &Path,
+    command: &str,
+    config_file: &str,
+    (env_steps, steps_per_episode): (u64, u64),
+    extra: &[&str],
+) -> Output {
+    let set = |key: &str, value: u64| ["--set".to_string(), format!("{key}={value}")];
+    real()
+        .current_dir(dir)
+        .arg(command)
+        .arg("--config")
+        .arg(config(config_file))
+        .args(set("train.env_steps", env_steps))
+        .args(set("train.eval_every", env_steps))
+        .args(set("train.eval_episodes", 1))
+        .args(set("env.steps_per_episode", steps_per_episode))
+        .args(set("agent.random_steps", 100))
+        .args(set("agent.learning_starts", 100))
+        .args(extra)
+        .output()
+        .expect("the real binary runs")
+}
 
 /// Time lines of 3 steps off (after the 1000 ms warm-up) and 5 on, one per seed.
 const SHORT_TIMELINES: [&str; 6] = [
@@ -19,33 +50,9 @@ const SHORT_TIMELINES: [&str; 6] = [
 fn dbs_training_calibrates_once_and_reuses_the_cache() {
     let tmp = tempfile::tempdir().unwrap();
     let run = |out: &str| {
-        real()
-            .current_dir(tmp.path())
-            .arg("train")
-            .arg("--config")
-            .arg(config("dbs/dqn.toml"))
-            .args([
-                "--set",
-                "train.env_steps=150",
-                "--set",
-                "train.eval_every=150",
-            ])
-            .args([
-                "--set",
-                "train.eval_episodes=1",
-                "--set",
-                "env.steps_per_episode=50",
-            ])
-            .args([
-                "--set",
-                "agent.random_steps=100",
-                "--set",
-                "agent.learning_starts=100",
-            ])
-            .args(SHORT_TIMELINES)
-            .args(["--out", out])
-            .output()
-            .expect("the real binary runs")
+        let mut extra = SHORT_TIMELINES.to_vec();
+        extra.extend(["--out", out]);
+        short_dbs(tmp.path(), "train", "dbs/dqn.toml", (150, 50), &extra)
     };
     let first = run("a");
     let stderr = String::from_utf8_lossy(&first.stderr);
@@ -172,41 +179,16 @@ fn timeline_config_errors_name_the_key() {
 #[test]
 fn a_dbs_sweep_tabulates_ei_and_frequency() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = real()
-        .current_dir(tmp.path())
-        .arg("sweep")
-        .arg("--config")
-        .arg(config("dbs/dqn.toml"))
-        .args([
-            "--grid",
-            "env.stimulation_cost=0.09,0.17",
-            "--seeds",
-            "1..2",
-        ])
-        .args([
-            "--set",
-            "train.env_steps=120",
-            "--set",
-            "train.eval_every=120",
-        ])
-        .args([
-            "--set",
-            "train.eval_episodes=1",
-            "--set",
-            "env.steps_per_episode=40",
-        ])
-        .args([
-            "--set",
-            "agent.random_steps=100",
-            "--set",
-            "agent.learning_starts=100",
-        ])
-        .args(SHORT_TIMELINES)
-        // EI windows short enough to lie wholly inside the 500 ms switched on.
-        .args(["--set", "env.ei_window_ms=300"])
-        .args(["--out", "sweep"])
-        .output()
-        .expect("the real binary runs");
+    let mut extra = vec![
+        "--grid",
+        "env.stimulation_cost=0.09,0.17",
+        "--seeds",
+        "1..2",
+    ];
+    extra.extend(SHORT_TIMELINES);
+    // EI windows short enough to lie wholly inside the 500 ms switched on.
+    extra.extend(["--set", "env.ei_window_ms=300", "--out", "sweep"]);
+    let out = short_dbs(tmp.path(), "sweep", "dbs/dqn.toml", (120, 40), &extra);
     assert!(
         out.status.success(),
         "{}",
@@ -322,40 +304,16 @@ fn a_trained_controller_beats_constant_stimulation_of_no_higher_mean_frequency()
 #[test]
 fn real_with_delayed_feedback_trains_on_the_dbs_gym() {
     let tmp = tempfile::tempdir().unwrap();
-    let out = real()
-        .current_dir(tmp.path())
-        .arg("train")
-        .arg("--config")
-        .arg(config("dbs/real-dqn.toml"))
-        .args([
-            "--set",
-            "train.env_steps=300",
-            "--set",
-            "train.eval_every=300",
-        ])
-        .args([
-            "--set",
-            "train.eval_episodes=1",
-            "--set",
-            "env.steps_per_episode=20",
-        ])
-        .args([
-            "--set",
-            "agent.random_steps=100",
-            "--set",
-            "agent.learning_starts=100",
-        ])
-        .args([
-            "--set",
-            "robust.attack_env_steps=40",
-            "--set",
-            "robust.test_episodes=1",
-        ])
-        .args(["--set", "delay.kind=constant", "--set", "delay.episodes=2"])
-        .args(SHORT_TIMELINES)
-        .args(["--out", "run"])
-        .output()
-        .expect("the real binary runs");
+    let mut extra = vec![
+        "--set",
+        "robust.attack_env_steps=40",
+        "--set",
+        "robust.test_episodes=1",
+    ];
+    extra.extend(["--set", "delay.kind=constant", "--set", "delay.episodes=2"]);
+    extra.extend(SHORT_TIMELINES);
+    extra.extend(["--out", "run"]);
+    let out = short_dbs(tmp.path(), "train", "dbs/real-dqn.toml", (300, 20), &extra);
     assert!(
         out.status.success(),
         "{}",
