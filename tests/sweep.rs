@@ -166,3 +166,74 @@ fn runs_with_an_attack_test_tabulate_it_per_attacker() {
         assert!(!rows[0][col(&format!("attack_{name}_mean"))].is_empty());
     }
 }
+
+/// `--plan`: several sweeps in one queue, each with its own table; a plan that a sweep
+/// already completed is skipped, and a bad plan is an error naming the file.
+#[test]
+fn a_plan_runs_several_sweeps_as_one_queue() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dqn = config("nchain/dqn.toml");
+    let lmcdqn = config("nchain/lmcdqn.toml");
+    let plan = format!(
+        r#"
+[[sweep]]
+config = "{}"
+grid = ["env.n=5,6"]
+set = ["train.env_steps=1000"]
+seeds = "1"
+out = "a"
+
+[[sweep]]
+config = "{}"
+set = ["env.n=5", "train.env_steps=1000"]
+seeds = "1..2"
+out = "b"
+"#,
+        dqn.display(),
+        lmcdqn.display()
+    );
+    std::fs::write(tmp.path().join("plan.toml"), plan).unwrap();
+    let run = || {
+        real()
+            .current_dir(tmp.path())
+            .args(["sweep", "--plan", "plan.toml", "--jobs", "2"])
+            .output()
+            .expect("the real binary runs")
+    };
+    let first = run();
+    let stderr = String::from_utf8_lossy(&first.stderr);
+    assert!(first.status.success(), "{stderr}");
+    let (_, a) = table(&tmp.path().join("a"));
+    let (_, b) = table(&tmp.path().join("b"));
+    assert_eq!(a.len(), 2);
+    assert_eq!(b.len(), 1);
+    assert!(
+        a.iter()
+            .chain(&b)
+            .all(|row| row.contains(&"ok".to_string()))
+    );
+    // Progress lines name the sweep.
+    assert!(stderr.contains("a/env.n=5: done"), "{stderr}");
+    assert!(stderr.contains("b/base: done"), "{stderr}");
+    let again = run();
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{stderr}");
+    assert_eq!(stderr.matches("complete, skipped").count(), 3, "{stderr}");
+
+    std::fs::write(
+        tmp.path().join("bad.toml"),
+        "[[sweep]]\nconfig = \"x.toml\"\n",
+    )
+    .unwrap();
+    let bad = real()
+        .current_dir(tmp.path())
+        .args(["sweep", "--plan", "bad.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        stderr.contains("bad.toml") && stderr.contains("seeds"),
+        "{stderr}"
+    );
+}

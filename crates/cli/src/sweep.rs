@@ -18,7 +18,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use real_robust::stats::SeedStats;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;
 use crate::output::{Summary, write_atomic};
@@ -28,23 +28,85 @@ use crate::train::{CHECKPOINT, CONFIG, group_dir_name, parse_seeds, seed_dir_nam
 #[derive(clap::Args)]
 pub struct SweepArgs {
     /// The base run config (TOML).
-    #[arg(long)]
-    config: PathBuf,
+    #[arg(long, required_unless_present = "plan", conflicts_with = "plan")]
+    config: Option<PathBuf>,
     /// A grid axis, `key=v1,v2,...` (repeatable): every combination of all axes is run.
-    #[arg(long = "grid", value_name = "KEY=V1,V2,...")]
+    #[arg(long = "grid", value_name = "KEY=V1,V2,...", conflicts_with = "plan")]
     grid: Vec<String>,
     /// Seeds of every combination, e.g. `1..10` (inclusive) or `1,4,7`.
-    #[arg(long)]
-    seeds: String,
+    #[arg(long, required_unless_present = "plan", conflicts_with = "plan")]
+    seeds: Option<String>,
     /// Processes at once (default: the number of cores).
     #[arg(long)]
     jobs: Option<usize>,
     /// Override a config key in every combination, e.g. `--set train.env_steps=20000`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
+    #[arg(long = "set", value_name = "KEY=VALUE", conflicts_with = "plan")]
     set: Vec<String>,
     /// Output folder (default results/sweeps/<name>).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "plan")]
     out: Option<PathBuf>,
+    /// Several sweeps as one queue of jobs, `--jobs` at once: a TOML file of `[[sweep]]`
+    /// tables with the keys `config`, `grid`, `set`, `seeds` and `out` of the flags above
+    /// (paths relative to the current folder). Each sweep writes its own table.
+    #[arg(long)]
+    plan: Option<PathBuf>,
+}
+
+/// One sweep: what the flags (or one `[[sweep]]` table of a plan) say.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepSpec {
+    config: PathBuf,
+    #[serde(default)]
+    grid: Vec<String>,
+    seeds: String,
+    #[serde(default)]
+    set: Vec<String>,
+    out: Option<PathBuf>,
+}
+
+/// `--plan`: several sweeps.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Plan {
+    sweep: Vec<SweepSpec>,
+}
+
+impl SweepArgs {
+    fn specs(&self) -> Result<Vec<SweepSpec>> {
+        let Some(path) = &self.plan else {
+            return Ok(vec![SweepSpec {
+                config: self
+                    .config
+                    .clone()
+                    .expect("clap requires --config without --plan"),
+                grid: self.grid.clone(),
+                seeds: self
+                    .seeds
+                    .clone()
+                    .expect("clap requires --seeds without --plan"),
+                set: self.set.clone(),
+                out: self.out.clone(),
+            }]);
+        };
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read plan {}", path.display()))?;
+        let plan: Plan = toml::from_str(&text)
+            .map_err(|e| anyhow!("plan {}: {}", path.display(), e.message()))?;
+        if plan.sweep.is_empty() {
+            bail!("plan {}: no [[sweep]] table", path.display());
+        }
+        Ok(plan.sweep)
+    }
+}
+
+/// A sweep ready to run: its seeds, axes, output folder and combinations.
+struct Sweep {
+    spec: SweepSpec,
+    seeds: Vec<u64>,
+    axes: Vec<Axis>,
+    root: PathBuf,
+    combos: Vec<Combination>,
 }
 
 /// One grid axis: a dotted config key and its values (as written, TOML syntax).
@@ -105,19 +167,73 @@ struct SweepRecord<'a> {
 }
 
 pub fn run(args: SweepArgs) -> Result<()> {
-    let seeds = parse_seeds(&args.seeds)?;
-    let axes = args
+    let mut sweeps = args
+        .specs()?
+        .into_iter()
+        .map(prepare)
+        .collect::<Result<Vec<_>>>()?;
+    let named = sweeps.len() > 1;
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let mut queue = VecDeque::new();
+    for (s, sweep) in sweeps.iter().enumerate() {
+        for (c, combo) in sweep.combos.iter().enumerate() {
+            let label = sweep.label(combo, named);
+            match &combo.config {
+                Err(e) => eprintln!("{label}: invalid config: {e}"),
+                Ok(config) => match work(config, &combo.dir, &sweep.seeds)? {
+                    Work::Complete => eprintln!("{label}: complete, skipped"),
+                    work => queue.push_back((s, c, work)),
+                },
+            }
+        }
+    }
+    let failures = execute(&mut sweeps, queue, jobs)?;
+
+    for sweep in &sweeps {
+        let table = table_csv(&sweep.axes, &sweep.combos, &sweep.seeds);
+        let path = sweep.root.join("table.csv");
+        write_atomic(&path, table.as_bytes())?;
+        print!("{}", table_text(&sweep.combos, &sweep.seeds));
+        eprintln!("table: {}", path.display());
+    }
+    let invalid: usize = sweeps
+        .iter()
+        .map(|s| s.combos.iter().filter(|c| c.config.is_err()).count())
+        .sum();
+    let total: usize = sweeps.iter().map(|s| s.combos.len()).sum();
+    if failures + invalid > 0 {
+        let tables: Vec<String> = sweeps
+            .iter()
+            .map(|s| s.root.join("table.csv").display().to_string())
+            .collect();
+        bail!(
+            "{} of {} combinations did not complete (see the status column of {})",
+            failures + invalid,
+            total,
+            tables.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Parses a sweep's flags, resolves every combination's config and writes `sweep.json`.
+fn prepare(spec: SweepSpec) -> Result<Sweep> {
+    let seeds = parse_seeds(&spec.seeds)?;
+    let axes = spec
         .grid
         .iter()
         .map(|g| parse_axis(g))
         .collect::<Result<Vec<_>>>()?;
     // The base config must be sound on its own; each combination is then checked by itself.
-    let base = RunConfig::load(&args.config, &args.set)?;
-    let root = args
+    let base = RunConfig::load(&spec.config, &spec.set)?;
+    let root = spec
         .out
         .clone()
         .unwrap_or_else(|| Path::new("results/sweeps").join(&base.name));
-    let mut combos: Vec<Combination> = product(&axes)
+    let combos: Vec<Combination> = product(&axes)
         .into_iter()
         .map(|assignment| {
             let mut c = Combination {
@@ -127,53 +243,45 @@ pub fn run(args: SweepArgs) -> Result<()> {
                 failure: None,
             };
             c.dir = root.join("runs").join(dir_name(&c.label()));
-            c.config = RunConfig::load(&args.config, &c.overrides(&args.set))
+            c.config = RunConfig::load(&spec.config, &c.overrides(&spec.set))
                 .map_err(|e| format!("{e:#}"));
             c
         })
         .collect();
     let record = SweepRecord {
-        config: args.config.display().to_string(),
-        grid: &args.grid,
-        set: &args.set,
+        config: spec.config.display().to_string(),
+        grid: &spec.grid,
+        set: &spec.set,
         seeds: &seeds,
     };
     write_atomic(
         &root.join("sweep.json"),
         (serde_json::to_string_pretty(&record)? + "\n").as_bytes(),
     )?;
+    Ok(Sweep {
+        spec,
+        seeds,
+        axes,
+        root,
+        combos,
+    })
+}
 
-    let jobs = args
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
-    let mut queue = VecDeque::new();
-    for (idx, combo) in combos.iter().enumerate() {
-        match &combo.config {
-            Err(e) => eprintln!("{}: invalid config: {e}", combo.label()),
-            Ok(config) => match work(config, &combo.dir, &seeds)? {
-                Work::Complete => eprintln!("{}: complete, skipped", combo.label()),
-                work => queue.push_back((idx, work)),
-            },
+impl Sweep {
+    /// How a combination is named in progress lines: prefixed by the sweep's folder name
+    /// when several sweeps share the queue.
+    fn label(&self, combo: &Combination, named: bool) -> String {
+        match named {
+            false => combo.label(),
+            true => {
+                let name = self.root.file_name().map_or_else(
+                    || self.root.display().to_string(),
+                    |n| n.to_string_lossy().to_string(),
+                );
+                format!("{name}/{}", combo.label())
+            }
         }
     }
-    let failures = execute(&mut combos, queue, jobs, &args.config, &args.set)?;
-
-    let table = table_csv(&axes, &combos, &seeds);
-    let path = root.join("table.csv");
-    write_atomic(&path, table.as_bytes())?;
-    print!("{}", table_text(&combos, &seeds));
-    eprintln!("table: {}", path.display());
-    let invalid = combos.iter().filter(|c| c.config.is_err()).count();
-    if failures + invalid > 0 {
-        bail!(
-            "{} of {} combinations did not complete (see the status column of {})",
-            failures + invalid,
-            combos.len(),
-            path.display()
-        );
-    }
-    Ok(())
 }
 
 /// `key=v1,v2,...`; commas inside brackets or quotes belong to the value (`hidden=[32,32]`).
@@ -287,24 +395,25 @@ fn work(config: &RunConfig, dir: &Path, seeds: &[u64]) -> Result<Work> {
 /// What a job's reader thread reports.
 enum Report {
     Done {
+        sweep: usize,
         combo: usize,
         result: Result<(), String>,
         seconds: f64,
     },
 }
 
-/// Runs the queued work, `jobs` processes at once; returns how many failed.
+/// Runs the queued work (sweep, combination, what it needs), `jobs` processes at once;
+/// returns how many failed.
 fn execute(
-    combos: &mut [Combination],
-    mut queue: VecDeque<(usize, Work)>,
+    sweeps: &mut [Sweep],
+    mut queue: VecDeque<(usize, usize, Work)>,
     jobs: usize,
-    config_path: &Path,
-    sets: &[String],
 ) -> Result<usize> {
     let total = queue.len();
     if total == 0 {
         return Ok(0);
     }
+    let named = sweeps.len() > 1;
     let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
     let terminal = std::io::stderr().is_terminal();
     let multi = MultiProgress::new();
@@ -322,10 +431,11 @@ fn execute(
     let (mut running, mut finished, mut failed) = (0, 0, 0);
     loop {
         while running < jobs {
-            let Some((idx, work)) = queue.pop_front() else {
+            let Some((s, idx, work)) = queue.pop_front() else {
                 break;
             };
-            let combo = &combos[idx];
+            let sweep = &sweeps[s];
+            let combo = &sweep.combos[idx];
             let config = combo.config.as_ref().expect("only valid combos are queued");
             let mut cmd = Command::new(&exe);
             cmd.arg("train");
@@ -339,16 +449,16 @@ fn execute(
                         [seed] => seed_dir(&combo.dir, config, *seed),
                         _ => combo.dir.clone(),
                     };
-                    cmd.arg("--config").arg(config_path);
+                    cmd.arg("--config").arg(&sweep.spec.config);
                     cmd.arg("--seeds").arg(list.join(",")).arg("--out").arg(out);
                     // A resumed run reads its recorded config instead.
-                    for item in combo.overrides(sets) {
+                    for item in combo.overrides(&sweep.spec.set) {
                         cmd.arg("--set").arg(item);
                     }
                 }
                 Work::Complete => unreachable!("complete combinations are not queued"),
             }
-            let label = combo.label();
+            let label = sweep.label(combo, named);
             let bar = terminal.then(|| {
                 let bar = multi.add(ProgressBar::new(1));
                 bar.set_style(
@@ -372,6 +482,7 @@ fn execute(
                     bar.finish_and_clear();
                 }
                 let _ = tx.send(Report::Done {
+                    sweep: s,
                     combo: idx,
                     result,
                     seconds: started.elapsed().as_secs_f64(),
@@ -383,13 +494,14 @@ fn execute(
             break;
         }
         let Report::Done {
+            sweep,
             combo,
             result,
             seconds,
         } = rx.recv().expect("job threads report before exiting");
         running -= 1;
         finished += 1;
-        let label = combos[combo].label();
+        let label = sweeps[sweep].label(&sweeps[sweep].combos[combo], named);
         match result {
             Ok(()) => {
                 let line = format!("{label}: done in {seconds:.0} s");
@@ -405,7 +517,7 @@ fn execute(
                     Some(bar) => bar.println(line),
                     None => eprintln!("{line}"),
                 }
-                combos[combo].failure = Some(e);
+                sweeps[sweep].combos[combo].failure = Some(e);
             }
         }
         if let Some(bar) = &overall {
