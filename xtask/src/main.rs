@@ -1,5 +1,7 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
+mod figures;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -1,0 +1,299 @@
+//! Rendering the paper's figures as PNG with plotters, on a shipped font (DejaVu Sans, see
+//! assets/DejaVuSans-LICENSE.txt) so that no system font library is needed.
+//!
+//! A figure is a grid of [`Panel`]s; a panel holds [`Line`]s, each a mean with a 95%
+//! confidence interval per x, drawn as points with error bars (few x values: final return vs
+//! N) or as a line with a shaded band (many x values: learning curves, time lines).
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{Result, anyhow, bail};
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+/// Pixels of one panel.
+pub const PANEL_SIZE: (u32, u32) = (640, 440);
+
+/// A mean and its 95% confidence interval at each x.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Line {
+    pub label: String,
+    pub x: Vec<f64>,
+    pub mean: Vec<f64>,
+    pub low: Vec<f64>,
+    pub high: Vec<f64>,
+}
+
+/// How a panel draws its lines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Style {
+    /// Points with vertical error bars, joined by thin lines.
+    ErrorBars,
+    /// A line with a translucent band.
+    Band,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Panel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub style: Style,
+    pub lines: Vec<Line>,
+    /// A dashed vertical line (e.g. the switch-on time) and its legend label.
+    pub marker: Option<(f64, String)>,
+}
+
+/// Colours by line index, distinguishable and printable.
+const COLOURS: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+];
+
+/// Renders `panels` in a grid of `columns` into the PNG `path` (written through a temp file
+/// and a rename, so a figure is never half-written).
+pub fn render(path: &Path, panels: &[Panel], columns: usize) -> Result<()> {
+    if panels.is_empty() {
+        bail!("{}: no panels to draw", path.display());
+    }
+    REGISTER.call_once(|| {
+        // The font is compiled in; registration only fails on a malformed font.
+        let _ = register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+    let columns = columns.clamp(1, panels.len());
+    let rows = panels.len().div_ceil(columns);
+    let size = (PANEL_SIZE.0 * columns as u32, PANEL_SIZE.1 * rows as u32);
+    // The bitmap encoder picks the format from the extension, so the temp file ends in .png.
+    let stem = path
+        .file_stem()
+        .map_or("figure".into(), |s| s.to_string_lossy().to_string());
+    let tmp = path.with_file_name(format!(".{stem}.tmp.png"));
+    {
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let areas = root.split_evenly((rows, columns));
+        for (area, panel) in areas.iter().zip(panels) {
+            draw_panel(area, panel)?;
+        }
+        root.present().map_err(plot_error)?;
+    }
+    std::fs::rename(&tmp, path)
+        .map_err(|e| anyhow!("cannot move {} into place: {e}", path.display()))?;
+    Ok(())
+}
+
+fn plot_error<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("plotting: {e}")
+}
+
+/// The x and y ranges that hold every point and interval, padded by 5%.
+fn ranges(panel: &Panel) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let finite = |v: &&f64| v.is_finite();
+    let xs: Vec<f64> = panel
+        .lines
+        .iter()
+        .flat_map(|l| l.x.iter())
+        .filter(finite)
+        .copied()
+        .collect();
+    let ys: Vec<f64> = panel
+        .lines
+        .iter()
+        .flat_map(|l| l.low.iter().chain(&l.high).chain(&l.mean))
+        .filter(finite)
+        .copied()
+        .collect();
+    let span = |v: &[f64], pad_points: bool| {
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        if !lo.is_finite() {
+            return 0.0..1.0;
+        }
+        let width = if hi > lo { hi - lo } else { lo.abs().max(1.0) };
+        let pad = if pad_points { 0.08 } else { 0.05 } * width;
+        (lo - pad)..(hi + pad)
+    };
+    let mut x = span(&xs, panel.style == Style::ErrorBars);
+    if let Some((m, _)) = panel.marker {
+        x = x.start.min(m)..x.end.max(m);
+    }
+    (x, span(&ys, true))
+}
+
+fn draw_panel(
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    panel: &Panel,
+) -> Result<()> {
+    let (x_range, y_range) = ranges(panel);
+    let (y0, y1) = (y_range.start, y_range.end);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x_range, y_range)
+        .map_err(plot_error)?;
+    chart
+        .configure_mesh()
+        .x_desc(&panel.x_label)
+        .y_desc(&panel.y_label)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(plot_error)?;
+    for (i, line) in panel.lines.iter().enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        let points = || {
+            line.x
+                .iter()
+                .zip(&line.mean)
+                .map(|(&x, &y)| (x, y))
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+        };
+        if panel.style == Style::Band {
+            let upper = line.x.iter().zip(&line.high).map(|(&x, &y)| (x, y));
+            let lower = line.x.iter().zip(&line.low).rev().map(|(&x, &y)| (x, y));
+            let outline: Vec<(f64, f64)> = upper
+                .chain(lower)
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    outline,
+                    colour.mix(0.18).filled(),
+                )))
+                .map_err(plot_error)?;
+        }
+        let width = if panel.style == Style::Band { 2 } else { 1 };
+        chart
+            .draw_series(LineSeries::new(points(), colour.stroke_width(width)))
+            .map_err(plot_error)?
+            .label(&line.label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3))
+            });
+        if panel.style == Style::ErrorBars {
+            let bars = line
+                .x
+                .iter()
+                .zip(line.mean.iter().zip(line.low.iter().zip(&line.high)))
+                .filter(|(x, (m, (l, h)))| [**x, **m, **l, **h].iter().all(|v| v.is_finite()))
+                .map(|(&x, (&m, (&l, &h)))| {
+                    ErrorBar::new_vertical(x, l, m, h, colour.filled().stroke_width(2), 10)
+                });
+            chart.draw_series(bars).map_err(plot_error)?;
+        }
+    }
+    if let Some((x, label)) = &panel.marker {
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(*x, y0), (*x, y1)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))
+            .map_err(plot_error)?
+            .label(label)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    }
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(plot_error)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(label: &str, n: usize) -> Line {
+        let x: Vec<f64> = (0..n).map(|i| i as f64 * 10.0).collect();
+        let mean: Vec<f64> = x.iter().map(|v| (v / 20.0).sin()).collect();
+        Line {
+            label: label.into(),
+            low: mean.iter().map(|m| m - 0.2).collect(),
+            high: mean.iter().map(|m| m + 0.2).collect(),
+            x,
+            mean,
+        }
+    }
+
+    fn png_size(path: &Path) -> (u32, u32) {
+        let bytes = std::fs::read(path).unwrap();
+        assert_eq!(
+            &bytes[..8],
+            b"\x89PNG\r\n\x1a\n",
+            "{} is a PNG",
+            path.display()
+        );
+        let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+        (be(&bytes[16..20]), be(&bytes[20..24]))
+    }
+
+    #[test]
+    fn both_styles_render_a_grid_of_panels_of_the_expected_size() {
+        let tmp = tempfile::tempdir().unwrap();
+        let panel = |style, marker| Panel {
+            title: "A panel".into(),
+            x_label: "time (ms)".into(),
+            y_label: "P_beta".into(),
+            style,
+            lines: vec![line("one", 30), line("two", 30)],
+            marker,
+        };
+        let path = tmp.path().join("grid.png");
+        let panels = [
+            panel(Style::Band, Some((100.0, "switch-on".to_string()))),
+            panel(Style::ErrorBars, None),
+            panel(Style::Band, None),
+        ];
+        render(&path, &panels, 2).unwrap();
+        assert_eq!(png_size(&path), (2 * PANEL_SIZE.0, 2 * PANEL_SIZE.1));
+        assert!(!tmp.path().join(".grid.tmp.png").exists());
+        // Text is drawn with the shipped font: the image is not blank around the title.
+        let bytes = std::fs::metadata(&path).unwrap().len();
+        assert!(
+            bytes > 20_000,
+            "a drawn figure compresses to more than {bytes} bytes"
+        );
+        assert!(render(&tmp.path().join("none.png"), &[], 1).is_err());
+    }
+
+    #[test]
+    fn non_finite_values_are_skipped_not_fatal() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut l = line("gappy", 5);
+        l.mean[2] = f64::NAN;
+        l.low[3] = f64::INFINITY;
+        let panel = Panel {
+            title: "gaps".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            style: Style::ErrorBars,
+            lines: vec![l],
+            marker: None,
+        };
+        let path = tmp.path().join("gaps.png");
+        render(&path, &[panel], 1).unwrap();
+        assert_eq!(png_size(&path), PANEL_SIZE);
+    }
+}
