@@ -1,6 +1,7 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
 mod figures;
+mod tables;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -75,17 +76,17 @@ fn main() -> Result<()> {
             algos,
             backends,
         } => speed(n, env_steps, &algos, &backends),
-        Task::Fig1Table { algos } => fig1_table(&algos),
-        Task::Fig3Table { algos } => fig3_table(&algos),
+        Task::Fig1Table { algos } => tables::fig1_table(&algos),
+        Task::Fig3Table { algos } => tables::fig3_table(&algos),
     }
 }
 
-fn repo() -> PathBuf {
+pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
 /// Builds the `real` binary (release) and returns its path.
-fn real_binary(root: &Path) -> Result<PathBuf> {
+pub fn real_binary(root: &Path) -> Result<PathBuf> {
     let status = Command::new("cargo")
         .args(["build", "--release", "-p", "real-cli"])
         .current_dir(root)
@@ -159,281 +160,5 @@ fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Res
     }
     let path = root.join("results/speed.csv");
     // Temp file and rename: an interrupted task never leaves a half-written table.
-    write_table(&path, &rows)
-}
-
-/// Writes `rows` as lines through a temp file and a rename: an interrupted task never leaves
-/// a half-written table.
-fn write_table(path: &Path, rows: &[String]) -> Result<()> {
-    let tmp = path.with_extension("csv.tmp");
-    std::fs::create_dir_all(path.parent().expect("tables live in a folder"))?;
-    std::fs::write(&tmp, rows.join("\n") + "\n")
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot move {} into place", path.display()))?;
-    println!("wrote {}", path.display());
-    Ok(())
-}
-
-/// One `real sweep` table.csv: header and rows, by column name. The values this task reads
-/// hold no commas (a status with one is quoted and only compared to "ok").
-struct SweepTable {
-    header: Vec<String>,
-    rows: Vec<Vec<String>>,
-}
-
-impl SweepTable {
-    fn read(path: &Path) -> Result<Option<Self>> {
-        let Ok(text) = std::fs::read_to_string(path) else {
-            return Ok(None);
-        };
-        let mut lines = text.lines().map(split_csv_line);
-        let header = lines
-            .next()
-            .with_context(|| format!("{} is empty", path.display()))?;
-        Ok(Some(Self {
-            header,
-            rows: lines.collect(),
-        }))
-    }
-
-    /// The row whose `key` column equals `value`, if it completed.
-    fn row(&self, key: &str, value: &str) -> Option<&Vec<String>> {
-        let (k, status) = (self.col(key)?, self.col("status")?);
-        self.rows
-            .iter()
-            .find(|r| r.get(k).map(String::as_str) == Some(value) && r[status] == "ok")
-    }
-
-    fn col(&self, name: &str) -> Option<usize> {
-        self.header.iter().position(|h| h == name)
-    }
-
-    /// `mean,se` of `prefix` (`""` for the final return, `attack_trained_` for the attack).
-    fn mean_se(&self, row: &[String], prefix: &str) -> String {
-        let get = |name: String| self.col(&name).map_or("", |c| row[c].as_str()).to_string();
-        format!(
-            "{},{}",
-            get(format!("{prefix}mean")),
-            get(format!("{prefix}se"))
-        )
-    }
-}
-
-/// Splits a CSV line, honouring double-quoted fields.
-fn split_csv_line(line: &str) -> Vec<String> {
-    let (mut fields, mut field, mut quoted) = (Vec::new(), String::new(), false);
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        match c {
-            '"' if quoted && chars.peek() == Some(&'"') => {
-                field.push('"');
-                chars.next();
-            }
-            '"' => quoted = !quoted,
-            ',' if !quoted => fields.push(std::mem::take(&mut field)),
-            _ => field.push(c),
-        }
-    }
-    fields.push(field);
-    fields
-}
-
-fn fig1_table(algos: &[String]) -> Result<()> {
-    let root = repo();
-    let sweeps = root.join("results/sweeps");
-    let mut rows =
-        vec!["algo,n,a_mean,a_se,b_mean,b_se,c_mean,c_se,c_train_mean,c_train_se".to_string()];
-    for algo in algos {
-        let a = SweepTable::read(&sweeps.join(format!("fig1a-{algo}/table.csv")))?;
-        let b = SweepTable::read(&sweeps.join(format!("fig1b-{algo}/table.csv")))?;
-        let c = SweepTable::read(&sweeps.join(format!("fig1c-{algo}/table.csv")))?;
-        for n in ["25", "50", "75"] {
-            let a_row = a.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
-            let b_row = b.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
-            let c_row = c.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
-            if a_row.is_none() && b_row.is_none() && c_row.is_none() {
-                continue;
-            }
-            let a = b_row
-                .or(a_row)
-                .map_or(",".into(), |(t, r)| t.mean_se(r, ""));
-            let b = b_row.map_or(",".into(), |(t, r)| t.mean_se(r, "attack_trained_"));
-            let (c, c_train) = c_row.map_or((",".into(), ",".into()), |(t, r)| {
-                (t.mean_se(r, "attack_trained_"), t.mean_se(r, ""))
-            });
-            rows.push(format!("{algo},{n},{a},{b},{c},{c_train}"));
-        }
-    }
-    write_table(&root.join("results/tables/fig1.csv"), &rows)
-}
-
-/// The metrics of a Fig. 3 test, as `real sweep` names its columns and as the time-line
-/// JSON names its fields.
-const FIG3_METRICS: [(&str, &str); 4] = [
-    ("ei", "error_index"),
-    ("hz", "frequency_hz"),
-    ("beta", "beta_normalised"),
-    ("reward", "reward"),
-];
-
-/// The EI threshold of the paper's choice of C (Gao et al. 2020).
-const EI_THRESHOLD: f64 = 0.1;
-
-fn fig3_table(algos: &[String]) -> Result<()> {
-    let root = repo();
-    let sweeps = root.join("results/sweeps");
-    let mut header = "algo,stimulation_cost,final_return_mean".to_string();
-    for test in ["none", "trained"] {
-        for (metric, _) in FIG3_METRICS {
-            header += &format!(",{test}_{metric}_mean,{test}_{metric}_se");
-        }
-    }
-    let mut tuning = vec![header];
-    let mut fig3 = vec![
-        "stimulation,training,stimulation_cost,test,timelines,ei_mean,ei_se,hz_mean,hz_se,\
-         beta_mean,beta_se,reward_mean,reward_se"
-            .to_string(),
-    ];
-    let mut baseline_run = None;
-    for algo in algos {
-        let Some(table) = SweepTable::read(&sweeps.join(format!("dbs-c-{algo}/table.csv")))? else {
-            continue;
-        };
-        let key = "env.stimulation_cost";
-        let (Some(k), Some(status)) = (table.col(key), table.col("status")) else {
-            bail!("dbs-c-{algo}/table.csv has no {key} or status column");
-        };
-        let value = |row: &[String], name: &str| -> Option<f64> {
-            table.col(name).and_then(|c| row[c].parse().ok())
-        };
-        let mut candidates = Vec::new();
-        for row in table.rows.iter().filter(|r| r[status] == "ok") {
-            let mut line = format!(
-                "{algo},{},{}",
-                row[k],
-                table.mean_se(row, "").split(',').next().unwrap_or("")
-            );
-            for test in ["none", "trained"] {
-                for (metric, _) in FIG3_METRICS {
-                    line += &format!(
-                        ",{}",
-                        table.mean_se(row, &format!("timeline_{test}_{metric}_"))
-                    );
-                }
-            }
-            tuning.push(line);
-            if let (Some(ei), Some(hz)) = (
-                value(row, "timeline_none_ei_mean"),
-                value(row, "timeline_none_hz_mean"),
-            ) {
-                candidates.push((row[k].clone(), ei, hz));
-            }
-        }
-        let Some(cost) = choose_cost(&candidates) else {
-            continue;
-        };
-        println!("{algo}: chosen C = {cost}");
-        let standard = sweeps.join(format!(
-            "dbs-c-{algo}/runs/{key}={cost}/dbs-real-{algo}-seed1"
-        ));
-        let real = sweeps.join(format!(
-            "fig3-{algo}/runs/robust.adversarial_training=true/dbs-real-{algo}-seed1"
-        ));
-        for (training, dir) in [("standard", &standard), ("real", &real)] {
-            for (test, file) in [
-                ("none", "timeline-agent.json"),
-                ("trained", "timeline-agent-trained-p0.1.json"),
-            ] {
-                if let Some(line) = fig3_row(&dir.join(file))? {
-                    fig3.push(format!("{algo},{training},{cost},{test},{line}"));
-                }
-            }
-        }
-        baseline_run.get_or_insert(standard);
-    }
-    write_table(&root.join("results/tables/dbs-c.csv"), &tuning)?;
-    if let Some(dir) = baseline_run {
-        let mut real = None;
-        for stimulation in ["untreated", "healthy", "130"] {
-            let file = dir.join(format!("timeline-{stimulation}.json"));
-            if !file.exists() {
-                let binary = match &real {
-                    Some(binary) => binary,
-                    None => real.insert(real_binary(&root)?),
-                };
-                let status = Command::new(binary)
-                    .args(["eval", "--timeline", "--stimulation", stimulation, "--run"])
-                    .arg(&dir)
-                    .status()?;
-                if !status.success() {
-                    bail!("real eval --timeline --stimulation {stimulation} failed");
-                }
-            }
-            if let Some(line) = fig3_row(&file)? {
-                fig3.push(format!("{stimulation},none,,none,{line}"));
-            }
-        }
-    }
-    write_table(&root.join("results/tables/fig3.csv"), &fig3)
-}
-
-/// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency
-/// among the C that keep EI below 0.1; if none does, the lowest EI.
-fn choose_cost(candidates: &[(String, f64, f64)]) -> Option<&str> {
-    let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
-    let chosen = match below.is_empty() {
-        false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
-        true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
-    };
-    chosen.map(|c| c.0.as_str())
-}
-
-/// `timelines,ei_mean,ei_se,...` of a time-line report, if it exists.
-fn fig3_row(path: &Path) -> Result<Option<String>> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(None);
-    };
-    let json: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a time-line report", path.display()))?;
-    let mut line = json["timelines"].to_string();
-    for (_, field) in FIG3_METRICS {
-        let (mean, se) = (&json[field]["mean"], &json[field]["se"]);
-        // An EI of null (no SMC pulse in any window) stays an empty cell.
-        let cell = |v: &serde_json::Value| v.as_f64().map_or(String::new(), |x| x.to_string());
-        line += &format!(",{},{}", cell(mean), cell(se));
-    }
-    Ok(Some(line))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{choose_cost, split_csv_line};
-
-    #[test]
-    fn the_cost_is_the_lowest_frequency_below_the_ei_threshold_else_the_lowest_ei() {
-        let c = |cost: &str, ei: f64, hz: f64| (cost.to_string(), ei, hz);
-        let some_below = [
-            c("0.09", 0.05, 120.0),
-            c("0.13", 0.08, 90.0),
-            c("0.17", 0.2, 40.0),
-        ];
-        assert_eq!(choose_cost(&some_below), Some("0.13"));
-        let none_below = [
-            c("0.09", 0.15, 120.0),
-            c("0.13", 0.3, 90.0),
-            c("0.17", 0.4, 40.0),
-        ];
-        assert_eq!(choose_cost(&none_below), Some("0.09"));
-        assert_eq!(choose_cost(&[]), None);
-    }
-
-    #[test]
-    fn quoted_csv_fields_keep_their_commas_and_quotes() {
-        assert_eq!(
-            split_csv_line(r#"25,"failed: a, b ""c""",3"#),
-            vec!["25", r#"failed: a, b "c""#, "3"]
-        );
-        assert_eq!(split_csv_line("a,,b"), vec!["a", "", "b"]);
-    }
+    tables::write_table(&path, &rows)
 }
