@@ -92,6 +92,19 @@ pub fn render(path: &Path, panels: &[Panel], columns: usize) -> Result<()> {
     Ok(())
 }
 
+/// A tick label: thousands as `20k`, no trailing `.0`.
+fn tick(v: f64) -> String {
+    let trim = |s: String| match s.contains('.') {
+        true => s.trim_end_matches('0').trim_end_matches('.').to_string(),
+        false => s,
+    };
+    if v.abs() >= 1000.0 {
+        format!("{}k", trim(format!("{:.1}", v / 1000.0)))
+    } else {
+        trim(format!("{v:.2}"))
+    }
+}
+
 fn plot_error<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("plotting: {e}")
 }
@@ -148,6 +161,8 @@ fn draw_panel(
         .map_err(plot_error)?;
     chart
         .configure_mesh()
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
         .x_desc(&panel.x_label)
         .y_desc(&panel.y_label)
         .label_style(("sans-serif", 14))
@@ -155,13 +170,20 @@ fn draw_panel(
         .light_line_style(WHITE.mix(0.0))
         .draw()
         .map_err(plot_error)?;
+    // Error bars of different lines at the same x are spread apart by a little.
+    let (x0, x1) = (chart.x_range().start, chart.x_range().end);
+    let n_lines = panel.lines.len() as f64;
     for (i, line) in panel.lines.iter().enumerate() {
         let colour = COLOURS[i % COLOURS.len()];
+        let dodge = match panel.style {
+            Style::ErrorBars => (i as f64 - (n_lines - 1.0) / 2.0) * 0.012 * (x1 - x0),
+            Style::Band => 0.0,
+        };
         let points = || {
             line.x
                 .iter()
                 .zip(&line.mean)
-                .map(|(&x, &y)| (x, y))
+                .map(move |(&x, &y)| (x + dodge, y))
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
         };
         if panel.style == Style::Band {
@@ -193,7 +215,7 @@ fn draw_panel(
                 .zip(line.mean.iter().zip(line.low.iter().zip(&line.high)))
                 .filter(|(x, (m, (l, h)))| [**x, **m, **l, **h].iter().all(|v| v.is_finite()))
                 .map(|(&x, (&m, (&l, &h)))| {
-                    ErrorBar::new_vertical(x, l, m, h, colour.filled().stroke_width(2), 10)
+                    ErrorBar::new_vertical(x + dodge, l, m, h, colour.filled().stroke_width(2), 10)
                 });
             chart.draw_series(bars).map_err(plot_error)?;
         }
@@ -213,7 +235,7 @@ fn draw_panel(
     chart
         .configure_series_labels()
         .label_font(("sans-serif", 13))
-        .background_style(WHITE.mix(0.85))
+        .background_style(WHITE.mix(0.7))
         .border_style(BLACK.mix(0.4))
         .position(SeriesLabelPosition::UpperRight)
         .draw()
@@ -276,6 +298,15 @@ mod tests {
             "a drawn figure compresses to more than {bytes} bytes"
         );
         assert!(render(&tmp.path().join("none.png"), &[], 1).is_err());
+    }
+
+    #[test]
+    fn tick_labels_are_short() {
+        assert_eq!(tick(20000.0), "20k");
+        assert_eq!(tick(2500.0), "2.5k");
+        assert_eq!(tick(25.0), "25");
+        assert_eq!(tick(0.5), "0.5");
+        assert_eq!(tick(-1.25), "-1.25");
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
 mod figures;
+mod plots;
 mod tables;
 
 use std::path::{Path, PathBuf};
@@ -66,6 +67,14 @@ enum Task {
         #[arg(long, value_delimiter = ',', default_value = "dqn,bootstrapped,lmcdqn")]
         algos: Vec<String>,
     },
+    /// Write the Fig. 1 and Fig. 3 tables and render every figure (Fig. 1 a-c with learning
+    /// curves, Fig. 3 a-d, the delay experiment) as PNG into <results>/figures from the
+    /// sweeps under <results>/sweeps.
+    Figures {
+        /// The results folder.
+        #[arg(long, default_value = "results")]
+        results: PathBuf,
+    },
 }
 
 fn main() -> Result<()> {
@@ -76,9 +85,66 @@ fn main() -> Result<()> {
             algos,
             backends,
         } => speed(n, env_steps, &algos, &backends),
-        Task::Fig1Table { algos } => tables::fig1_table(&algos),
-        Task::Fig3Table { algos } => tables::fig3_table(&algos),
+        Task::Fig1Table { algos } => tables::fig1_table(&repo().join("results"), &algos),
+        Task::Figures { results } => render_figures(&repo().join(results)).map(drop),
+        Task::Fig3Table { algos } => tables::fig3_table(&repo().join("results"), &algos).map(drop),
     }
+}
+
+/// The strategies of each figure (the paper's Fig. 3 leaves out NoisyNet and PHE).
+const FIG1_ALGOS: [&str; 5] = ["dqn", "bootstrapped", "noisynet", "lmcdqn", "phe"];
+const FIG3_ALGOS: [&str; 3] = ["dqn", "bootstrapped", "lmcdqn"];
+const FIG1_NS: [usize; 3] = [25, 50, 75];
+/// Switch-on time of the Fig. 3 time lines, ms (`[timeline] off_ms` default).
+const SWITCH_ON_MS: f64 = 4000.0;
+
+/// The tables, then every figure whose runs exist; returns the PNGs written.
+fn render_figures(results: &Path) -> Result<Vec<PathBuf>> {
+    let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let (fig1_algos, fig3_algos) = (owned(&FIG1_ALGOS), owned(&FIG3_ALGOS));
+    tables::fig1_table(results, &fig1_algos)?;
+    let choices = tables::fig3_table(results, &fig3_algos)?;
+    let sweeps = results.join("sweeps");
+    let mut figures = plots::fig1(&sweeps, &fig1_algos, &FIG1_NS)?;
+    if let Some(first) = choices.first() {
+        let baselines: Vec<(String, PathBuf)> = tables::BASELINES
+            .iter()
+            .map(|(name, label)| {
+                (
+                    label.to_string(),
+                    first.standard.join(format!("timeline-{name}.csv")),
+                )
+            })
+            .collect();
+        let controllers: Vec<(String, PathBuf, PathBuf)> = choices
+            .iter()
+            .map(|c| {
+                (
+                    format!("{} (C = {})", plots::strategy_label(&c.algo), c.cost),
+                    c.standard.join("timeline-agent.csv"),
+                    c.real.join("timeline-agent-trained-p0.1.csv"),
+                )
+            })
+            .collect();
+        figures.extend(plots::fig3(&baselines, &controllers, SWITCH_ON_MS)?);
+    }
+    figures.extend(plots::delay(
+        &[
+            ("standard training".into(), sweeps.join("delay-lmcdqn")),
+            ("REAL".into(), sweeps.join("delay-real-lmcdqn")),
+        ],
+        "Adam LMCDQN under Poisson episodic delays",
+    )?);
+    let dir = results.join("figures");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut written = Vec::new();
+    for (stem, panels, columns) in figures {
+        let path = dir.join(format!("{stem}.png"));
+        figures::render(&path, &panels, columns)?;
+        println!("wrote {}", path.display());
+        written.push(path);
+    }
+    Ok(written)
 }
 
 pub fn repo() -> PathBuf {

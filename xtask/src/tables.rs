@@ -1,7 +1,7 @@
 //! The result tables: `real sweep` tables read by column, the Fig. 1 table, and the DBS
 //! C-tuning and Fig. 3 tables.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
@@ -67,7 +67,7 @@ impl SweepTable {
 }
 
 /// Splits a CSV line, honouring double-quoted fields.
-fn split_csv_line(line: &str) -> Vec<String> {
+pub fn split_csv_line(line: &str) -> Vec<String> {
     let (mut fields, mut field, mut quoted) = (Vec::new(), String::new(), false);
     let mut chars = line.chars().peekable();
     while let Some(c) = chars.next() {
@@ -85,9 +85,9 @@ fn split_csv_line(line: &str) -> Vec<String> {
     fields
 }
 
-pub fn fig1_table(algos: &[String]) -> Result<()> {
-    let root = repo();
-    let sweeps = root.join("results/sweeps");
+/// Writes `<results>/tables/fig1.csv` from `<results>/sweeps`.
+pub fn fig1_table(results: &Path, algos: &[String]) -> Result<()> {
+    let sweeps = results.join("sweeps");
     let mut rows =
         vec!["algo,n,a_mean,a_se,b_mean,b_se,c_mean,c_se,c_train_mean,c_train_se".to_string()];
     for algo in algos {
@@ -111,7 +111,7 @@ pub fn fig1_table(algos: &[String]) -> Result<()> {
             rows.push(format!("{algo},{n},{a},{b},{c},{c_train}"));
         }
     }
-    write_table(&root.join("results/tables/fig1.csv"), &rows)
+    write_table(&results.join("tables/fig1.csv"), &rows)
 }
 
 /// The metrics of a Fig. 3 test, as `real sweep` names its columns and as the time-line
@@ -126,9 +126,26 @@ const FIG3_METRICS: [(&str, &str); 4] = [
 /// The EI threshold of the paper's choice of C (Gao et al. 2020).
 const EI_THRESHOLD: f64 = 0.1;
 
-pub fn fig3_table(algos: &[String]) -> Result<()> {
-    let root = repo();
-    let sweeps = root.join("results/sweeps");
+/// Per strategy, the DBS runs Fig. 3 shows: the standard run at the chosen C and the REAL
+/// run at that C.
+pub struct DbsChoice {
+    pub algo: String,
+    pub cost: String,
+    pub standard: PathBuf,
+    pub real: PathBuf,
+}
+
+/// The baselines of Fig. 3: `real eval --timeline --stimulation <name>` on a chosen run.
+pub const BASELINES: [(&str, &str); 3] = [
+    ("untreated", "untreated PD"),
+    ("healthy", "healthy"),
+    ("130", "open loop 130 Hz"),
+];
+
+/// Writes `<results>/tables/dbs-c.csv` and `fig3.csv` from `<results>/sweeps`, recording
+/// the baselines on the first chosen run if they are missing; returns the chosen runs.
+pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
+    let sweeps = results.join("sweeps");
     let mut header = "algo,stimulation_cost,final_return_mean".to_string();
     for test in ["none", "trained"] {
         for (metric, _) in FIG3_METRICS {
@@ -141,7 +158,7 @@ pub fn fig3_table(algos: &[String]) -> Result<()> {
          beta_mean,beta_se,reward_mean,reward_se"
             .to_string(),
     ];
-    let mut baseline_run = None;
+    let mut choices = Vec::new();
     for algo in algos {
         let Some(table) = SweepTable::read(&sweeps.join(format!("dbs-c-{algo}/table.csv")))? else {
             continue;
@@ -196,21 +213,26 @@ pub fn fig3_table(algos: &[String]) -> Result<()> {
                 }
             }
         }
-        baseline_run.get_or_insert(standard);
+        choices.push(DbsChoice {
+            algo: algo.clone(),
+            cost: cost.to_string(),
+            standard,
+            real,
+        });
     }
-    write_table(&root.join("results/tables/dbs-c.csv"), &tuning)?;
-    if let Some(dir) = baseline_run {
+    write_table(&results.join("tables/dbs-c.csv"), &tuning)?;
+    if let Some(dir) = choices.first().map(|c| &c.standard) {
         let mut real = None;
-        for stimulation in ["untreated", "healthy", "130"] {
+        for (stimulation, _) in BASELINES {
             let file = dir.join(format!("timeline-{stimulation}.json"));
             if !file.exists() {
                 let binary = match &real {
                     Some(binary) => binary,
-                    None => real.insert(real_binary(&root)?),
+                    None => real.insert(real_binary(&repo())?),
                 };
                 let status = Command::new(binary)
                     .args(["eval", "--timeline", "--stimulation", stimulation, "--run"])
-                    .arg(&dir)
+                    .arg(dir)
                     .status()?;
                 if !status.success() {
                     bail!("real eval --timeline --stimulation {stimulation} failed");
@@ -221,7 +243,8 @@ pub fn fig3_table(algos: &[String]) -> Result<()> {
             }
         }
     }
-    write_table(&root.join("results/tables/fig3.csv"), &fig3)
+    write_table(&results.join("tables/fig3.csv"), &fig3)?;
+    Ok(choices)
 }
 
 /// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency

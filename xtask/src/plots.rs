@@ -1,0 +1,392 @@
+//! The paper's figures from the run folders: what each figure shows, read from the sweeps'
+//! tables, `evals.csv` files and time-line CSVs, as [`Panel`]s for [`crate::figures`].
+//!
+//! Every interval is a 95% percentile-bootstrap confidence interval of the mean
+//! ([`mean_ci`]): over seeds for returns and learning curves, over test time lines for the
+//! DBS time lines.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use real_robust::stats;
+
+use crate::figures::{Line, Panel, Style};
+use crate::tables::{SweepTable, split_csv_line};
+
+/// Bootstrap resamples per interval.
+const RESAMPLES: usize = 10_000;
+
+/// Mean and 95% bootstrap interval of `values`, or `None` if there are none. One value has
+/// the interval of a point.
+pub fn mean_ci(values: &[f64]) -> Option<(f64, f64, f64)> {
+    match values {
+        [] => None,
+        [v] => Some((*v, *v, *v)),
+        _ => {
+            let (low, high) = stats::bootstrap_ci(values, 0.95, RESAMPLES);
+            Some((stats::mean(values), low, high))
+        }
+    }
+}
+
+/// A line through `(x, samples)` points: the mean and interval of each point's samples.
+pub fn line_of(label: &str, points: &BTreeMap<OrderedX, Vec<f64>>) -> Line {
+    let mut line = Line {
+        label: label.into(),
+        x: Vec::new(),
+        mean: Vec::new(),
+        low: Vec::new(),
+        high: Vec::new(),
+    };
+    for (x, samples) in points {
+        if let Some((m, lo, hi)) = mean_ci(samples) {
+            line.x.push(x.0);
+            line.mean.push(m);
+            line.low.push(lo);
+            line.high.push(hi);
+        }
+    }
+    line
+}
+
+/// An x value as a map key, ordered numerically.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrderedX(pub f64);
+
+impl Eq for OrderedX {}
+
+impl PartialOrd for OrderedX {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for OrderedX {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
+    }
+}
+
+/// The strategies' names in figures.
+pub fn strategy_label(algo: &str) -> &str {
+    match algo {
+        "dqn" => "DQN",
+        "lmcdqn" => "Adam LMCDQN",
+        "bootstrapped" => "Bootstrapped DQN",
+        "noisynet" => "NoisyNet DQN",
+        "phe" => "PHE",
+        other => other,
+    }
+}
+
+/// The folders under `dir` that hold a file `name` (one level down), sorted.
+fn run_dirs_with(dir: &Path, name: &str) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut dirs: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.join(name).is_file())
+        .collect();
+    dirs.sort();
+    dirs
+}
+
+/// `(env_step, mean test return)` rows of an `evals.csv`.
+fn read_evals(path: &Path) -> Result<Vec<(f64, f64)>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut rows = Vec::new();
+    for line in text.lines().skip(1) {
+        let fields = split_csv_line(line);
+        let parse = |i: usize| -> Result<f64> {
+            fields
+                .get(i)
+                .and_then(|f| f.parse().ok())
+                .with_context(|| format!("{}: bad row {line:?}", path.display()))
+        };
+        rows.push((parse(0)?, parse(2)?));
+    }
+    Ok(rows)
+}
+
+/// Fig. 1: per setting, the return vs N of each strategy (10 seeds, 95% CI), and the
+/// learning curves of standard and REAL training per N. Reads `<sweeps>/fig1b-<algo>` (its
+/// final return is setting (a), its attacked return (b)) and `fig1c-<algo>` ((c), and REAL's
+/// learning curves). Returns `(file stem, panels, columns)` per figure.
+pub fn fig1(
+    sweeps: &Path,
+    algos: &[String],
+    ns: &[usize],
+) -> Result<Vec<(String, Vec<Panel>, usize)>> {
+    let settings = [
+        (
+            "fig1a",
+            "fig1b",
+            "",
+            "(a) trained and tested without adversary",
+        ),
+        (
+            "fig1b",
+            "fig1b",
+            "attack_trained_",
+            "(b) standard training, tested under attack",
+        ),
+        (
+            "fig1c",
+            "fig1c",
+            "attack_trained_",
+            "(c) REAL training, tested under attack",
+        ),
+    ];
+    let mut figures = Vec::new();
+    for (stem, sweep, prefix, title) in settings {
+        let mut lines = Vec::new();
+        for algo in algos {
+            let Some(table) = SweepTable::read(&sweeps.join(format!("{sweep}-{algo}/table.csv")))?
+            else {
+                continue;
+            };
+            let mut line = Line {
+                label: strategy_label(algo).into(),
+                x: Vec::new(),
+                mean: Vec::new(),
+                low: Vec::new(),
+                high: Vec::new(),
+            };
+            for n in ns {
+                let Some(row) = table.row("env.n", &n.to_string()) else {
+                    continue;
+                };
+                let get = |name: &str| {
+                    table
+                        .col(&format!("{prefix}{name}"))
+                        .and_then(|c| row[c].parse::<f64>().ok())
+                };
+                if let (Some(m), Some(lo), Some(hi)) =
+                    (get("mean"), get("ci95_low"), get("ci95_high"))
+                {
+                    line.x.push(*n as f64);
+                    line.mean.push(m);
+                    line.low.push(lo);
+                    line.high.push(hi);
+                }
+            }
+            if !line.x.is_empty() {
+                lines.push(line);
+            }
+        }
+        let mut panels = vec![Panel {
+            title: title.into(),
+            x_label: "chain length N".into(),
+            y_label: "return (mean over seeds, 95% CI)".into(),
+            style: Style::ErrorBars,
+            lines,
+            marker: None,
+        }];
+        // Learning curves: (a) and (b) share standard training; (c) is REAL's.
+        if stem != "fig1b" {
+            for n in ns {
+                let mut lines = Vec::new();
+                for algo in algos {
+                    let dir = sweeps.join(format!("{sweep}-{algo}/runs/env.n={n}"));
+                    let mut points: BTreeMap<OrderedX, Vec<f64>> = BTreeMap::new();
+                    for run in run_dirs_with(&dir, "evals.csv") {
+                        for (step, value) in read_evals(&run.join("evals.csv"))? {
+                            points.entry(OrderedX(step)).or_default().push(value);
+                        }
+                    }
+                    if !points.is_empty() {
+                        lines.push(line_of(strategy_label(algo), &points));
+                    }
+                }
+                let training = if stem == "fig1c" { "REAL" } else { "standard" };
+                panels.push(Panel {
+                    title: format!("N = {n}: {training} training"),
+                    x_label: "env steps".into(),
+                    y_label: "greedy test return".into(),
+                    style: Style::Band,
+                    lines,
+                    marker: None,
+                });
+            }
+        }
+        if panels.iter().any(|p| !p.lines.is_empty()) {
+            let columns = panels.len().min(2);
+            figures.push((stem.to_string(), panels, columns));
+        }
+    }
+    Ok(figures)
+}
+
+/// One time-line CSV: per metric (`beta_normalised`, `error_index`), the samples at each
+/// time (one per time line).
+fn read_timelines(path: &Path) -> Result<[BTreeMap<OrderedX, Vec<f64>>; 2]> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let header = split_csv_line(lines.next().unwrap_or_default());
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .with_context(|| format!("{} has no {name} column", path.display()))
+    };
+    let (time, beta, ei) = (
+        col("time_ms")?,
+        col("beta_normalised")?,
+        col("error_index")?,
+    );
+    let mut out: [BTreeMap<OrderedX, Vec<f64>>; 2] = [BTreeMap::new(), BTreeMap::new()];
+    for line in lines {
+        let fields = split_csv_line(line);
+        let Some(t) = fields.get(time).and_then(|f| f.parse::<f64>().ok()) else {
+            continue;
+        };
+        for (k, c) in [beta, ei].into_iter().enumerate() {
+            // An empty EI (no SMC pulse in the window) is no sample.
+            if let Some(v) = fields.get(c).and_then(|f| f.parse::<f64>().ok()) {
+                out[k].entry(OrderedX(t)).or_default().push(v);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Fig. 3: P_beta and EI over time for the baselines and each strategy's controller; (a, b)
+/// controllers trained and tested without adversary, (c, d) trained with REAL and tested
+/// under an adversary trained against them. `controllers[i] = (label, csv without attack,
+/// csv under attack)`; `baselines = (label, csv)`.
+pub fn fig3(
+    baselines: &[(String, PathBuf)],
+    controllers: &[(String, PathBuf, PathBuf)],
+    switch_on_ms: f64,
+) -> Result<Vec<(String, Vec<Panel>, usize)>> {
+    let mut baseline_series = Vec::new();
+    for (label, path) in baselines {
+        if path.is_file() {
+            baseline_series.push((label.clone(), read_timelines(path)?));
+        }
+    }
+    let mut figures = Vec::new();
+    let rows = [
+        ("fig3a", "fig3b", 1, "without adversary"),
+        ("fig3c", "fig3d", 2, "REAL, under the trained adversary"),
+    ];
+    for (beta_stem, ei_stem, which, condition) in rows {
+        let mut series = baseline_series.clone();
+        for (label, plain, attacked) in controllers {
+            let path = if which == 1 { plain } else { attacked };
+            if path.is_file() {
+                series.push((label.clone(), read_timelines(path)?));
+            }
+        }
+        if series.is_empty() {
+            continue;
+        }
+        for (stem, metric, y_label) in [
+            (beta_stem, 0, "normalised P_beta (untreated PD = 1)"),
+            (ei_stem, 1, "Error Index (1000 ms windows)"),
+        ] {
+            let lines = series
+                .iter()
+                .map(|(label, s)| line_of(label, &s[metric]))
+                .collect();
+            let title = match metric {
+                0 => format!("P_beta over time, {condition}"),
+                _ => format!("EI over time, {condition}"),
+            };
+            let panel = Panel {
+                title,
+                x_label: "time (ms)".into(),
+                y_label: y_label.into(),
+                style: Style::Band,
+                lines,
+                marker: Some((switch_on_ms, "switch-on".into())),
+            };
+            figures.push((stem.to_string(), vec![panel], 1));
+        }
+    }
+    Ok(figures)
+}
+
+/// The delay experiment: final return vs mean delay (episodes), one line per training
+/// (`(label, sweep folder)`, each swept over `delay.lambda`).
+pub fn delay(
+    sweeps: &[(String, PathBuf)],
+    title: &str,
+) -> Result<Vec<(String, Vec<Panel>, usize)>> {
+    let mut lines = Vec::new();
+    for (label, dir) in sweeps {
+        let Some(table) = SweepTable::read(&dir.join("table.csv"))? else {
+            continue;
+        };
+        let (Some(key), Some(status)) = (table.col("delay.lambda"), table.col("status")) else {
+            continue;
+        };
+        let mut line = Line {
+            label: label.clone(),
+            x: Vec::new(),
+            mean: Vec::new(),
+            low: Vec::new(),
+            high: Vec::new(),
+        };
+        let mut rows: Vec<&Vec<String>> = table.rows.iter().filter(|r| r[status] == "ok").collect();
+        rows.sort_by(|a, b| {
+            let x = |r: &Vec<String>| r[key].parse::<f64>().unwrap_or(f64::NAN);
+            x(a).total_cmp(&x(b))
+        });
+        for row in rows {
+            let get = |name: &str| table.col(name).and_then(|c| row[c].parse::<f64>().ok());
+            if let (Some(x), Some(m), Some(lo), Some(hi)) = (
+                row[key].parse::<f64>().ok(),
+                get("mean"),
+                get("ci95_low"),
+                get("ci95_high"),
+            ) {
+                line.x.push(x);
+                line.mean.push(m);
+                line.low.push(lo);
+                line.high.push(hi);
+            }
+        }
+        if !line.x.is_empty() {
+            lines.push(line);
+        }
+    }
+    if lines.is_empty() {
+        return Ok(Vec::new());
+    }
+    let panel = Panel {
+        title: title.into(),
+        x_label: "mean episodic delay (episodes, Poisson)".into(),
+        y_label: "final return (mean over seeds, 95% CI)".into(),
+        style: Style::ErrorBars,
+        lines,
+        marker: None,
+    };
+    Ok(vec![("delay".to_string(), vec![panel], 1)])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_interval_of_a_line_point_is_the_bootstrap_interval_of_its_samples() {
+        // Two samples: every resample mean is 1, 1.5 or 2 with probabilities 1/4, 1/2, 1/4,
+        // so the 2.5% and 97.5% quantiles of 10 000 resample means are 1 and 2.
+        let mut points = BTreeMap::new();
+        points.insert(OrderedX(20.0), vec![1.0, 2.0]);
+        points.insert(OrderedX(10.0), vec![3.0]);
+        points.insert(OrderedX(30.0), vec![]);
+        let line = line_of("x", &points);
+        assert_eq!(line.x, [10.0, 20.0]);
+        assert_eq!(line.mean, [3.0, 1.5]);
+        assert_eq!(line.low, [3.0, 1.0]);
+        assert_eq!(line.high, [3.0, 2.0]);
+        assert_eq!(mean_ci(&[]), None);
+    }
+}
