@@ -159,3 +159,29 @@ fn robust_config_errors_name_the_key_and_the_file() {
         common::assert_config_error("nchain/real-lmcdqn.toml", &tmp.path().join("x"), args, key);
     }
 }
+
+/// Delayed feedback longer than `learning_starts`: no trajectory has arrived when the first
+/// gradient step is due, so training waits for data instead of failing (a constant delay of
+/// 5 episodes of 14 steps holds everything back for 70 steps; learning starts at 32).
+#[test]
+fn training_waits_for_the_first_delayed_trajectory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    train(
+        "nchain/delay-lmcdqn-constant.toml",
+        &run,
+        &[
+            "--set",
+            "env.n=5",
+            "--set",
+            "train.env_steps=1000",
+            "--set",
+            "train.eval_every=500",
+        ],
+    );
+    let s = summary(&run);
+    assert!(s["grad_steps"].as_u64().unwrap() > 0, "{s}");
+    // Rounds of 40 gradient steps every 10 env steps, from the first release (step 70, when
+    // episode 5 begins) to step 1000: 94 rounds. Without waiting they would start at step 40.
+    assert_eq!(s["grad_steps"].as_u64().unwrap(), 40 * 94, "{s}");
+}

@@ -288,8 +288,13 @@ impl QLearner {
     /// Marks the end of one env step of every lane; trains when the cadence says so.
     pub fn end_env_step(&mut self) -> Result<(), AgentError> {
         self.counters.env_steps += 1;
+        // With delayed feedback a replay can still be empty after `learning_starts` env
+        // steps; training waits until every lane holds data (a lane whose first trajectory
+        // arrives late then holds back the batch: only then does a batched lane differ from
+        // its seed run alone).
         let due = self.counters.env_steps >= self.config.learning_starts
-            && self.counters.env_steps % self.config.train_every == 0;
+            && self.counters.env_steps % self.config.train_every == 0
+            && self.replays.iter().all(|r| !r.is_empty());
         if due {
             // Split the round at target syncs: within a piece the target network is fixed.
             let mut remaining = self.config.grad_steps();
