@@ -1,7 +1,9 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
+mod claims;
 mod figures;
 mod plots;
+mod reproduce;
 mod tables;
 
 use std::path::{Path, PathBuf};
@@ -75,6 +77,20 @@ enum Task {
         #[arg(long, default_value = "results")]
         results: PathBuf,
     },
+    /// Run every experiment of the paper through the `real` binary (finished runs are
+    /// skipped, interrupted ones resume), then write the tables, the figures and the results
+    /// README: `full` into results/, `quick` (the same pipeline, reduced) into results/quick/.
+    ReproduceFigures {
+        #[arg(long, value_enum, default_value = "quick")]
+        profile: reproduce::Profile,
+        /// Runs at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Run only one experiment (the figures of the others are still drawn from what
+        /// exists).
+        #[arg(long, value_enum)]
+        only: Option<reproduce::Only>,
+    },
 }
 
 fn main() -> Result<()> {
@@ -86,26 +102,31 @@ fn main() -> Result<()> {
             backends,
         } => speed(n, env_steps, &algos, &backends),
         Task::Fig1Table { algos } => tables::fig1_table(&repo().join("results"), &algos),
-        Task::Figures { results } => render_figures(&repo().join(results)).map(drop),
+        Task::Figures { results } => render_figures(&repo().join(results), &FIG1_NS).map(drop),
+        Task::ReproduceFigures {
+            profile,
+            jobs,
+            only,
+        } => reproduce::reproduce(profile, jobs, only),
         Task::Fig3Table { algos } => tables::fig3_table(&repo().join("results"), &algos).map(drop),
     }
 }
 
 /// The strategies of each figure (the paper's Fig. 3 leaves out NoisyNet and PHE).
-const FIG1_ALGOS: [&str; 5] = ["dqn", "bootstrapped", "noisynet", "lmcdqn", "phe"];
-const FIG3_ALGOS: [&str; 3] = ["dqn", "bootstrapped", "lmcdqn"];
+pub const FIG1_ALGOS: [&str; 5] = ["dqn", "bootstrapped", "noisynet", "lmcdqn", "phe"];
+pub const FIG3_ALGOS: [&str; 3] = ["dqn", "bootstrapped", "lmcdqn"];
 const FIG1_NS: [usize; 3] = [25, 50, 75];
 /// Switch-on time of the Fig. 3 time lines, ms (`[timeline] off_ms` default).
 const SWITCH_ON_MS: f64 = 4000.0;
 
 /// The tables, then every figure whose runs exist; returns the PNGs written.
-fn render_figures(results: &Path) -> Result<Vec<PathBuf>> {
+pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let (fig1_algos, fig3_algos) = (owned(&FIG1_ALGOS), owned(&FIG3_ALGOS));
     tables::fig1_table(results, &fig1_algos)?;
     let choices = tables::fig3_table(results, &fig3_algos)?;
     let sweeps = results.join("sweeps");
-    let mut figures = plots::fig1(&sweeps, &fig1_algos, &FIG1_NS)?;
+    let mut figures = plots::fig1(&sweeps, &fig1_algos, ns)?;
     if let Some(first) = choices.first() {
         let baselines: Vec<(String, PathBuf)> = tables::BASELINES
             .iter()

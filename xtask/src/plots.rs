@@ -390,3 +390,43 @@ mod tests {
         assert_eq!(mean_ci(&[]), None);
     }
 }
+
+/// What a figure shows, for the results README.
+pub fn caption(stem: &str) -> &'static str {
+    match stem {
+        "fig1a" => {
+            "Fig. 1 (a): final return (mean of the last evaluations) of standard training vs chain \
+            length, mean over seeds with 95% bootstrap intervals, and the learning curves (greedy test \
+            return vs env steps) per N. Runs: `sweeps/fig1b-<algo>`, configs \
+            `configs/nchain/real-<algo>.toml --set robust.adversarial_training=false`."
+        }
+        "fig1b" => {
+            "Fig. 1 (b): the protagonists of (a), frozen, tested under a PR-MDP adversary \
+            (p = 0.01) trained against each of them: mean test return over seeds, 95% intervals."
+        }
+        "fig1c" => {
+            "Fig. 1 (c): protagonists trained with REAL (`configs/nchain/real-<algo>.toml`, \
+            `sweeps/fig1c-<algo>`), tested as in (b); and REAL's learning curves."
+        }
+        "fig3a" => {
+            "Fig. 3 (a): normalised GPi beta power over time; 4000 ms untreated, then the \
+            stimulation switched on (dashed line). Controllers trained and tested without adversary at \
+            their chosen C; baselines on the same test networks. Mean over test networks, 95% band."
+        }
+        "fig3b" => {
+            "Fig. 3 (b): the Error Index on sliding 1000 ms windows, same time lines as (a)."
+        }
+        "fig3c" => {
+            "Fig. 3 (c): P_beta of controllers trained with REAL (p = 0.1), tested under an \
+            adversary trained against them; the baselines as in (a)."
+        }
+        "fig3d" => "Fig. 3 (d): EI of the time lines of (c).",
+        "delay" => {
+            "The delay experiment: Adam LMCDQN's final return vs the mean of the Poisson \
+            episodic delay in training, standard training (`configs/nchain/delay-lmcdqn-poisson.toml`, \
+            `sweeps/delay-lmcdqn`) and REAL (`configs/nchain/delay-real-lmcdqn.toml`, \
+            `sweeps/delay-real-lmcdqn`); 95% intervals over seeds."
+        }
+        _ => "",
+    }
+}

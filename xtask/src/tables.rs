@@ -51,6 +51,25 @@ impl SweepTable {
             .find(|r| r.get(k).map(String::as_str) == Some(value) && r[status] == "ok")
     }
 
+    /// A C-tuning sweep's completed rows as `(C, mean EI, mean frequency)`, unattacked.
+    pub fn dbs_candidates(&self) -> Vec<(String, f64, f64)> {
+        let (Some(k), Some(status)) = (self.col("env.stimulation_cost"), self.col("status")) else {
+            return Vec::new();
+        };
+        let value = |row: &[String], name: &str| -> Option<f64> {
+            self.col(name).and_then(|c| row[c].parse().ok())
+        };
+        self.rows
+            .iter()
+            .filter(|r| r[status] == "ok")
+            .filter_map(|row| {
+                let ei = value(row, "timeline_none_ei_mean")?;
+                let hz = value(row, "timeline_none_hz_mean")?;
+                Some((row[k].clone(), ei, hz))
+            })
+            .collect()
+    }
+
     pub fn col(&self, name: &str) -> Option<usize> {
         self.header.iter().position(|h| h == name)
     }
@@ -167,10 +186,6 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
         let (Some(k), Some(status)) = (table.col(key), table.col("status")) else {
             bail!("dbs-c-{algo}/table.csv has no {key} or status column");
         };
-        let value = |row: &[String], name: &str| -> Option<f64> {
-            table.col(name).and_then(|c| row[c].parse().ok())
-        };
-        let mut candidates = Vec::new();
         for row in table.rows.iter().filter(|r| r[status] == "ok") {
             let mut line = format!(
                 "{algo},{},{}",
@@ -186,13 +201,8 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
                 }
             }
             tuning.push(line);
-            if let (Some(ei), Some(hz)) = (
-                value(row, "timeline_none_ei_mean"),
-                value(row, "timeline_none_hz_mean"),
-            ) {
-                candidates.push((row[k].clone(), ei, hz));
-            }
         }
+        let candidates = table.dbs_candidates();
         let Some(cost) = choose_cost(&candidates) else {
             continue;
         };
@@ -249,7 +259,7 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
 
 /// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency
 /// among the C that keep EI below 0.1; if none does, the lowest EI.
-fn choose_cost(candidates: &[(String, f64, f64)]) -> Option<&str> {
+pub fn choose_cost(candidates: &[(String, f64, f64)]) -> Option<&str> {
     let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
     let chosen = match below.is_empty() {
         false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),

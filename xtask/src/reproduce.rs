@@ -1,0 +1,329 @@
+//! `cargo xtask reproduce-figures`: every experiment of the paper through the `real`
+//! binary, then the tables, the figures and `README.md` of the results folder.
+//!
+//! The experiments are `real sweep` plans (one queue of `real train` processes, `--jobs` at
+//! once, with an overall progress bar and one per job; finished runs are skipped and
+//! interrupted ones resume). Stage 1 holds everything that depends on nothing else; stage 2
+//! is REAL on the DBS gym at the stimulation cost C that stage 1 chose per strategy.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+
+use crate::tables::{SweepTable, choose_cost};
+use crate::{FIG1_ALGOS, FIG3_ALGOS, plots, real_binary, render_figures, repo};
+
+/// The scale of a reproduction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Profile {
+    /// The same pipeline on a reduced scale, in minutes: short chains, 2 seeds, few steps,
+    /// into results/quick/.
+    Quick,
+    /// The paper's scale: 10 seeds, N in {25, 50, 75}, every strategy, into results/.
+    Full,
+}
+
+/// Which experiments to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Only {
+    Fig1,
+    Fig3,
+    Delay,
+}
+
+/// What a profile runs.
+pub struct Scale {
+    /// Where the sweeps, tables, figures and README go, relative to the repository.
+    pub results: &'static str,
+    pub ns: Vec<usize>,
+    pub seeds: &'static str,
+    /// Extra overrides of every N-Chain run.
+    pub nchain_set: Vec<&'static str>,
+    /// Extra overrides of every DBS run.
+    pub dbs_set: Vec<&'static str>,
+    pub costs: &'static str,
+    pub lambdas: &'static str,
+    pub delay_n: usize,
+}
+
+impl Profile {
+    pub fn scale(self) -> Scale {
+        match self {
+            Profile::Full => Scale {
+                results: "results",
+                ns: vec![25, 50, 75],
+                seeds: "1..10",
+                nchain_set: vec![],
+                dbs_set: vec![],
+                costs: "0.09,0.13,0.17",
+                lambdas: "1,2,5,10",
+                delay_n: 25,
+            },
+            Profile::Quick => Scale {
+                results: "results/quick",
+                ns: vec![5, 8],
+                seeds: "1..2",
+                nchain_set: vec![
+                    "train.env_steps=2000",
+                    "train.eval_every=500",
+                    "train.eval_episodes=5",
+                    "train.final_window=2",
+                    "robust.attack_env_steps=500",
+                    "robust.test_episodes=10",
+                ],
+                dbs_set: vec![
+                    "train.env_steps=200",
+                    "train.eval_every=200",
+                    "train.eval_episodes=1",
+                    "train.final_window=1",
+                    "env.steps_per_episode=20",
+                    "agent.random_steps=100",
+                    "agent.learning_starts=100",
+                    "robust.attack_env_steps=100",
+                    "robust.test_episodes=1",
+                    "robust.episodes_per_phase=2",
+                    "timeline.episodes=2",
+                ],
+                costs: "0.09,0.17",
+                lambdas: "1,5",
+                delay_n: 5,
+            },
+        }
+    }
+}
+
+/// One `[[sweep]]` of a plan.
+struct SweepSpec {
+    config: String,
+    grid: Vec<String>,
+    set: Vec<String>,
+    seeds: String,
+    out: PathBuf,
+}
+
+impl SweepSpec {
+    fn toml(&self) -> String {
+        let quote = |s: &str| format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""));
+        let list = |v: &[String]| {
+            let items: Vec<String> = v.iter().map(|s| quote(s)).collect();
+            format!("[{}]", items.join(", "))
+        };
+        format!(
+            "[[sweep]]\nconfig = {}\ngrid = {}\nset = {}\nseeds = {}\nout = {}\n\n",
+            quote(&self.config),
+            list(&self.grid),
+            list(&self.set),
+            quote(&self.seeds),
+            quote(&self.out.display().to_string())
+        )
+    }
+}
+
+fn configs(rel: &str) -> String {
+    repo().join("configs").join(rel).display().to_string()
+}
+
+/// Stage 1: Fig. 1 (a-c), the DBS C-tuning runs (standard training, attack test and time
+/// lines), and the delay experiment.
+fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
+    let wants = |o: Only| only.is_none_or(|x| x == o);
+    let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<String>>();
+    let ns: Vec<String> = scale.ns.iter().map(usize::to_string).collect();
+    let mut specs = Vec::new();
+    if wants(Only::Fig1) {
+        for algo in FIG1_ALGOS {
+            for (name, adversarial) in [("fig1b", false), ("fig1c", true)] {
+                let mut set = owned(&scale.nchain_set);
+                if !adversarial {
+                    set.push("robust.adversarial_training=false".into());
+                }
+                specs.push(SweepSpec {
+                    config: configs(&format!("nchain/real-{algo}.toml")),
+                    grid: vec![format!("env.n={}", ns.join(","))],
+                    set,
+                    seeds: scale.seeds.into(),
+                    out: sweeps.join(format!("{name}-{algo}")),
+                });
+            }
+        }
+    }
+    if wants(Only::Fig3) {
+        for algo in FIG3_ALGOS {
+            let mut set = owned(&scale.dbs_set);
+            set.push("robust.adversarial_training=false".into());
+            specs.push(SweepSpec {
+                config: configs(&format!("dbs/real-{algo}.toml")),
+                grid: vec![format!("env.stimulation_cost={}", scale.costs)],
+                set,
+                seeds: "1".into(),
+                out: sweeps.join(format!("dbs-c-{algo}")),
+            });
+        }
+    }
+    if wants(Only::Delay) {
+        for (name, config) in [
+            ("delay-lmcdqn", "nchain/delay-lmcdqn-poisson.toml"),
+            ("delay-real-lmcdqn", "nchain/delay-real-lmcdqn.toml"),
+        ] {
+            let mut set = owned(&scale.nchain_set);
+            set.push(format!("env.n={}", scale.delay_n));
+            if !config.contains("real") {
+                // Only REAL configs have an attack test to shorten.
+                set.retain(|s| !s.starts_with("robust."));
+            }
+            specs.push(SweepSpec {
+                config: configs(config),
+                grid: vec![format!("delay.lambda={}", scale.lambdas)],
+                set,
+                seeds: scale.seeds.into(),
+                out: sweeps.join(name),
+            });
+        }
+    }
+    specs
+}
+
+/// Stage 2: REAL on the DBS gym at each strategy's chosen C.
+fn stage2(scale: &Scale, sweeps: &Path) -> Result<Vec<SweepSpec>> {
+    let mut specs = Vec::new();
+    for algo in FIG3_ALGOS {
+        let Some(table) = SweepTable::read(&sweeps.join(format!("dbs-c-{algo}/table.csv")))? else {
+            continue;
+        };
+        let Some(cost) = choose_cost(&table.dbs_candidates()).map(str::to_string) else {
+            continue;
+        };
+        let mut set: Vec<String> = scale.dbs_set.iter().map(|s| s.to_string()).collect();
+        set.push(format!("env.stimulation_cost={cost}"));
+        specs.push(SweepSpec {
+            config: configs(&format!("dbs/real-{algo}.toml")),
+            grid: vec!["robust.adversarial_training=true".into()],
+            set,
+            seeds: "1".into(),
+            out: sweeps.join(format!("fig3-{algo}")),
+        });
+    }
+    Ok(specs)
+}
+
+/// Runs a plan through `real sweep --plan`; returns whether every combination completed.
+fn run_plan(
+    real: &Path,
+    results: &Path,
+    stage: &str,
+    specs: &[SweepSpec],
+    jobs: usize,
+) -> Result<bool> {
+    if specs.is_empty() {
+        return Ok(true);
+    }
+    let plan: String = specs.iter().map(SweepSpec::toml).collect();
+    std::fs::create_dir_all(results)?;
+    let path = results.join(format!("plan-{stage}.toml"));
+    std::fs::write(&path, plan).with_context(|| format!("cannot write {}", path.display()))?;
+    eprintln!("{stage}: {} sweeps ({})", specs.len(), path.display());
+    let status = Command::new(real)
+        .args(["sweep", "--jobs", &jobs.to_string(), "--plan"])
+        .arg(&path)
+        .current_dir(repo())
+        .status()
+        .context("cannot start `real sweep`")?;
+    Ok(status.success())
+}
+
+pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> Result<()> {
+    let started = Instant::now();
+    let root = repo();
+    let scale = profile.scale();
+    let results = root.join(scale.results);
+    let sweeps = results.join("sweeps");
+    let jobs = jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let real = real_binary(&root)?;
+    let mut complete = run_plan(
+        &real,
+        &results,
+        "stage1",
+        &stage1(&scale, only, &sweeps),
+        jobs,
+    )?;
+    if only.is_none_or(|o| o == Only::Fig3) {
+        complete &= run_plan(&real, &results, "stage2", &stage2(&scale, &sweeps)?, jobs)?;
+    }
+    let figures = render_figures(&results, &scale.ns)?;
+    let wall_s = started.elapsed().as_secs_f64();
+    write_readme(&results, profile, &figures, wall_s)?;
+    eprintln!(
+        "reproduction took {:.0} s; figures in {}",
+        wall_s,
+        results.join("figures").display()
+    );
+    if !complete {
+        bail!(
+            "some runs did not complete: see the status column of the tables under {}",
+            sweeps.display()
+        );
+    }
+    Ok(())
+}
+
+/// The commit the runs were made with (`unknown` outside git).
+fn commit() -> String {
+    Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .current_dir(repo())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or("unknown".into(), |o| {
+            String::from_utf8_lossy(&o.stdout).trim().to_string()
+        })
+}
+
+/// `<results>/README.md`: each figure with the tables and configs behind it, the commit,
+/// the wall time, and a sentence per claim of the paper.
+fn write_readme(results: &Path, profile: Profile, figures: &[PathBuf], wall_s: f64) -> Result<()> {
+    let mut out = String::new();
+    let _ = writeln!(out, "# Results\n");
+    let _ = writeln!(
+        out,
+        "Generated by `cargo xtask reproduce-figures --profile {}` at commit `{}`; the \
+         reproduction took {:.0} s of wall time on this machine ({} cores). Run folders \
+         (`sweeps/*/runs/`) are not committed; the tables and figures are.\n",
+        match profile {
+            Profile::Quick => "quick",
+            Profile::Full => "full",
+        },
+        commit(),
+        wall_s,
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+    );
+    let _ = writeln!(out, "## The paper's claims\n");
+    for sentence in crate::claims::sentences(results)? {
+        let _ = writeln!(out, "- {sentence}");
+    }
+    let _ = writeln!(out, "\n## Figures\n");
+    for path in figures {
+        let name = path
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().to_string());
+        let stem = name.trim_end_matches(".png");
+        let _ = writeln!(
+            out,
+            "### {stem}\n\n![{stem}](figures/{name})\n\n{}\n",
+            plots::caption(stem)
+        );
+    }
+    let _ = writeln!(out, "## Tables\n\n{}", crate::claims::TABLES);
+    let path = results.join("README.md");
+    let tmp = results.join(".README.md.tmp");
+    std::fs::write(&tmp, out).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &path)
+        .with_context(|| format!("cannot move {} into place", path.display()))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
