@@ -105,7 +105,7 @@ pub fn split_csv_line(line: &str) -> Vec<String> {
 }
 
 /// Writes `<results>/tables/fig1.csv` from `<results>/sweeps`.
-pub fn fig1_table(results: &Path, algos: &[String]) -> Result<()> {
+pub fn fig1_table(results: &Path, algos: &[String], ns: &[usize]) -> Result<()> {
     let sweeps = results.join("sweeps");
     let mut rows =
         vec!["algo,n,a_mean,a_se,b_mean,b_se,c_mean,c_se,c_train_mean,c_train_se".to_string()];
@@ -113,7 +113,8 @@ pub fn fig1_table(results: &Path, algos: &[String]) -> Result<()> {
         let a = SweepTable::read(&sweeps.join(format!("fig1a-{algo}/table.csv")))?;
         let b = SweepTable::read(&sweeps.join(format!("fig1b-{algo}/table.csv")))?;
         let c = SweepTable::read(&sweeps.join(format!("fig1c-{algo}/table.csv")))?;
-        for n in ["25", "50", "75"] {
+        for n in ns.iter().map(usize::to_string) {
+            let n = n.as_str();
             let a_row = a.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
             let b_row = b.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
             let c_row = c.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
