@@ -327,3 +327,170 @@ fn write_readme(results: &Path, profile: Profile, figures: &[PathBuf], wall_s: f
     eprintln!("wrote {}", path.display());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(path: &Path, text: &str) {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(path, text).unwrap();
+    }
+
+    /// A results folder with every kind of input the figures read: sweep tables for Fig. 1,
+    /// the C tuning and the delays, learning curves, and time lines with their reports.
+    fn synthetic_results(root: &Path) {
+        let sweeps = root.join("sweeps");
+        let fig1_header = "env.n,status,seeds,mean,se,ci95_low,ci95_high,iqm,env_steps_per_cpu_s,\
+            attack_trained_mean,attack_trained_se,attack_trained_ci95_low,attack_trained_ci95_high";
+        for algo in FIG1_ALGOS {
+            for (k, sweep) in ["fig1b", "fig1c"].iter().enumerate() {
+                let c = k as f64;
+                let table = format!(
+                    "{fig1_header}\n25,ok,2,9,0.5,8,10,9,1000,{},0.5,7,9\n50,ok,2,6,1,4,8,6,1000,{},1,3,7\n",
+                    8.0 + c,
+                    5.0 + c
+                );
+                write(&sweeps.join(format!("{sweep}-{algo}/table.csv")), &table);
+                for seed in [1, 2] {
+                    let evals = format!(
+                        "env_step,grad_step,mean_return,return_0\n1000,1,0,0\n2000,1001,{seed},{seed}\n"
+                    );
+                    let dir = format!("{sweep}-{algo}/runs/env.n=25/run-seed{seed}");
+                    write(&sweeps.join(dir).join("evals.csv"), &evals);
+                }
+            }
+        }
+        let timeline_csv = |level: f64| {
+            let mut s = String::from(
+                "seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward\n",
+            );
+            for episode in 0..2 {
+                for t in 0..10 {
+                    let on = u8::from(t >= 5);
+                    let v = level + 0.1 * episode as f64 + 0.01 * t as f64;
+                    s += &format!(
+                        "1,{episode},{},{on},0,60,{v},{},-1\n",
+                        1100 + 100 * t,
+                        v / 2.0
+                    );
+                }
+            }
+            s
+        };
+        let report = |ei: f64, hz: f64| {
+            format!(
+                r#"{{"timelines": 2, "error_index": {{"mean": {ei}, "se": 0.01}},
+                "frequency_hz": {{"mean": {hz}, "se": 1}}, "beta_normalised": {{"mean": 0.5, "se": 0.1}},
+                "reward": {{"mean": -1, "se": 0.1}}}}"#
+            )
+        };
+        for (i, algo) in FIG3_ALGOS.iter().enumerate() {
+            let mut table = String::from(
+                "env.stimulation_cost,status,seeds,mean,se,ci95_low,ci95_high,iqm,env_steps_per_cpu_s,\
+                 timeline_none_ei_mean,timeline_none_ei_se,timeline_none_hz_mean,timeline_none_hz_se\n",
+            );
+            for (cost, ei, hz) in [("0.09", 0.05, 120.0), ("0.17", 0.3, 40.0)] {
+                table += &format!("{cost},ok,1,-90,0,-90,-90,-90,50,{ei},0.01,{hz},1\n");
+            }
+            write(&sweeps.join(format!("dbs-c-{algo}/table.csv")), &table);
+            let standard = sweeps.join(format!(
+                "dbs-c-{algo}/runs/env.stimulation_cost=0.09/dbs-real-{algo}-seed1"
+            ));
+            write(
+                &standard.join("timeline-agent.csv"),
+                &timeline_csv(0.3 + 0.1 * i as f64),
+            );
+            write(&standard.join("timeline-agent.json"), &report(0.05, 120.0));
+            let real = sweeps.join(format!(
+                "fig3-{algo}/runs/robust.adversarial_training=true/dbs-real-{algo}-seed1"
+            ));
+            write(
+                &real.join("timeline-agent-trained-p0.1.csv"),
+                &timeline_csv(0.4),
+            );
+            write(
+                &real.join("timeline-agent-trained-p0.1.json"),
+                &report(0.1, 100.0),
+            );
+            if i == 0 {
+                for (name, _) in crate::tables::BASELINES {
+                    write(
+                        &standard.join(format!("timeline-{name}.csv")),
+                        &timeline_csv(1.0),
+                    );
+                    write(
+                        &standard.join(format!("timeline-{name}.json")),
+                        &report(0.4, 0.0),
+                    );
+                }
+            }
+        }
+        for (name, shift) in [("delay-lmcdqn", 0.0), ("delay-real-lmcdqn", 1.0)] {
+            let mut table = String::from("delay.lambda,status,seeds,mean,se,ci95_low,ci95_high\n");
+            for (lambda, mean) in [(1, 9.0), (5, 7.0)] {
+                let m = mean + shift;
+                table += &format!("{lambda},ok,2,{m},0.5,{},{}\n", m - 1.0, m + 1.0);
+            }
+            write(&sweeps.join(format!("{name}/table.csv")), &table);
+        }
+    }
+
+    fn png_size(path: &Path) -> (u32, u32) {
+        let bytes = std::fs::read(path).unwrap();
+        assert_eq!(
+            &bytes[..8],
+            b"\x89PNG\r\n\x1a\n",
+            "{} is a PNG",
+            path.display()
+        );
+        let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+        (be(&bytes[16..20]), be(&bytes[20..24]))
+    }
+
+    #[test]
+    fn every_figure_renders_from_a_synthetic_results_folder() {
+        let tmp = tempfile::tempdir().unwrap();
+        synthetic_results(tmp.path());
+        let written = render_figures(tmp.path(), &[25, 50]).unwrap();
+        let names: Vec<String> = written
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().to_string())
+            .collect();
+        let expected = [
+            "fig1a.png",
+            "fig1b.png",
+            "fig1c.png",
+            "fig3a.png",
+            "fig3b.png",
+            "fig3c.png",
+            "fig3d.png",
+            "delay.png",
+        ];
+        assert_eq!(names, expected);
+        let (w, h) = crate::figures::PANEL_SIZE;
+        let sizes: Vec<(u32, u32)> = written.iter().map(|p| png_size(p)).collect();
+        // Fig. 1 (a) and (c): the return panel and one learning-curve panel per N, two columns.
+        assert_eq!(sizes[0], (2 * w, 2 * h));
+        assert_eq!(sizes[1], (w, h));
+        assert_eq!(sizes[2], (2 * w, 2 * h));
+        assert!(sizes[3..].iter().all(|&s| s == (w, h)), "{sizes:?}");
+
+        // The tables behind them, and a sentence per claim.
+        let fig3 = std::fs::read_to_string(tmp.path().join("tables/fig3.csv")).unwrap();
+        assert!(
+            fig3.contains("\nlmcdqn,real,0.09,trained,2,0.1,0.01,100,1,"),
+            "{fig3}"
+        );
+        assert!(fig3.contains("\nuntreated,none,,none,2,"), "{fig3}");
+        let claims = crate::claims::sentences(tmp.path()).unwrap();
+        assert_eq!(claims.len(), 6, "{claims:#?}");
+        assert!(
+            claims[4].contains("EI 0.100 (0.010) at 100 Hz") && claims[4].ends_with(": reproduced.")
+        );
+        write_readme(tmp.path(), Profile::Quick, &written, 12.0).unwrap();
+        let readme = std::fs::read_to_string(tmp.path().join("README.md")).unwrap();
+        assert!(readme.contains("![fig3d](figures/fig3d.png)"));
+        assert!(readme.contains("took 12 s"));
+    }
+}
