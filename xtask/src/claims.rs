@@ -136,23 +136,28 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
             if lmc_leads { "leads" } else { "does not lead" },
             verdict(drops + usize::from(lmc_leads), 3)
         ));
-        // (b): every method drops from (a) to (b); Adam LMCDQN outperforms the others.
-        let mut cells = 0;
-        let mut dropped = 0;
-        let mut lmc_best = 0;
-        for &n in &ns {
-            for a in &algos {
-                if let (Some(x), Some(y)) = (get(a, n, "a"), get(a, n, "b")) {
-                    cells += 1;
-                    dropped += usize::from(clearly_above(x, y));
+        // Per (strategy, N) cell, how often `to` is clearly above and below `from`; and at how
+        // many N Adam LMCDQN has the best `to`.
+        let compare = |from: &str, to: &str| {
+            let (mut cells, mut above, mut below, mut lmc_best) = (0, 0, 0, 0);
+            for &n in &ns {
+                for a in &algos {
+                    if let (Some(x), Some(y)) = (get(a, n, from), get(a, n, to)) {
+                        cells += 1;
+                        above += usize::from(clearly_above(y, x));
+                        below += usize::from(clearly_above(x, y));
+                    }
                 }
+                let best = algos
+                    .iter()
+                    .filter_map(|a| get(a, n, to).map(|v| (a, v.0)))
+                    .max_by(|x, y| x.1.total_cmp(&y.1));
+                lmc_best += usize::from(best.is_some_and(|(a, _)| a == "lmcdqn"));
             }
-            let best = algos
-                .iter()
-                .filter_map(|a| get(a, n, "b").map(|b| (a, b.0)))
-                .max_by(|x, y| x.1.total_cmp(&y.1));
-            lmc_best += usize::from(best.is_some_and(|(a, _)| a == "lmcdqn"));
-        }
+            (cells, above, below, lmc_best)
+        };
+        // (b): every method drops from (a) to (b); Adam LMCDQN outperforms the others.
+        let (cells, _, dropped, lmc_best) = compare("a", "b");
         out.push(format!(
             "Fig. 1 (b), standard training tested under attack: the paper finds every method's \
              return dropping from (a) and Adam LMCDQN ahead of the others. Here the return drops \
@@ -164,26 +169,8 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
                 2
             )
         ));
-        // (c): adversarial training improves every strategy; REAL Adam LMCDQN is the most robust;
-        // Bootstrapped DQN is not robust even at N = 25.
-        let mut improved = 0;
-        let mut cells = 0;
-        let mut worse = 0;
-        let mut lmc_best = 0;
-        for &n in &ns {
-            for a in &algos {
-                if let (Some(b), Some(c)) = (get(a, n, "b"), get(a, n, "c")) {
-                    cells += 1;
-                    improved += usize::from(clearly_above(c, b));
-                    worse += usize::from(clearly_above(b, c));
-                }
-            }
-            let best = algos
-                .iter()
-                .filter_map(|a| get(a, n, "c").map(|c| (a, c.0)))
-                .max_by(|x, y| x.1.total_cmp(&y.1));
-            lmc_best += usize::from(best.is_some_and(|(a, _)| a == "lmcdqn"));
-        }
+        // (c): adversarial training improves every strategy; REAL Adam LMCDQN is the most robust.
+        let (cells, improved, worse, lmc_best) = compare("b", "c");
         let per_n: Vec<String> = ns
             .iter()
             .map(|&n| {

@@ -244,7 +244,7 @@ fn draw_panel(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn line(label: &str, n: usize) -> Line {
@@ -259,7 +259,8 @@ mod tests {
         }
     }
 
-    fn png_size(path: &Path) -> (u32, u32) {
+    /// The width and height in a PNG's header (after checking its signature).
+    pub(crate) fn png_size(path: &Path) -> (u32, u32) {
         let bytes = std::fs::read(path).unwrap();
         assert_eq!(
             &bytes[..8],

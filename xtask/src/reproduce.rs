@@ -375,6 +375,7 @@ fn write_readme(results: &Path, profile: Profile, figures: &[PathBuf], wall_s: f
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::figures::tests::png_size;
 
     fn write(path: &Path, text: &str) {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
@@ -478,18 +479,6 @@ mod tests {
             }
             write(&sweeps.join(format!("{name}/table.csv")), &table);
         }
-    }
-
-    fn png_size(path: &Path) -> (u32, u32) {
-        let bytes = std::fs::read(path).unwrap();
-        assert_eq!(
-            &bytes[..8],
-            b"\x89PNG\r\n\x1a\n",
-            "{} is a PNG",
-            path.display()
-        );
-        let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
-        (be(&bytes[16..20]), be(&bytes[20..24]))
     }
 
     #[test]
