@@ -162,7 +162,7 @@ impl AgentConfig {
 
     /// Checks ranges. Keys are relative to `[agent]`.
     pub fn validate(&self) -> Result<(), AgentError> {
-        if self.hidden.iter().any(|&h| h == 0) {
+        if self.hidden.contains(&0) {
             return Err(invalid(
                 "hidden",
                 format!("layer widths must be >= 1, got {:?}", self.hidden),
