@@ -90,6 +90,39 @@ fn a_grid_runs_every_combination_and_tabulates_each_seed() {
         std::fs::metadata(&summary).unwrap().modified().unwrap(),
         before
     );
+
+    // A recorded config is compared by value: one written without the sub-table of a
+    // strategy it does not use (as older versions wrote them) still counts; one whose value
+    // differs does not, and that combination runs again.
+    let seed_dir = out.join("runs/agent.lr=1e-3_agent.gamma=0.9/nchain-dqn-seed2");
+    let recorded = std::fs::read_to_string(seed_dir.join("config.toml")).unwrap();
+    let start = recorded
+        .find("[agent.phe]")
+        .expect("the PHE sub-table is recorded");
+    let end = recorded[start..]
+        .find("\n\n")
+        .map_or(recorded.len(), |e| start + e + 2);
+    let older = format!("{}{}", &recorded[..start], &recorded[end..]);
+    std::fs::write(seed_dir.join("config.toml"), &older).unwrap();
+    let grid = [
+        "--grid",
+        "agent.lr=1e-3,1e-2",
+        "--grid",
+        "agent.gamma=0.99,0.9",
+    ];
+    let third = sweep(&out, &grid);
+    let stderr = String::from_utf8_lossy(&third.stderr);
+    assert_eq!(stderr.matches("complete, skipped").count(), 4, "{stderr}");
+    let changed = older.replace("gamma = 0.9\n", "gamma = 0.95\n");
+    assert_ne!(changed, older);
+    std::fs::write(seed_dir.join("config.toml"), &changed).unwrap();
+    let fourth = sweep(&out, &grid);
+    let stderr = String::from_utf8_lossy(&fourth.stderr);
+    assert_eq!(stderr.matches("complete, skipped").count(), 3, "{stderr}");
+    assert!(
+        stderr.contains("agent.lr=1e-3,agent.gamma=0.9: done"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -293,7 +293,10 @@ impl QLearner {
         // arrives late then holds back the batch: only then does a batched lane differ from
         // its seed run alone).
         let due = self.counters.env_steps >= self.config.learning_starts
-            && self.counters.env_steps.is_multiple_of(self.config.train_every)
+            && self
+                .counters
+                .env_steps
+                .is_multiple_of(self.config.train_every)
             && self.replays.iter().all(|r| !r.is_empty());
         if due {
             // Split the round at target syncs: within a piece the target network is fixed.
@@ -366,7 +369,11 @@ impl QLearner {
             self.counters.grad_steps += 1;
         }
         self.acting = None;
-        if self.counters.grad_steps.is_multiple_of(self.config.target_sync_every) {
+        if self
+            .counters
+            .grad_steps
+            .is_multiple_of(self.config.target_sync_every)
+        {
             self.target = self.online.valid();
         }
         Ok(())

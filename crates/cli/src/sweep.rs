@@ -362,13 +362,7 @@ fn work(config: &RunConfig, dir: &Path, seeds: &[u64]) -> Result<Work> {
     let mut missing = Vec::new();
     for &seed in seeds {
         let sdir = seed_dir(dir, config, seed);
-        let expected = RunConfig {
-            seed,
-            ..config.clone()
-        }
-        .to_toml()?;
-        let recorded = std::fs::read_to_string(sdir.join(CONFIG)).ok();
-        let done = sdir.join("summary.json").exists() && recorded.as_deref() == Some(&expected);
+        let done = sdir.join("summary.json").exists() && records(&sdir, config, seed);
         if !done {
             missing.push(seed);
         }
@@ -380,16 +374,22 @@ fn work(config: &RunConfig, dir: &Path, seeds: &[u64]) -> Result<Work> {
         [seed] => seed_dir(dir, config, *seed),
         many => dir.join(group_dir_name(&config.name, many)),
     };
-    let expected = RunConfig {
-        seed: missing[0],
-        ..config.clone()
-    }
-    .to_toml()?;
-    let recorded = std::fs::read_to_string(ckpt_dir.join(CONFIG)).ok();
-    if ckpt_dir.join(CHECKPOINT).exists() && recorded.as_deref() == Some(&expected) {
+    if ckpt_dir.join(CHECKPOINT).exists() && records(&ckpt_dir, config, missing[0]) {
         return Ok(Work::Resume(ckpt_dir));
     }
     Ok(Work::Fresh(missing))
+}
+
+/// Whether `dir/config.toml` records `config` with `seed`: compared as parsed, resolved
+/// configs, so a file written by an older version that lacked a sub-table it did not use
+/// (filled with its default when read) still counts, and any changed value does not.
+fn records(dir: &Path, config: &RunConfig, seed: u64) -> bool {
+    let expected = RunConfig {
+        seed,
+        ..config.clone()
+    }
+    .resolved();
+    RunConfig::load(&dir.join(CONFIG), &[]).is_ok_and(|recorded| recorded.resolved() == expected)
 }
 
 /// What a job's reader thread reports.
