@@ -120,3 +120,37 @@ fn dqn_and_adam_lmcdqn_solve_a_short_chain() {
     assert_solves_short_chain("dqn", tmp.path(), 4..=6, &["--set", "agent.lr=1e-4"]);
     assert_solves_short_chain("lmcdqn", tmp.path(), 4..=6, &[]);
 }
+
+/// A checkpoint whose bytes decode into a state that does not fit (zeros: no seeds, no
+/// envs, as bytes written by another version can) is an error naming the file, not a panic.
+#[test]
+fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    common::train(
+        "nchain/dqn.toml",
+        &run,
+        &[
+            "--set",
+            "env.n=5",
+            "--set",
+            "train.env_steps=200",
+            "--set",
+            "train.eval_every=100",
+        ],
+    );
+    std::fs::write(run.join("checkpoint.bin"), vec![0u8; 4096]).unwrap();
+    let out = common::real()
+        .arg("train")
+        .arg("--resume")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("damaged or from another version"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("checkpoint.bin (0 seeds, 0 envs)"), "{stderr}");
+}

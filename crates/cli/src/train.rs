@@ -58,18 +58,29 @@ pub struct Checkpoint<E> {
     pub state: TrainerState<E>,
 }
 
-impl<E: DeserializeOwned> Checkpoint<E> {
+impl<E: Env + DeserializeOwned> Checkpoint<E> {
     /// Reads `dir/checkpoint.bin`.
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join(CHECKPOINT);
         let bytes = std::fs::read(&path)
             .with_context(|| format!("cannot read checkpoint {}", path.display()))?;
-        postcard::from_bytes(&bytes).with_context(|| {
+        let ckpt: Self = postcard::from_bytes(&bytes).with_context(|| {
             format!(
                 "checkpoint {} is damaged or from another version",
                 path.display()
             )
-        })
+        })?;
+        // postcard is not self-describing: bytes of another version can decode into a
+        // nonsensical state instead of failing. One env per seed is the cheap check.
+        if ckpt.state.side.envs.len() != ckpt.seeds.len() || ckpt.seeds.is_empty() {
+            bail!(
+                "checkpoint {} is damaged or from another version ({} seeds, {} envs)",
+                path.display(),
+                ckpt.seeds.len(),
+                ckpt.state.side.envs.len()
+            );
+        }
+        Ok(ckpt)
     }
 }
 
