@@ -152,5 +152,6 @@ fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
         stderr.contains("damaged or from another version"),
         "{stderr}"
     );
-    assert!(stderr.contains("checkpoint.bin (0 seeds, 0 envs)"), "{stderr}");
+    assert!(stderr.contains("checkpoint.bin is damaged"), "{stderr}");
+    assert!(stderr.contains("(0 seeds, 0 envs)"), "{stderr}");
 }
