@@ -245,7 +245,13 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
 
     let delay = |name: &str| read_keyed(&results.join(format!("sweeps/{name}/table.csv")), 1);
     let (standard, real) = (delay("delay-lmcdqn")?, delay("delay-real-lmcdqn")?);
-    if !standard.is_empty() || !real.is_empty() {
+    if standard.is_empty() && real.is_empty() {
+        out.push(
+            "Delayed feedback: not run in this results folder yet (`cargo xtask \
+             reproduce-figures --only delay`)."
+                .to_string(),
+        );
+    } else {
         let show = |t: &BTreeMap<String, BTreeMap<String, f64>>| {
             let mut v: Vec<(f64, String)> = t
                 .iter()
