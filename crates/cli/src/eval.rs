@@ -150,17 +150,50 @@ fn attacker_of<E: Env + Clone>(
     })
 }
 
+/// A saved run ready to test: its env, seeds, final protagonist and the `--adversary`.
+struct LoadedRun<E> {
+    env: E,
+    seeds: Vec<u64>,
+    protagonist: Box<dyn Agent>,
+    attacker: Attacker,
+    trained: Option<Box<dyn Agent>>,
+    label: String,
+}
+
+fn load_run<E: Env + Clone + DeserializeOwned>(
+    config: &RunConfig,
+    args: &EvalArgs,
+    p: f64,
+) -> Result<LoadedRun<E>> {
+    let ckpt: Checkpoint<E> = Checkpoint::read(&args.run)?;
+    let env = ckpt.state.env().clone();
+    let seeds = ckpt.seeds.clone();
+    let mut protagonist = restored_protagonist(config, ckpt, &env)?;
+    let (attacker, trained, label) =
+        attacker_of(config, args, protagonist.as_mut(), &env, &seeds, p)?;
+    Ok(LoadedRun {
+        env,
+        seeds,
+        protagonist,
+        attacker,
+        trained,
+        label,
+    })
+}
+
 fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
     config: &RunConfig,
     args: &EvalArgs,
 ) -> Result<()> {
     let (p, episodes) = test_settings(config, args)?;
-    let ckpt: Checkpoint<E> = Checkpoint::read(&args.run)?;
-    let env = ckpt.state.env().clone();
-    let seeds = ckpt.seeds.clone();
-    let mut protagonist = restored_protagonist(config, ckpt, &env)?;
-    let (attacker, mut trained, label) =
-        attacker_of(config, args, protagonist.as_mut(), &env, &seeds, p)?;
+    let LoadedRun {
+        env,
+        seeds,
+        mut protagonist,
+        attacker,
+        mut trained,
+        label,
+    } = load_run::<E>(config, args, p)?;
     let outcomes = test_protagonist(
         protagonist.as_mut(),
         attacker,
@@ -192,12 +225,14 @@ fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
 /// the run's model and seeds.
 fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
     let (p, _) = test_settings(config, args)?;
-    let ckpt: Checkpoint<DbsEnv> = Checkpoint::read(&args.run)?;
-    let env = ckpt.state.env().clone();
-    let seeds = ckpt.seeds.clone();
-    let mut protagonist = restored_protagonist(config, ckpt, &env)?;
-    let (attacker, mut trained, attacker_label) =
-        attacker_of(config, args, protagonist.as_mut(), &env, &seeds, p)?;
+    let LoadedRun {
+        env,
+        seeds,
+        mut protagonist,
+        attacker,
+        mut trained,
+        label: attacker_label,
+    } = load_run::<DbsEnv>(config, args, p)?;
     let healthy = DbsConfig {
         condition: Condition::Healthy,
         ..env.config().clone()
