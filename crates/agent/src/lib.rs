@@ -8,6 +8,7 @@
 pub mod backend;
 pub mod config;
 mod error;
+mod fused;
 pub mod learner;
 pub mod optim;
 pub mod qnet;

@@ -11,12 +11,13 @@
 //! weights `mu`.
 
 use burn::module::{Module, Param, ParamId};
-use burn::tensor::activation::relu;
+use burn::tensor::activation;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::AgentError;
+use crate::fused::lane_linear;
 use crate::rng::StreamRng;
 
 /// The factorised noise scales of one noisy layer.
@@ -52,19 +53,20 @@ pub struct LayerNoise {
 pub type WeightNoise = Vec<LayerNoise>;
 
 impl LaneLinear {
-    /// With noise, `x W + b` for `W = mu + sigma_w * (e_in e_out^T)` and
+    /// `x W + b`, then ReLU if `relu`. With noise, `W = mu + sigma_w * (e_in e_out^T)` and
     /// `b = mu_b + sigma_b * e_out`, computed without forming `W`:
     /// `x (sigma_w * e_in e_out^T) = ((x * e_in) sigma_w) * e_out`.
-    fn forward(&self, x: Tensor<3>, noise: Option<&LayerNoise>) -> Tensor<3> {
+    fn forward(&self, x: Tensor<3>, noise: Option<&LayerNoise>, relu: bool) -> Tensor<3> {
         match (&self.sigma, noise) {
             (Some(sigma), Some(noise)) => {
                 let mean = x.clone().matmul(self.weight.val()) + self.bias.val();
                 let scaled =
                     (x * noise.input.clone()).matmul(sigma.weight.val()) + sigma.bias.val();
-                mean + scaled * noise.output.clone()
+                let z = mean + scaled * noise.output.clone();
+                if relu { activation::relu(z) } else { z }
             }
-            // Only a sampled forward needs `x` twice; the plain one keeps it unshared.
-            _ => x.matmul(self.weight.val()) + self.bias.val(),
+            // The plain layer is one fused op (bit-identical to the composed ops, cheaper).
+            _ => lane_linear(x, self.weight.val(), self.bias.val(), relu),
         }
     }
 }
@@ -202,10 +204,7 @@ impl QNetwork {
     pub fn forward(&self, mut x: Tensor<3>, noise: Option<&WeightNoise>) -> Tensor<3> {
         let last = self.layers.len() - 1;
         for (idx, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x, noise.map(|n| &n[idx]));
-            if idx < last {
-                x = relu(x);
-            }
+            x = layer.forward(x, noise.map(|n| &n[idx]), idx < last);
         }
         x
     }

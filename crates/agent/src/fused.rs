@@ -1,0 +1,361 @@
+//! `lane_linear`: one layer (`x W + b`, then ReLU on hidden layers) as a single Burn op.
+//!
+//! Composed from tensor ops, a layer is three autodiff nodes (matmul, broadcast add, relu),
+//! each paying Burn's dispatch, graph and gradient-map bookkeeping, which for this project's
+//! tiny tensors costs more than the arithmetic. As a backend extension it is one node whose
+//! forward and backward call the backend's kernels directly. On NdArray the element-wise
+//! steps (bias add and ReLU, ReLU's mask, the bias gradient's row sum) are single in-place
+//! passes instead of allocating ops. Every step computes what the composed ops compute, the
+//! same operations in the same order, so results are bit for bit those of the composed layer
+//! (tested below): fusing changes the cost of a run, never its numbers.
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Dispatch};
+use burn::tensor::Tensor;
+
+#[allow(deprecated)] // NdArray is deprecated upstream but still the design's default backend.
+mod extension {
+    use burn::backend::tensor::FloatTensor;
+    use burn::backend::{Backend, Flex, NdArray, backend_extension};
+
+    /// The fused layer and the three element-wise steps around its matmuls, each defaulting
+    /// to the backend's own ops; NdArray replaces the three with single in-place passes
+    /// ([`super::ndarray_kernels`]).
+    #[backend_extension(NdArray, Flex, Autodiff)]
+    pub trait LaneLinearBackend: Backend {
+        /// `x [lanes, rows, in] W [lanes, in, out] + b [lanes, 1, out]`, then ReLU if `relu`.
+        fn lane_linear(
+            x: FloatTensor<Self>,
+            weight: FloatTensor<Self>,
+            bias: FloatTensor<Self>,
+            relu: bool,
+        ) -> FloatTensor<Self> {
+            Self::bias_activation(Self::float_matmul(x, weight), bias, relu)
+        }
+
+        /// `z + b` (b broadcast over the rows), then ReLU if `relu`.
+        fn bias_activation(
+            z: FloatTensor<Self>,
+            bias: FloatTensor<Self>,
+            relu: bool,
+        ) -> FloatTensor<Self> {
+            super::composed_bias_activation::<Self>(z, bias, relu)
+        }
+
+        /// ReLU's backward from its output: `grad` where `output > 0`, else 0.
+        fn relu_mask(output: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self> {
+            Self::relu_backward(output, grad)
+        }
+
+        /// `[lanes, rows, n] -> [lanes, 1, n]`: the bias gradient.
+        fn sum_rows(grad: FloatTensor<Self>) -> FloatTensor<Self> {
+            Self::float_sum_dim(grad, 1)
+        }
+    }
+
+    impl LaneLinearBackend for Flex {}
+
+    impl LaneLinearBackend for NdArray {
+        fn bias_activation(
+            z: FloatTensor<Self>,
+            bias: FloatTensor<Self>,
+            relu: bool,
+        ) -> FloatTensor<Self> {
+            super::ndarray_kernels::bias_activation(z, bias, relu)
+        }
+
+        fn relu_mask(output: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self> {
+            super::ndarray_kernels::relu_mask(output, grad)
+        }
+
+        fn sum_rows(grad: FloatTensor<Self>) -> FloatTensor<Self> {
+            super::ndarray_kernels::sum_rows(grad)
+        }
+    }
+}
+pub use extension::LaneLinearBackend;
+
+fn composed_bias_activation<B: Backend>(
+    z: FloatTensor<B>,
+    bias: FloatTensor<B>,
+    relu: bool,
+) -> FloatTensor<B> {
+    let z = B::float_add(z, bias);
+    if relu { B::relu(z) } else { z }
+}
+
+/// Single passes over NdArray's f32 arrays, each computing exactly what the composed NdArray
+/// ops compute (same operations on each element, in the same order), without their
+/// temporaries: the broadcast add allocates, ReLU's backward builds a mask array, and
+/// `sum_axis` over the rows adds one whole row array at a time.
+#[allow(deprecated)]
+mod ndarray_kernels {
+    use burn::backend::NdArray;
+    use burn::backend::ops::{ActivationOps, FloatTensorOps};
+    use burn::backend::tensor::FloatTensor;
+    use burn_ndarray::NdArrayTensor;
+    use ndarray::{ArcArray, Array, IxDyn};
+
+    fn f32_array(t: NdArrayTensor) -> ArcArray<f32, IxDyn> {
+        match t {
+            NdArrayTensor::F32(storage) => storage.into_owned(),
+            _ => unreachable!("Q-network tensors are f32"),
+        }
+    }
+
+    /// `[lanes, rows, n]` of a standard-layout 3-d array.
+    fn dims3(a: &ArcArray<f32, IxDyn>) -> Option<[usize; 3]> {
+        match a.shape() {
+            &[lanes, rows, n] if a.is_standard_layout() => Some([lanes, rows, n]),
+            _ => None,
+        }
+    }
+
+    pub fn bias_activation(
+        z: FloatTensor<NdArray>,
+        bias: FloatTensor<NdArray>,
+        relu: bool,
+    ) -> FloatTensor<NdArray> {
+        let (mut z, bias) = (f32_array(z), f32_array(bias));
+        let (Some([lanes, _, n]), Some(b_dims)) = (dims3(&z), dims3(&bias)) else {
+            return super::composed_bias_activation::<NdArray>(z.into(), bias.into(), relu);
+        };
+        if b_dims != [lanes, 1, n] {
+            return super::composed_bias_activation::<NdArray>(z.into(), bias.into(), relu);
+        }
+        let b = bias.as_slice().expect("standard layout");
+        let out = z.as_slice_mut().expect("standard layout");
+        let per_lane = out.len() / lanes.max(1);
+        for (block, b) in out
+            .chunks_exact_mut(per_lane.max(1))
+            .zip(b.chunks_exact(n.max(1)))
+        {
+            for row in block.chunks_exact_mut(n.max(1)) {
+                for (v, &bi) in row.iter_mut().zip(b) {
+                    *v += bi;
+                    // NdArray's relu: `x < 0` becomes 0; -0.0 and NaN stay.
+                    if relu && *v < 0.0 {
+                        *v = 0.0;
+                    }
+                }
+            }
+        }
+        z.into()
+    }
+
+    pub fn relu_mask(
+        output: FloatTensor<NdArray>,
+        grad: FloatTensor<NdArray>,
+    ) -> FloatTensor<NdArray> {
+        let (output, mut grad) = (f32_array(output), f32_array(grad));
+        if output.shape() != grad.shape()
+            || !output.is_standard_layout()
+            || !grad.is_standard_layout()
+        {
+            return <NdArray as ActivationOps<NdArray>>::relu_backward(output.into(), grad.into());
+        }
+        let g = grad.as_slice_mut().expect("standard layout");
+        for (gi, &oi) in g
+            .iter_mut()
+            .zip(output.as_slice().expect("standard layout"))
+        {
+            // relu_backward fills 0 where `output <= 0`.
+            if oi <= 0.0 {
+                *gi = 0.0;
+            }
+        }
+        grad.into()
+    }
+
+    pub fn sum_rows(grad: FloatTensor<NdArray>) -> FloatTensor<NdArray> {
+        let grad = f32_array(grad);
+        // With one column, ndarray sums the rows as a lane (a different order): leave it.
+        let Some([lanes, rows, n]) = dims3(&grad).filter(|d| d[2] > 1) else {
+            return <NdArray as FloatTensorOps<NdArray>>::float_sum_dim(grad.into(), 1);
+        };
+        let g = grad.as_slice().expect("standard layout");
+        // `sum_axis` starts from zeros and adds the rows in order.
+        let mut out = vec![0.0f32; lanes * n];
+        for (acc, block) in out.chunks_exact_mut(n).zip(g.chunks_exact(rows * n)) {
+            for row in block.chunks_exact(n) {
+                for (a, &x) in acc.iter_mut().zip(row) {
+                    *a += x;
+                }
+            }
+        }
+        Array::from_shape_vec(IxDyn(&[lanes, 1, n]), out)
+            .expect("lanes * n values")
+            .into_shared()
+            .into()
+    }
+}
+
+/// The backward pass of one fused layer; its state holds what the gradients need: `x` (for
+/// W's gradient), `W` (for x's) and, after a ReLU, the output (for its mask).
+#[derive(Debug)]
+struct LaneLinearGrad;
+
+#[derive(Debug, Clone)]
+struct LaneLinearState<B: Backend> {
+    x: Option<FloatTensor<B>>,
+    weight: Option<FloatTensor<B>>,
+    activated: Option<FloatTensor<B>>,
+}
+
+impl<B: LaneLinearBackend> Backward<B, 3> for LaneLinearGrad {
+    type State = LaneLinearState<B>;
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [x_node, weight_node, bias_node] = ops.parents;
+        let mut grad = grads.consume::<B>(&ops.node);
+        let state = ops.state;
+        // The composed layer's order: relu's backward, then the add's (the bias sums the
+        // broadcast rows), then the matmul's.
+        if let Some(output) = state.activated {
+            grad = B::relu_mask(output, grad);
+        }
+        if let Some(node) = bias_node {
+            grads.register::<B>(node.id, B::sum_rows(grad.clone()));
+        }
+        if let Some(node) = x_node {
+            let weight = state.weight.expect("saved when x is tracked");
+            let grad_x = B::float_matmul(grad.clone(), B::float_transpose(weight));
+            grads.register::<B>(node.id, grad_x);
+        }
+        if let Some(node) = weight_node {
+            let x = state.x.expect("saved when the weight is tracked");
+            grads.register::<B>(node.id, B::float_matmul(B::float_transpose(x), grad));
+        }
+    }
+}
+
+impl<B: Backend + LaneLinearBackend, C: CheckpointStrategy> LaneLinearBackend for Autodiff<B, C> {
+    fn lane_linear(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        relu: bool,
+    ) -> FloatTensor<Self> {
+        let (x_tracked, weight_tracked) = (x.is_tracked(), weight.is_tracked());
+        match LaneLinearGrad
+            .prepare::<C>([x.node(), weight.node(), bias.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (x, weight, bias) = (x.into_primitive(), weight.into_primitive(), bias);
+                let z = B::float_matmul(x.clone(), weight.clone());
+                let out = B::bias_activation(z, bias.into_primitive(), relu);
+                let state = LaneLinearState {
+                    x: weight_tracked.then_some(x),
+                    weight: x_tracked.then_some(weight),
+                    activated: relu.then(|| out.clone()),
+                };
+                prep.finish(state, out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::lane_linear(
+                x.into_primitive(),
+                weight.into_primitive(),
+                bias.into_primitive(),
+                relu,
+            )),
+        }
+    }
+}
+
+/// `x W + b`, then ReLU if `relu`, as one op on any of the project's backends.
+pub fn lane_linear(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<3>, relu: bool) -> Tensor<3> {
+    Tensor::from_dispatch(<Dispatch as LaneLinearBackend>::lane_linear(
+        x.into_dispatch(),
+        weight.into_dispatch(),
+        bias.into_dispatch(),
+        relu,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::activation::relu;
+    use burn::tensor::{Device, TensorData};
+    use rand::RngExt;
+
+    use crate::BackendKind;
+    use crate::rng::stream;
+
+    fn random(shape: [usize; 3], device: &Device, seed: u64) -> Tensor<3> {
+        let mut rng = stream(seed, "fused-test");
+        let n = shape.iter().product();
+        let values: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        Tensor::from_data(TensorData::new(values, shape), device)
+    }
+
+    fn bits(t: Tensor<3>) -> Vec<u32> {
+        t.into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect()
+    }
+
+    /// Two layers with the fused op and with composed ops, on a loss that weights every
+    /// output differently: the outputs and every gradient agree bit for bit.
+    fn matches_composed(device: Device, x_tracked: bool) {
+        let (lanes, rows, input, hidden, out) = (2, 5, 3, 4, 2);
+        let x = random([lanes, rows, input], &device, 1);
+        let w1 = random([lanes, input, hidden], &device, 2).require_grad();
+        let b1 = random([lanes, 1, hidden], &device, 3).require_grad();
+        let w2 = random([lanes, hidden, out], &device, 4).require_grad();
+        let b2 = random([lanes, 1, out], &device, 5).require_grad();
+        let weights = random([lanes, rows, out], &device, 6);
+        let x = if x_tracked { x.require_grad() } else { x };
+
+        let fused = lane_linear(
+            lane_linear(x.clone(), w1.clone(), b1.clone(), true),
+            w2.clone(),
+            b2.clone(),
+            false,
+        );
+        let composed =
+            relu(x.clone().matmul(w1.clone()) + b1.clone()).matmul(w2.clone()) + b2.clone();
+        assert_eq!(bits(fused.clone()), bits(composed.clone()));
+
+        let fused_grads = (fused * weights.clone()).sum().backward();
+        let composed_grads = (composed * weights).sum().backward();
+        for p in [&w1, &b1, &w2, &b2] {
+            let f = p.grad(&fused_grads).expect("fused gradient");
+            let c = p.grad(&composed_grads).expect("composed gradient");
+            assert_eq!(bits(f), bits(c));
+        }
+        if x_tracked {
+            let f = x.grad(&fused_grads).expect("fused gradient of x");
+            let c = x.grad(&composed_grads).expect("composed gradient of x");
+            assert_eq!(bits(f), bits(c));
+        }
+    }
+
+    #[test]
+    fn fused_layers_equal_composed_layers_bit_for_bit() {
+        for backend in [BackendKind::Ndarray, BackendKind::Flex] {
+            for x_tracked in [false, true] {
+                matches_composed(backend.autodiff_device(), x_tracked);
+            }
+        }
+    }
+
+    #[test]
+    fn fused_layers_run_without_autodiff() {
+        #[allow(deprecated)]
+        let device = Device::ndarray();
+        let x = random([1, 3, 2], &device, 7);
+        let w = random([1, 2, 2], &device, 8);
+        let b = random([1, 1, 2], &device, 9);
+        let composed = relu(x.clone().matmul(w.clone()) + b.clone());
+        assert_eq!(bits(lane_linear(x, w, b, true)), bits(composed));
+    }
+}
