@@ -1,26 +1,27 @@
-//! `lane_linear`: one layer (`x W + b`, then ReLU on hidden layers) as a single Burn op.
+//! Two Burn ops for the hot path: `lane_linear`, one layer (`x W + b`, then ReLU on hidden
+//! layers), and `squared_td_loss`, a single Q-function's TD loss.
 //!
-//! Composed from tensor ops, a layer is three autodiff nodes (matmul, broadcast add, relu),
-//! each paying Burn's dispatch, graph and gradient-map bookkeeping, which for this project's
-//! tiny tensors costs more than the arithmetic. As a backend extension it is one node whose
-//! forward and backward call the backend's kernels directly. On NdArray the element-wise
-//! steps (bias add and ReLU, ReLU's mask, the bias gradient's row sum) are single in-place
-//! passes instead of allocating ops. Every step computes what the composed ops compute, the
-//! same operations in the same order, so results are bit for bit those of the composed layer
-//! (tested below): fusing changes the cost of a run, never its numbers.
+//! Composed from tensor ops, a layer is three autodiff nodes (matmul, broadcast add, relu) and
+//! the loss five (gather, sub, square, sum, div), each paying Burn's dispatch, graph and
+//! gradient-map bookkeeping, which for this project's tiny tensors costs more than the
+//! arithmetic. As a backend extension each is one node whose forward and backward call the
+//! backend's kernels directly. On NdArray the element-wise steps are single passes instead of
+//! allocating ops. Every step computes what the composed ops compute, the same operations in
+//! the same order, so results are bit for bit those of the composed ops (tested below):
+//! fusing changes the cost of a run, never its numbers.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch};
-use burn::tensor::Tensor;
+use burn::backend::tensor::{FloatTensor, IntTensor};
+use burn::backend::{Autodiff, Backend, Dispatch, TensorMetadata};
+use burn::tensor::{Tensor, TensorData};
 
 #[allow(deprecated)] // NdArray is deprecated upstream but still the design's default backend.
 mod extension {
-    use burn::backend::tensor::FloatTensor;
-    use burn::backend::{Backend, Flex, NdArray, backend_extension};
+    use burn::backend::tensor::{FloatTensor, IndexingUpdateOp};
+    use burn::backend::{Backend, Flex, NdArray, TensorMetadata, backend_extension};
 
     /// The fused layer and the three element-wise steps around its matmuls, each defaulting
     /// to the backend's own ops; NdArray replaces the three with single in-place passes
@@ -55,6 +56,46 @@ mod extension {
         fn sum_rows(grad: FloatTensor<Self>) -> FloatTensor<Self> {
             Self::float_sum_dim(grad, 1)
         }
+
+        /// `sum over lanes and rows of (q[l, r, a_lr] - y[l, r])^2 / batch`: the TD loss of a
+        /// single Q-function (autodiff makes it one node).
+        fn squared_td_loss(
+            q: FloatTensor<Self>,
+            target: FloatTensor<Self>,
+            actions: Vec<i64>,
+            batch: usize,
+        ) -> FloatTensor<Self> {
+            let errors = Self::td_errors(q, target, actions);
+            super::mean_square::<Self>(errors, batch)
+        }
+
+        /// `q[l, r, a_lr] - y[l, r]`: the `[lanes, rows, 1]` TD errors of the taken actions
+        /// `actions` (`[lanes, rows]`).
+        fn td_errors(
+            q: FloatTensor<Self>,
+            target: FloatTensor<Self>,
+            actions: Vec<i64>,
+        ) -> FloatTensor<Self> {
+            let taken = Self::float_gather(2, q, super::action_indices::<Self>(&target, actions));
+            Self::float_sub(taken, target)
+        }
+
+        /// The gradient of `s * sum(e^2)` with respect to `q` for the TD errors `e` and the
+        /// one-element `scale` s: `0 + (s e + s e)` on the taken action, 0 on the others, as
+        /// the backward passes of gather, subtraction, square (`e * e`) and sum compute it.
+        fn td_error_grad(
+            errors: FloatTensor<Self>,
+            scale: FloatTensor<Self>,
+            actions: Vec<i64>,
+            n_actions: usize,
+        ) -> FloatTensor<Self> {
+            let [lanes, rows, _] = super::dims::<Self>(&errors);
+            let (device, dtype) = (errors.device(), errors.dtype());
+            let indices = super::action_indices::<Self>(&errors, actions);
+            let grad = super::doubled_scaled::<Self>(errors, scale);
+            let zeros = Self::float_zeros([lanes, rows, n_actions].into(), &device, dtype.into());
+            Self::float_scatter(2, zeros, indices, grad, IndexingUpdateOp::Add)
+        }
     }
 
     impl LaneLinearBackend for Flex {}
@@ -75,6 +116,23 @@ mod extension {
         fn sum_rows(grad: FloatTensor<Self>) -> FloatTensor<Self> {
             super::ndarray_kernels::sum_rows(grad)
         }
+
+        fn td_errors(
+            q: FloatTensor<Self>,
+            target: FloatTensor<Self>,
+            actions: Vec<i64>,
+        ) -> FloatTensor<Self> {
+            super::ndarray_kernels::td_errors(q, target, &actions)
+        }
+
+        fn td_error_grad(
+            errors: FloatTensor<Self>,
+            scale: FloatTensor<Self>,
+            actions: Vec<i64>,
+            n_actions: usize,
+        ) -> FloatTensor<Self> {
+            super::ndarray_kernels::td_error_grad(errors, scale, &actions, n_actions)
+        }
     }
 }
 pub use extension::LaneLinearBackend;
@@ -86,6 +144,33 @@ fn composed_bias_activation<B: Backend>(
 ) -> FloatTensor<B> {
     let z = B::float_add(z, bias);
     if relu { B::relu(z) } else { z }
+}
+
+/// `sum(e * e) / batch`.
+fn mean_square<B: Backend>(errors: FloatTensor<B>, batch: usize) -> FloatTensor<B> {
+    let squares = B::float_mul(errors.clone(), errors);
+    B::float_div_scalar(B::float_sum(squares), (batch as f64).into())
+}
+
+/// `s e + s e` for the one-element `scale` s (broadcast): the square's backward, `s e` once
+/// for each factor of `e * e`, summed.
+fn doubled_scaled<B: Backend>(errors: FloatTensor<B>, scale: FloatTensor<B>) -> FloatTensor<B> {
+    let half = B::float_mul(errors, B::float_reshape(scale, [1, 1, 1].into()));
+    B::float_add(half.clone(), half)
+}
+
+/// `[d0, d1, d2]` of a 3-d tensor.
+fn dims<B: Backend>(t: &FloatTensor<B>) -> [usize; 3] {
+    t.shape()
+        .as_slice()
+        .try_into()
+        .expect("the fused ops take 3-d tensors")
+}
+
+/// `actions` as the `[lanes, rows, 1]` index tensor of a `[lanes, rows, _]` tensor `like`.
+fn action_indices<B: Backend>(like: &FloatTensor<B>, actions: Vec<i64>) -> IntTensor<B> {
+    let [lanes, rows, _] = dims::<B>(like);
+    B::int_from_data(TensorData::new(actions, [lanes, rows, 1]), &like.device())
 }
 
 /// Single passes over NdArray's f32 arrays, each computing exactly what the composed NdArray
@@ -169,6 +254,57 @@ mod ndarray_kernels {
             }
         }
         grad.into()
+    }
+
+    pub fn td_errors(
+        q: FloatTensor<NdArray>,
+        target: FloatTensor<NdArray>,
+        actions: &[i64],
+    ) -> FloatTensor<NdArray> {
+        let (q, target) = (f32_array(q), f32_array(target));
+        let Some([lanes, rows, n_actions]) = dims3(&q) else {
+            unreachable!("the last layer's output is a standard-layout [lanes, rows, actions]")
+        };
+        let q = q.as_slice().expect("standard layout");
+        // The target may be a slice of a round's targets: read it in logical order.
+        let errors: Vec<f32> = q
+            .chunks_exact(n_actions)
+            .zip(actions)
+            .zip(target.iter())
+            .map(|((q_row, &a), &y)| q_row[a as usize] - y)
+            .collect();
+        Array::from_shape_vec(IxDyn(&[lanes, rows, 1]), errors)
+            .expect("one error per row")
+            .into_shared()
+            .into()
+    }
+
+    pub fn td_error_grad(
+        errors: FloatTensor<NdArray>,
+        scale: FloatTensor<NdArray>,
+        actions: &[i64],
+        n_actions: usize,
+    ) -> FloatTensor<NdArray> {
+        let (errors, scale) = (f32_array(errors), f32_array(scale));
+        let scale = *scale.iter().next().expect("a one-element scale");
+        let &[lanes, rows, 1] = errors.shape() else {
+            unreachable!("TD errors are [lanes, rows, 1]")
+        };
+        let mut grad = vec![0.0f32; lanes * rows * n_actions];
+        for ((g_row, &a), &e) in grad
+            .chunks_exact_mut(n_actions)
+            .zip(actions)
+            .zip(errors.iter())
+        {
+            // `e * s` is `s * e`: multiplication commutes exactly.
+            let half = e * scale;
+            // A scatter-add into zeros: `0 + g`, which turns -0 into +0 as the op does.
+            g_row[a as usize] = 0.0 + (half + half);
+        }
+        Array::from_shape_vec(IxDyn(&[lanes, rows, n_actions]), grad)
+            .expect("lanes * rows * n_actions values")
+            .into_shared()
+            .into()
     }
 
     pub fn sum_rows(grad: FloatTensor<NdArray>) -> FloatTensor<NdArray> {
@@ -265,6 +401,52 @@ impl<B: Backend + LaneLinearBackend, C: CheckpointStrategy> LaneLinearBackend fo
             )),
         }
     }
+
+    fn squared_td_loss(
+        q: FloatTensor<Self>,
+        target: FloatTensor<Self>,
+        actions: Vec<i64>,
+        batch: usize,
+    ) -> FloatTensor<Self> {
+        let n_actions = dims::<B>(q.primitive())[2];
+        let prep = SquaredTdLossGrad { batch }
+            .prepare::<C>([q.node(), target.node()])
+            .compute_bound()
+            .stateful();
+        let errors = B::td_errors(q.into_primitive(), target.into_primitive(), actions.clone());
+        let loss = mean_square::<B>(errors.clone(), batch);
+        match prep {
+            OpsKind::Tracked(prep) => prep.finish((errors, actions, n_actions), loss),
+            OpsKind::UnTracked(prep) => prep.finish(loss),
+        }
+    }
+}
+
+/// The backward pass of the fused TD loss; its state is the TD errors, the taken actions and
+/// the number of actions.
+#[derive(Debug)]
+struct SquaredTdLossGrad {
+    batch: usize,
+}
+
+impl<B: LaneLinearBackend> Backward<B, 2> for SquaredTdLossGrad {
+    type State = (FloatTensor<B>, Vec<i64>, usize);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [q_node, target_node] = ops.parents;
+        let (errors, actions, n_actions) = ops.state;
+        // The division's backward: the incoming gradient times `1 / batch` in f32.
+        let incoming = grads.consume::<B>(&ops.node);
+        let scale = B::float_mul_scalar(incoming, (1.0 / self.batch as f32).into());
+        if let Some(node) = target_node {
+            // The subtraction's backward negates the error's gradient for `y`.
+            let grad = doubled_scaled::<B>(errors.clone(), scale.clone());
+            grads.register::<B>(node.id, B::float_neg(grad));
+        }
+        if let Some(node) = q_node {
+            grads.register::<B>(node.id, B::td_error_grad(errors, scale, actions, n_actions));
+        }
+    }
 }
 
 /// `x W + b`, then ReLU if `relu`, as one op on any of the project's backends.
@@ -274,6 +456,23 @@ pub fn lane_linear(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<3>, relu: bool)
         weight.into_dispatch(),
         bias.into_dispatch(),
         relu,
+    ))
+}
+
+/// `sum over lanes and rows of (q[l, r, a_lr] - y[l, r])^2 / batch` for Q-values `q`
+/// `[lanes, rows, actions]`, targets `target` `[lanes, rows, 1]` and the taken `actions`
+/// `[lanes, rows]`, as one op.
+pub fn squared_td_loss(
+    q: Tensor<3>,
+    target: Tensor<3>,
+    actions: Vec<i64>,
+    batch: usize,
+) -> Tensor<1> {
+    Tensor::from_dispatch(<Dispatch as LaneLinearBackend>::squared_td_loss(
+        q.into_dispatch(),
+        target.into_dispatch(),
+        actions,
+        batch,
     ))
 }
 
@@ -344,6 +543,57 @@ mod tests {
         for backend in [BackendKind::Ndarray, BackendKind::Flex] {
             for x_tracked in [false, true] {
                 matches_composed(backend.autodiff_device(), x_tracked);
+            }
+        }
+    }
+
+    /// The fused TD loss against `(q.gather(2, a) - y).square().sum() / batch`: the loss
+    /// and the gradients of `q` and (when tracked) `y` agree bit for bit, also scaled.
+    fn loss_matches_composed(device: Device, target_tracked: bool) {
+        let (lanes, rows, n_actions) = (2, 7, 3);
+        let q = random([lanes, rows, n_actions], &device, 10).require_grad();
+        let target = random([lanes, rows, 1], &device, 11);
+        let target = if target_tracked {
+            target.require_grad()
+        } else {
+            target
+        };
+        let mut rng = stream(12, "fused-test");
+        let actions: Vec<i64> = (0..lanes * rows)
+            .map(|_| rng.random_range(0..n_actions as i64))
+            .collect();
+        let fused = squared_td_loss(q.clone(), target.clone(), actions.clone(), rows);
+        let indices = Tensor::<3, burn::tensor::Int>::from_data(
+            TensorData::new(actions, [lanes, rows, 1]),
+            &device,
+        );
+        let composed = (q.clone().gather(2, indices) - target.clone())
+            .square()
+            .sum()
+            .div_scalar(rows as f64);
+        let as_bits = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap()[0].to_bits();
+        assert_eq!(as_bits(fused.clone()), as_bits(composed.clone()));
+
+        // Scaled by 3, so the incoming gradient is not 1.
+        let fused_grads = fused.mul_scalar(3.0).backward();
+        let composed_grads = composed.mul_scalar(3.0).backward();
+        let (f, c) = (
+            q.grad(&fused_grads).unwrap(),
+            q.grad(&composed_grads).unwrap(),
+        );
+        assert_eq!(bits(f), bits(c));
+        if target_tracked {
+            let f = target.grad(&fused_grads).unwrap();
+            let c = target.grad(&composed_grads).unwrap();
+            assert_eq!(bits(f), bits(c));
+        }
+    }
+
+    #[test]
+    fn fused_td_loss_equals_composed_loss_bit_for_bit() {
+        for backend in [BackendKind::Ndarray, BackendKind::Flex] {
+            for target_tracked in [false, true] {
+                loss_matches_composed(backend.autodiff_device(), target_tracked);
             }
         }
     }

@@ -11,6 +11,7 @@
 use burn::tensor::kind::Basic;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
+use crate::fused::squared_td_loss;
 use crate::qnet::{QNetwork, WeightNoise};
 
 /// How the Q-functions of one seed are arranged, and so how their TD loss is formed.
@@ -192,12 +193,8 @@ pub fn td_loss(
     let q = online.forward(ensemble.spread(obs), noise);
     match ensemble {
         Ensemble::Single => {
-            let actions =
-                Tensor::<3, Int>::from_data(TensorData::new(actions, [lanes, b, 1]), device);
-            (q.gather(2, actions) - td_target)
-                .square()
-                .sum()
-                .div_scalar(b as f64)
+            // One op, bit-identical to `(q.gather(2, a) - y).square().sum() / b`.
+            squared_td_loss(q, td_target, actions, b)
         }
         Ensemble::MaskedHeads { n_heads } => {
             let n_actions = q.dims()[2] / n_heads;
