@@ -480,7 +480,7 @@ pub fn squared_td_loss(
 mod tests {
     use super::*;
     use burn::tensor::activation::relu;
-    use burn::tensor::{Device, TensorData};
+    use burn::tensor::{Device, Gradients as TensorGrads, TensorData};
     use rand::RngExt;
 
     use crate::BackendKind;
@@ -526,25 +526,34 @@ mod tests {
 
         let fused_grads = (fused * weights.clone()).sum().backward();
         let composed_grads = (composed * weights).sum().backward();
-        for p in [&w1, &b1, &w2, &b2] {
-            let f = p.grad(&fused_grads).expect("fused gradient");
-            let c = p.grad(&composed_grads).expect("composed gradient");
+        let mut tracked = vec![&w1, &b1, &w2, &b2];
+        if x_tracked {
+            tracked.push(&x);
+        }
+        assert_same_grads(&fused_grads, &composed_grads, &tracked);
+    }
+
+    /// Every tensor's gradient agrees bit for bit between the two backward passes.
+    fn assert_same_grads(fused: &TensorGrads, composed: &TensorGrads, tensors: &[&Tensor<3>]) {
+        for t in tensors {
+            let f = t.grad(fused).expect("fused gradient");
+            let c = t.grad(composed).expect("composed gradient");
             assert_eq!(bits(f), bits(c));
         }
-        if x_tracked {
-            let f = x.grad(&fused_grads).expect("fused gradient of x");
-            let c = x.grad(&composed_grads).expect("composed gradient of x");
-            assert_eq!(bits(f), bits(c));
+    }
+
+    /// `check` on both backends' autodiff devices, with its flag off and on.
+    fn on_both_backends(check: fn(Device, bool)) {
+        for backend in [BackendKind::Ndarray, BackendKind::Flex] {
+            for flag in [false, true] {
+                check(backend.autodiff_device(), flag);
+            }
         }
     }
 
     #[test]
     fn fused_layers_equal_composed_layers_bit_for_bit() {
-        for backend in [BackendKind::Ndarray, BackendKind::Flex] {
-            for x_tracked in [false, true] {
-                matches_composed(backend.autodiff_device(), x_tracked);
-            }
-        }
+        on_both_backends(matches_composed);
     }
 
     /// The fused TD loss against `(q.gather(2, a) - y).square().sum() / batch`: the loss
@@ -577,25 +586,16 @@ mod tests {
         // Scaled by 3, so the incoming gradient is not 1.
         let fused_grads = fused.mul_scalar(3.0).backward();
         let composed_grads = composed.mul_scalar(3.0).backward();
-        let (f, c) = (
-            q.grad(&fused_grads).unwrap(),
-            q.grad(&composed_grads).unwrap(),
-        );
-        assert_eq!(bits(f), bits(c));
+        let mut tracked = vec![&q];
         if target_tracked {
-            let f = target.grad(&fused_grads).unwrap();
-            let c = target.grad(&composed_grads).unwrap();
-            assert_eq!(bits(f), bits(c));
+            tracked.push(&target);
         }
+        assert_same_grads(&fused_grads, &composed_grads, &tracked);
     }
 
     #[test]
     fn fused_td_loss_equals_composed_loss_bit_for_bit() {
-        for backend in [BackendKind::Ndarray, BackendKind::Flex] {
-            for target_tracked in [false, true] {
-                loss_matches_composed(backend.autodiff_device(), target_tracked);
-            }
-        }
+        on_both_backends(loss_matches_composed);
     }
 
     #[test]
