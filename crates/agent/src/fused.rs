@@ -14,20 +14,20 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
-use burn::backend::tensor::{FloatTensor, IntTensor};
+use burn::backend::tensor::{FloatTensor, IndexingUpdateOp, IntTensor};
 use burn::backend::{Autodiff, Backend, Dispatch, TensorMetadata};
 use burn::tensor::{Tensor, TensorData};
 
 #[allow(deprecated)] // NdArray is deprecated upstream but still the design's default backend.
 mod extension {
-    use burn::backend::tensor::{FloatTensor, IndexingUpdateOp};
-    use burn::backend::{Backend, Flex, NdArray, TensorMetadata, backend_extension};
+    use burn::backend::tensor::FloatTensor;
+    use burn::backend::{Backend, Flex, NdArray, backend_extension};
 
-    /// The fused layer and the three element-wise steps around its matmuls, each defaulting
-    /// to the backend's own ops; NdArray replaces the three with single in-place passes
-    /// ([`super::ndarray_kernels`]).
+    /// The two fused ops and their element-wise steps, each step defaulting to the
+    /// backend's own ops; NdArray replaces the steps with single passes
+    /// ([`super::ndarray_kernels`]). Autodiff overrides the two ops (one node each).
     #[backend_extension(NdArray, Flex, Autodiff)]
-    pub trait LaneLinearBackend: Backend {
+    pub trait FusedBackend: Backend {
         /// `x [lanes, rows, in] W [lanes, in, out] + b [lanes, 1, out]`, then ReLU if `relu`.
         fn lane_linear(
             x: FloatTensor<Self>,
@@ -76,8 +76,7 @@ mod extension {
             target: FloatTensor<Self>,
             actions: Vec<i64>,
         ) -> FloatTensor<Self> {
-            let taken = Self::float_gather(2, q, super::action_indices::<Self>(&target, actions));
-            Self::float_sub(taken, target)
+            super::composed_td_errors::<Self>(q, target, actions)
         }
 
         /// The gradient of `s * sum(e^2)` with respect to `q` for the TD errors `e` and the
@@ -89,18 +88,13 @@ mod extension {
             actions: Vec<i64>,
             n_actions: usize,
         ) -> FloatTensor<Self> {
-            let [lanes, rows, _] = super::dims::<Self>(&errors);
-            let (device, dtype) = (errors.device(), errors.dtype());
-            let indices = super::action_indices::<Self>(&errors, actions);
-            let grad = super::doubled_scaled::<Self>(errors, scale);
-            let zeros = Self::float_zeros([lanes, rows, n_actions].into(), &device, dtype.into());
-            Self::float_scatter(2, zeros, indices, grad, IndexingUpdateOp::Add)
+            super::composed_td_error_grad::<Self>(errors, scale, actions, n_actions)
         }
     }
 
-    impl LaneLinearBackend for Flex {}
+    impl FusedBackend for Flex {}
 
-    impl LaneLinearBackend for NdArray {
+    impl FusedBackend for NdArray {
         fn bias_activation(
             z: FloatTensor<Self>,
             bias: FloatTensor<Self>,
@@ -135,7 +129,7 @@ mod extension {
         }
     }
 }
-pub use extension::LaneLinearBackend;
+pub use extension::FusedBackend;
 
 fn composed_bias_activation<B: Backend>(
     z: FloatTensor<B>,
@@ -144,6 +138,29 @@ fn composed_bias_activation<B: Backend>(
 ) -> FloatTensor<B> {
     let z = B::float_add(z, bias);
     if relu { B::relu(z) } else { z }
+}
+
+fn composed_td_errors<B: Backend>(
+    q: FloatTensor<B>,
+    target: FloatTensor<B>,
+    actions: Vec<i64>,
+) -> FloatTensor<B> {
+    let taken = B::float_gather(2, q, action_indices::<B>(&target, actions));
+    B::float_sub(taken, target)
+}
+
+fn composed_td_error_grad<B: Backend>(
+    errors: FloatTensor<B>,
+    scale: FloatTensor<B>,
+    actions: Vec<i64>,
+    n_actions: usize,
+) -> FloatTensor<B> {
+    let [lanes, rows, _] = dims::<B>(&errors);
+    let (device, dtype) = (errors.device(), errors.dtype());
+    let indices = action_indices::<B>(&errors, actions);
+    let grad = doubled_scaled::<B>(errors, scale);
+    let zeros = B::float_zeros([lanes, rows, n_actions].into(), &device, dtype.into());
+    B::float_scatter(2, zeros, indices, grad, IndexingUpdateOp::Add)
 }
 
 /// `sum(e * e) / batch`.
@@ -263,7 +280,7 @@ mod ndarray_kernels {
     ) -> FloatTensor<NdArray> {
         let (q, target) = (f32_array(q), f32_array(target));
         let Some([lanes, rows, n_actions]) = dims3(&q) else {
-            unreachable!("the last layer's output is a standard-layout [lanes, rows, actions]")
+            return super::composed_td_errors::<NdArray>(q.into(), target.into(), actions.to_vec());
         };
         let q = q.as_slice().expect("standard layout");
         // The target may be a slice of a round's targets: read it in logical order.
@@ -286,10 +303,15 @@ mod ndarray_kernels {
         n_actions: usize,
     ) -> FloatTensor<NdArray> {
         let (errors, scale) = (f32_array(errors), f32_array(scale));
-        let scale = *scale.iter().next().expect("a one-element scale");
-        let &[lanes, rows, 1] = errors.shape() else {
-            unreachable!("TD errors are [lanes, rows, 1]")
+        let (&[lanes, rows, 1], Some(&s)) = (errors.shape(), scale.iter().next()) else {
+            return super::composed_td_error_grad::<NdArray>(
+                errors.into(),
+                scale.into(),
+                actions.to_vec(),
+                n_actions,
+            );
         };
+        let scale = s;
         let mut grad = vec![0.0f32; lanes * rows * n_actions];
         for ((g_row, &a), &e) in grad
             .chunks_exact_mut(n_actions)
@@ -342,7 +364,7 @@ struct LaneLinearState<B: Backend> {
     activated: Option<FloatTensor<B>>,
 }
 
-impl<B: LaneLinearBackend> Backward<B, 3> for LaneLinearGrad {
+impl<B: FusedBackend> Backward<B, 3> for LaneLinearGrad {
     type State = LaneLinearState<B>;
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
@@ -369,7 +391,7 @@ impl<B: LaneLinearBackend> Backward<B, 3> for LaneLinearGrad {
     }
 }
 
-impl<B: Backend + LaneLinearBackend, C: CheckpointStrategy> LaneLinearBackend for Autodiff<B, C> {
+impl<B: Backend + FusedBackend, C: CheckpointStrategy> FusedBackend for Autodiff<B, C> {
     fn lane_linear(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -429,7 +451,7 @@ struct SquaredTdLossGrad {
     batch: usize,
 }
 
-impl<B: LaneLinearBackend> Backward<B, 2> for SquaredTdLossGrad {
+impl<B: FusedBackend> Backward<B, 2> for SquaredTdLossGrad {
     type State = (FloatTensor<B>, Vec<i64>, usize);
 
     fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
@@ -451,7 +473,7 @@ impl<B: LaneLinearBackend> Backward<B, 2> for SquaredTdLossGrad {
 
 /// `x W + b`, then ReLU if `relu`, as one op on any of the project's backends.
 pub fn lane_linear(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<3>, relu: bool) -> Tensor<3> {
-    Tensor::from_dispatch(<Dispatch as LaneLinearBackend>::lane_linear(
+    Tensor::from_dispatch(<Dispatch as FusedBackend>::lane_linear(
         x.into_dispatch(),
         weight.into_dispatch(),
         bias.into_dispatch(),
@@ -468,7 +490,7 @@ pub fn squared_td_loss(
     actions: Vec<i64>,
     batch: usize,
 ) -> Tensor<1> {
-    Tensor::from_dispatch(<Dispatch as LaneLinearBackend>::squared_td_loss(
+    Tensor::from_dispatch(<Dispatch as FusedBackend>::squared_td_loss(
         q.into_dispatch(),
         target.into_dispatch(),
         actions,
