@@ -5,7 +5,7 @@ mod common;
 use common::{real, repo};
 
 fn fixture(name: &str) -> std::path::PathBuf {
-    repo().join("../shared/fixtures/bgm").join(name)
+    repo().join("tests/fixtures/bgm").join(name)
 }
 
 #[test]

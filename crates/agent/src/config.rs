@@ -35,7 +35,8 @@ impl Algo {
     }
 }
 
-/// Agent hyperparameters. Defaults follow SPEC.md (the public reference configs for N-Chain).
+/// Agent hyperparameters. Defaults follow the public reference configs for N-Chain
+/// (`configs/nchain/REFERENCE.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AgentConfig {

@@ -49,7 +49,8 @@ fn invalid(key: &str, message: String) -> EnvError {
     }
 }
 
-/// Configuration of [`DbsEnv`]. Every field has a default (SPEC.md, "DBS environment").
+/// Configuration of [`DbsEnv`]. Every field has a default: the paper's (section 3.2) where it
+/// states one, else this project's choice, said so below.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DbsConfig {
@@ -57,12 +58,14 @@ pub struct DbsConfig {
     pub condition: Condition,
     /// Neurons per nucleus (paper: 10).
     pub n_neurons: usize,
-    /// Simulated time of one control step, ms (SPEC: 100). A multiple of 0.01 ms.
+    /// Simulated time of one control step, ms (100; the paper does not state it). A multiple
+    /// of 0.01 ms.
     pub step_ms: f64,
-    /// Control steps per episode (SPEC: 100, i.e. 10 s); the last is a truncation.
+    /// Control steps per episode (100, i.e. 10 s; not stated in the paper); the last is a
+    /// truncation.
     pub steps_per_episode: usize,
     /// Time simulated without stimulation at every reset and not shown to the agent, ms
-    /// (SPEC: 1000). At least 200 (the transient) + `beta_window_ms` + `step_ms`, so that
+    /// (1000; not stated in the paper). At least 200 (the transient) + `beta_window_ms` + `step_ms`, so that
     /// the first observation is measured on full windows after the transient.
     pub warmup_ms: f64,
     /// C, the cost per 15 Hz of stimulation: an action at `15 i` Hz costs `C i`, for i in
@@ -73,7 +76,8 @@ pub struct DbsConfig {
     /// against -1.09 for 15 Hz, and from C = 0.11 on the two are even; a cost of C i / 12
     /// would make the highest frequency best for every C in the range.
     pub stimulation_cost: f64,
-    /// Past per-step normalised P_beta values in the observation (SPEC: 8).
+    /// Past per-step normalised P_beta values in the observation (8; the paper's state is "the
+    /// discretized sequence of past P_beta signals", of unstated length).
     pub history_len: usize,
     /// Quantise each observed value to this many evenly spaced levels on
     /// [0, `observation_max`] (values above are clipped), or not at all (the default).
@@ -81,13 +85,13 @@ pub struct DbsConfig {
     /// The top quantisation level, in units of untreated PD (used only with
     /// `observation_levels`; 45 Hz DBS reads 1.5-1.8).
     pub observation_max: f64,
-    /// Trailing window of the P_beta estimate, whole ms (bgm-model.md: 500).
+    /// Trailing window of the P_beta estimate, whole ms (500; `docs/bgm-model.md`).
     pub beta_window_ms: f64,
     /// Trailing-window estimates averaged into one step's P_beta, at evenly spaced ends
     /// inside the step; must divide the step's samples (default 5: every 20 ms).
     pub beta_evaluations_per_step: usize,
     /// The sliding window of the Error Index that [`DbsEnv::info`] reports, ms, ending at
-    /// the step's end (issue 6: 1000).
+    /// the step's end (1000: about 14 SMC pulses per estimate).
     pub ei_window_ms: f64,
     /// The simulator's exponential.
     pub exp: ExpKind,

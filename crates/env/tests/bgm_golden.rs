@@ -1,5 +1,5 @@
-//! The BGM against the golden fixtures of `shared/fixtures/bgm/` (from the published code),
-//! the behaviour bgm-model.md expects, and the CSV loaders' errors.
+//! The BGM against the golden fixtures of `tests/fixtures/bgm/` (from the published code),
+//! the behaviour `docs/bgm-model.md` describes, and the CSV loaders' errors.
 
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -9,7 +9,7 @@ use real_env::bgm::{
 };
 use real_env::{CsvProblem, EnvError};
 
-const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/fixtures/bgm");
+const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/fixtures/bgm");
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(FIXTURES).join(name)

@@ -3,7 +3,7 @@ use serde::{Deserialize, Serialize};
 use crate::RobustError;
 
 /// The `[train]` section: length of a run, evaluation and checkpoint cadence.
-/// Defaults: SPEC.md (the public reference's N-Chain protocol).
+/// Defaults: the public reference's N-Chain protocol (`configs/nchain/REFERENCE.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {

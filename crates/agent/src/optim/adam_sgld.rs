@@ -23,7 +23,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{AgentError, invalid};
 use crate::rng::StreamRng;
 
-/// Hyperparameters of [`AdamSgld`] (defaults: SPEC.md, from the public reference configs).
+/// Hyperparameters of [`AdamSgld`] (defaults: the public reference code's N-Chain settings,
+/// `configs/nchain/REFERENCE.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AdamSgldConfig {

@@ -29,7 +29,7 @@ const HEAD_VALUE: &str = "episode-head";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BootstrappedConfig {
-    /// Number of heads K (SPEC.md: 10).
+    /// Number of heads K (10, as Osband et al. 2016 use; the reference sweeps 1, 2, 4, 8).
     pub n_heads: usize,
     /// Probability that a head trains on a transition (Osband et al. 2016 use 0.5 on their
     /// chain; 1 trains every head on every transition, as the Explorer reference does).

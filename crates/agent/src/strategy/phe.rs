@@ -12,7 +12,7 @@
 //! - Acting, in training and evaluation: greedy on the max over copies (no epsilon).
 //!
 //! Unlike the Explorer code, which redraws the reward noise at every gradient step, the
-//! perturbations are fixed per transition (SPEC.md, and the PHE paper's perturbed history);
+//! perturbations are fixed per transition (the PHE paper's perturbed history, Ishfaq et al. 2021);
 //! the reference's extra noisy L2 penalty on the parameters is left out.
 
 use rand_distr::{Distribution, Normal};
@@ -33,7 +33,7 @@ const PERTURBATION_STREAM: &str = "reward-perturbation";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PheConfig {
-    /// Number of perturbed copies M (SPEC.md: 4).
+    /// Number of perturbed copies M (4; the reference sweeps 1, 2, 4, 8).
     pub n_copies: usize,
     /// Standard deviation of the reward perturbations (the reference's `noise_std`; 0.01
     /// from an N = 25 sweep over 0.01, 0.1, 1).

@@ -1,4 +1,4 @@
-//! Initial states and SMC pulse trains in the CSV format of `shared/fixtures/bgm/`: a header
+//! Initial states and SMC pulse trains in the CSV format of `tests/fixtures/bgm/`: a header
 //! line, then one row of comma-separated numbers per line. Every error names the file and
 //! the line. The `parse_*` functions take the text and a name for it; `load_*` read a file.
 

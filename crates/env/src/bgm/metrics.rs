@@ -38,7 +38,7 @@ impl TimeWindow {
     }
 }
 
-/// The Error Index of bgm-model.md over `window`: the SMC pulses with onset >= start through
+/// The Error Index of `docs/bgm-model.md` over `window`: the SMC pulses with onset >= start through
 /// the last onset <= end - 25 ms are counted; for each, exactly one thalamic spike in
 /// [onset, onset + 25) is a relay (zero or several is one error) and every spike from
 /// onset + 25 ms to the next onset is one more error. The last pulse counted is scored on

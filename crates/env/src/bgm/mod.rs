@@ -1,5 +1,5 @@
 //! The basal-ganglia model (BGM) of So, Kent & Grill (2012), the network behind the DBS
-//! environment; `shared/design/bgm-model.md` is its specification.
+//! environment; `docs/bgm-model.md` is its specification.
 //!
 //! - [`BatchedNetwork`]: B independent networks of n neurons per nucleus (TH, STN, GPe, GPi),
 //!   stepped together by forward Euler at [`DT_MS`], each with its own condition, initial

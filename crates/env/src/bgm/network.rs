@@ -1,4 +1,4 @@
-//! The network of bgm-model.md, stepped by forward Euler for B independent networks at once.
+//! The network of `docs/bgm-model.md`, stepped by forward Euler for B independent networks at once.
 //!
 //! Layout: structure of arrays, lane-major. Every state variable of a nucleus is one
 //! `Vec<f64>` of `n_neurons * n_lanes` values, and neuron `j` of lane `b` sits at

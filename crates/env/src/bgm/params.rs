@@ -1,4 +1,4 @@
-//! The constants of So, Kent & Grill (2012), as listed in `shared/design/bgm-model.md`.
+//! The constants of So, Kent & Grill (2012), as listed in `docs/bgm-model.md`.
 //!
 //! Units: ms, mV, uA/cm^2, mS/cm^2. The membrane capacitance is 1 uF/cm^2, so it does not
 //! appear in the update of V.
