@@ -152,6 +152,35 @@ fn a_failing_combination_is_reported_and_the_others_finish() {
     assert!(rows[2].starts_with("7,ok,2,"), "{}", rows[2]);
 }
 
+/// A combination whose training diverges (DQN at lr = 1e8: a non-finite TD loss at its first
+/// gradient step, env step 1001) is a failed row that says where, and the other finishes. A
+/// second sweep does not run it again (it would diverge again) and still reports it.
+#[test]
+fn a_diverging_combination_is_a_failed_row_naming_step_and_seed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sw");
+    for round in ["first", "second"] {
+        let run = sweep(&out, &["--grid", "agent.lr=1e-3,1e8"]);
+        assert!(!run.status.success(), "{round}");
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(stderr.contains("1 of 2 combinations"), "{round}: {stderr}");
+        let text = std::fs::read_to_string(out.join("table.csv")).unwrap();
+        let rows: Vec<&str> = text.lines().skip(1).collect();
+        assert!(rows[0].starts_with("1e-3,ok,2,"), "{round}: {}", rows[0]);
+        assert!(
+            rows[1].starts_with(
+                "1e8,\"failed: training diverged at env step 1001 of the protagonist, seed 1: \
+                 non-finite TD loss\",0,"
+            ),
+            "{round}: {}",
+            rows[1]
+        );
+        if round == "second" {
+            assert_eq!(stderr.matches("complete, skipped").count(), 2, "{stderr}");
+        }
+    }
+}
+
 #[test]
 fn runs_with_an_attack_test_tabulate_it_per_attacker() {
     let tmp = tempfile::tempdir().unwrap();

@@ -155,3 +155,160 @@ fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
     assert!(stderr.contains("checkpoint.bin is damaged"), "{stderr}");
     assert!(stderr.contains("(0 seeds, 0 envs)"), "{stderr}");
 }
+
+/// A run killed before it wrote any checkpoint (here: checkpoints off, killed as soon as it
+/// has recorded its config and seeds) starts over from its recorded config on `--resume`,
+/// and ends with the same evals as a run that was never interrupted, seed by seed.
+#[test]
+fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
+    use std::time::{Duration, Instant};
+    let tmp = tempfile::tempdir().unwrap();
+    let args = [
+        "--set",
+        "env.n=10",
+        "--set",
+        "train.env_steps=6000",
+        "--set",
+        "train.checkpoint_every=0",
+        "--seeds",
+        "1..2",
+    ];
+    let full = tmp.path().join("full");
+    train("nchain/lmcdqn.toml", &full, &args);
+
+    let cut = tmp.path().join("cut");
+    let group = cut.join("nchain-lmcdqn-seeds1_2");
+    let mut child = common::train_command("nchain/lmcdqn.toml", &cut, &args)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !group.join("seeds.json").exists() {
+        assert!(
+            Instant::now() < deadline,
+            "the run never recorded its seeds"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !group.join("checkpoint.bin").exists(),
+        "killed before any checkpoint"
+    );
+
+    let out = real()
+        .arg("train")
+        .arg("--resume")
+        .arg(&group)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("starting the run over"), "{stderr}");
+    for seed in [1, 2] {
+        let evals = |root: &std::path::Path| {
+            std::fs::read(root.join(format!("nchain-lmcdqn-seed{seed}/evals.csv"))).unwrap()
+        };
+        assert_eq!(evals(&full), evals(&cut), "seed {seed}");
+    }
+
+    // A folder that holds neither a config nor a checkpoint is no run to resume.
+    let empty = tmp.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    let out = real()
+        .arg("train")
+        .arg("--resume")
+        .arg(&empty)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("holds no config.toml"), "{stderr}");
+}
+
+/// Training that diverges (Adam SGLD at lr = 0.1 on N-Chain: the TD loss is non-finite
+/// at env step 50) stops with an error naming the step, the seed and the quantity; the
+/// evaluations and the checkpoint written before it (every 20 steps) stay, hold no NaN or
+/// infinity, and the failure is recorded in every seed's summary.json.
+#[test]
+fn a_diverged_run_is_an_error_and_writes_nothing_non_finite() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out_dir = tmp.path().join("runs");
+    let output = common::train_command(
+        "nchain/lmcdqn.toml",
+        &out_dir,
+        &[
+            "--set",
+            "agent.lr=0.1",
+            "--set",
+            "train.env_steps=3000",
+            "--set",
+            "train.eval_every=20",
+            "--set",
+            "train.checkpoint_every=20",
+            "--seeds",
+            "1..2",
+        ],
+    )
+    .output()
+    .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("diverged at env step 50 of the protagonist, seed 1: non-finite TD loss"),
+        "{stderr}"
+    );
+    for seed in [1, 2] {
+        let dir = out_dir.join(format!("nchain-lmcdqn-seed{seed}"));
+        let failure = &common::summary(&dir)["failure"];
+        assert_eq!(failure["kind"], "diverged");
+        assert_eq!(failure["env_step"], 50);
+        assert_eq!(failure["seed"], 1);
+        let evals = std::fs::read_to_string(dir.join("evals.csv")).unwrap();
+        assert_eq!(
+            evals.lines().count(),
+            3,
+            "header + the evaluations at 20 and 40"
+        );
+    }
+    for entry in walk(&out_dir) {
+        if entry.extension().is_some_and(|e| e == "bin") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&entry).unwrap().to_lowercase();
+        assert!(
+            !text.contains("nan") && !text.contains("inf"),
+            "{}: {text}",
+            entry.display()
+        );
+    }
+    // The checkpoint is the one of env step 40: it loads, and its protagonist is finite.
+    let eval = real()
+        .arg("eval")
+        .arg("--run")
+        .arg(out_dir.join("nchain-lmcdqn-seeds1_2"))
+        .args(["--episodes", "2"])
+        .output()
+        .unwrap();
+    let report = String::from_utf8_lossy(&eval.stdout).to_lowercase();
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    assert!(!report.contains("nan"), "{report}");
+}
+
+/// Every file under `dir`.
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap().flatten() {
+        let path = entry.path();
+        match path.is_dir() {
+            true => files.extend(walk(&path)),
+            false => files.push(path),
+        }
+    }
+    files
+}

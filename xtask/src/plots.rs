@@ -9,26 +9,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use real_robust::stats;
+use real_results::stats::mean_ci;
 
 use crate::figures::{Line, Panel, Style};
 use crate::tables::{SweepTable, split_csv_line};
-
-/// Bootstrap resamples per interval.
-const RESAMPLES: usize = 10_000;
-
-/// Mean and 95% bootstrap interval of `values`, or `None` if there are none. One value has
-/// the interval of a point.
-pub fn mean_ci(values: &[f64]) -> Option<(f64, f64, f64)> {
-    match values {
-        [] => None,
-        [v] => Some((*v, *v, *v)),
-        _ => {
-            let (low, high) = stats::bootstrap_ci(values, 0.95, RESAMPLES);
-            Some((stats::mean(values), low, high))
-        }
-    }
-}
 
 /// A line through `(x, samples)` points: the mean and interval of each point's samples.
 pub fn line_of(label: &str, points: &BTreeMap<OrderedX, Vec<f64>>) -> Line {
@@ -370,27 +354,6 @@ pub fn delay(
     Ok(vec![("delay".to_string(), vec![panel], 1)])
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_interval_of_a_line_point_is_the_bootstrap_interval_of_its_samples() {
-        // Two samples: every resample mean is 1, 1.5 or 2 with probabilities 1/4, 1/2, 1/4,
-        // so the 2.5% and 97.5% quantiles of 10 000 resample means are 1 and 2.
-        let mut points = BTreeMap::new();
-        points.insert(OrderedX(20.0), vec![1.0, 2.0]);
-        points.insert(OrderedX(10.0), vec![3.0]);
-        points.insert(OrderedX(30.0), vec![]);
-        let line = line_of("x", &points);
-        assert_eq!(line.x, [10.0, 20.0]);
-        assert_eq!(line.mean, [3.0, 1.5]);
-        assert_eq!(line.low, [3.0, 1.0]);
-        assert_eq!(line.high, [3.0, 2.0]);
-        assert_eq!(mean_ci(&[]), None);
-    }
-}
-
 /// What a figure shows, for the results README.
 pub fn caption(stem: &str) -> &'static str {
     match stem {
@@ -428,5 +391,26 @@ pub fn caption(stem: &str) -> &'static str {
             `sweeps/delay-real-lmcdqn`); 95% intervals over seeds."
         }
         _ => "",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_interval_of_a_line_point_is_the_bootstrap_interval_of_its_samples() {
+        // Two samples: every resample mean is 1, 1.5 or 2 with probabilities 1/4, 1/2, 1/4,
+        // so the 2.5% and 97.5% quantiles of 10 000 resample means are 1 and 2.
+        let mut points = BTreeMap::new();
+        points.insert(OrderedX(20.0), vec![1.0, 2.0]);
+        points.insert(OrderedX(10.0), vec![3.0]);
+        points.insert(OrderedX(30.0), vec![]);
+        let line = line_of("x", &points);
+        assert_eq!(line.x, [10.0, 20.0]);
+        assert_eq!(line.mean, [3.0, 1.5]);
+        assert_eq!(line.low, [3.0, 1.0]);
+        assert_eq!(line.high, [3.0, 2.0]);
+        assert_eq!(mean_ci(&[]), None);
     }
 }

@@ -5,8 +5,86 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
+use real_results::layout::{
+    self, RUNS, SUMMARY, TABLE, columns, combination_dir_name, combination_label, seed_dir_name,
+};
 
 use crate::{real_binary, repo};
+
+/// The attacker of the attack test trained against the frozen protagonist, and no attacker,
+/// as `real` names them (in `attack_<attacker>_*` and `timeline_<adversary>_*` columns and in
+/// the time lines of summary.json).
+pub const TRAINED: &str = "trained";
+pub const UNATTACKED: &str = "none";
+
+/// The config keys the experiments sweep over (their values name the combination folders).
+pub const CHAIN_LENGTH: &str = "env.n";
+pub const STIMULATION_COST: &str = "env.stimulation_cost";
+pub const ADVERSARIAL_TRAINING: &str = "robust.adversarial_training";
+pub const DELAY_LAMBDA: &str = "delay.lambda";
+
+/// The name of the DBS runs of `algo` (`name` in `configs/dbs/real-<algo>.toml`).
+pub fn dbs_run_name(algo: &str) -> String {
+    format!("dbs-real-{algo}")
+}
+
+/// The table of sweep `name` under `sweeps`.
+pub fn sweep_table(sweeps: &Path, name: &str) -> PathBuf {
+    sweeps.join(name).join(TABLE)
+}
+
+/// The folder of the combination `key = value` of a one-axis sweep whose folder is `sweep`.
+pub fn combination_dir(sweep: &Path, key: &str, value: &str) -> PathBuf {
+    sweep
+        .join(RUNS)
+        .join(combination_dir_name(&combination_label(&[(key, value)])))
+}
+
+/// The folder of seed `seed` of run `run` in the combination `key = value` of `sweep`.
+pub fn seed_dir(sweep: &Path, key: &str, value: &str, run: &str, seed: u64) -> PathBuf {
+    combination_dir(sweep, key, value).join(seed_dir_name(run, seed))
+}
+
+/// Column of a statistic (`columns::MEAN`, ...) of the seeds' final returns.
+pub fn final_return(stat: &str) -> String {
+    stat.to_string()
+}
+
+/// Column of a statistic of the attack test's return under the trained attacker.
+pub fn trained_attack(stat: &str) -> String {
+    columns::attack(TRAINED, stat)
+}
+
+/// The file stem ([`layout::timeline_stem`]) of the time lines a finished DBS run in `run`
+/// wrote for its controller under `adversary` ([`UNATTACKED`] or [`TRAINED`]), as its
+/// summary.json records them; `None` if it has no summary.json or no such time line.
+pub fn timeline_stem_of(run: &Path, adversary: &str) -> Result<Option<String>> {
+    let path = run.join(SUMMARY);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(None);
+    };
+    let json: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a run summary", path.display()))?;
+    let Some(timelines) = json["timeline"].as_array() else {
+        return Ok(None);
+    };
+    let Some(test) = timelines.iter().find(|t| t["adversary"] == adversary) else {
+        return Ok(None);
+    };
+    match (test["stimulation"].as_str(), test["p"].as_f64()) {
+        (Some(stimulation), Some(p)) => Ok(Some(layout::timeline_stem(stimulation, adversary, p))),
+        _ => bail!(
+            "{}: a time line without stimulation or p: {test}",
+            path.display()
+        ),
+    }
+}
+
+/// The file stem of a baseline's time lines (`real eval --timeline --stimulation <name>`,
+/// unattacked).
+pub fn baseline_stem(stimulation: &str) -> String {
+    layout::timeline_stem(stimulation, UNATTACKED, 0.0)
+}
 
 /// Writes `rows` as lines through a temp file and a rename: an interrupted task never leaves
 /// a half-written table.
@@ -45,7 +123,7 @@ impl SweepTable {
 
     /// The row whose `key` column equals `value`, if it completed.
     pub fn row(&self, key: &str, value: &str) -> Option<&Vec<String>> {
-        let (k, status) = (self.col(key)?, self.col("status")?);
+        let (k, status) = (self.col(key)?, self.col(columns::STATUS)?);
         self.rows
             .iter()
             .find(|r| r.get(k).map(String::as_str) == Some(value) && r[status] == "ok")
@@ -53,7 +131,8 @@ impl SweepTable {
 
     /// A C-tuning sweep's completed rows as `(C, mean EI, mean frequency)`, unattacked.
     pub fn dbs_candidates(&self) -> Vec<(String, f64, f64)> {
-        let (Some(k), Some(status)) = (self.col("env.stimulation_cost"), self.col("status")) else {
+        let (Some(k), Some(status)) = (self.col(STIMULATION_COST), self.col(columns::STATUS))
+        else {
             return Vec::new();
         };
         let value = |row: &[String], name: &str| -> Option<f64> {
@@ -63,8 +142,8 @@ impl SweepTable {
             .iter()
             .filter(|r| r[status] == "ok")
             .filter_map(|row| {
-                let ei = value(row, "timeline_none_ei_mean")?;
-                let hz = value(row, "timeline_none_hz_mean")?;
+                let ei = value(row, &columns::timeline(UNATTACKED, columns::EI, columns::MEAN))?;
+                let hz = value(row, &columns::timeline(UNATTACKED, columns::HZ, columns::MEAN))?;
                 Some((row[k].clone(), ei, hz))
             })
             .collect()
@@ -74,14 +153,11 @@ impl SweepTable {
         self.header.iter().position(|h| h == name)
     }
 
-    /// `mean,se` of `prefix` (`""` for the final return, `attack_trained_` for the attack).
-    pub fn mean_se(&self, row: &[String], prefix: &str) -> String {
-        let get = |name: String| self.col(&name).map_or("", |c| row[c].as_str()).to_string();
-        format!(
-            "{},{}",
-            get(format!("{prefix}mean")),
-            get(format!("{prefix}se"))
-        )
+    /// `mean,se` of a quantity whose statistic `stat` is in column `column(stat)` (e.g.
+    /// [`final_return`], [`trained_attack`]); a missing column is an empty cell.
+    pub fn mean_se(&self, row: &[String], column: impl Fn(&str) -> String) -> String {
+        let get = |stat: &str| self.col(&column(stat)).map_or("", |c| row[c].as_str());
+        format!("{},{}", get(columns::MEAN), get(columns::SE))
     }
 }
 
@@ -110,23 +186,23 @@ pub fn fig1_table(results: &Path, algos: &[String], ns: &[usize]) -> Result<()> 
     let mut rows =
         vec!["algo,n,a_mean,a_se,b_mean,b_se,c_mean,c_se,c_train_mean,c_train_se".to_string()];
     for algo in algos {
-        let a = SweepTable::read(&sweeps.join(format!("fig1a-{algo}/table.csv")))?;
-        let b = SweepTable::read(&sweeps.join(format!("fig1b-{algo}/table.csv")))?;
-        let c = SweepTable::read(&sweeps.join(format!("fig1c-{algo}/table.csv")))?;
+        let a = SweepTable::read(&sweep_table(&sweeps, &format!("fig1a-{algo}")))?;
+        let b = SweepTable::read(&sweep_table(&sweeps, &format!("fig1b-{algo}")))?;
+        let c = SweepTable::read(&sweep_table(&sweeps, &format!("fig1c-{algo}")))?;
         for n in ns.iter().map(usize::to_string) {
             let n = n.as_str();
-            let a_row = a.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
-            let b_row = b.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
-            let c_row = c.as_ref().and_then(|t| t.row("env.n", n).map(|r| (t, r)));
+            let a_row = a.as_ref().and_then(|t| t.row(CHAIN_LENGTH, n).map(|r| (t, r)));
+            let b_row = b.as_ref().and_then(|t| t.row(CHAIN_LENGTH, n).map(|r| (t, r)));
+            let c_row = c.as_ref().and_then(|t| t.row(CHAIN_LENGTH, n).map(|r| (t, r)));
             if a_row.is_none() && b_row.is_none() && c_row.is_none() {
                 continue;
             }
             let a = b_row
                 .or(a_row)
-                .map_or(",".into(), |(t, r)| t.mean_se(r, ""));
-            let b = b_row.map_or(",".into(), |(t, r)| t.mean_se(r, "attack_trained_"));
+                .map_or(",".into(), |(t, r)| t.mean_se(r, final_return));
+            let b = b_row.map_or(",".into(), |(t, r)| t.mean_se(r, trained_attack));
             let (c, c_train) = c_row.map_or((",".into(), ",".into()), |(t, r)| {
-                (t.mean_se(r, "attack_trained_"), t.mean_se(r, ""))
+                (t.mean_se(r, trained_attack), t.mean_se(r, final_return))
             });
             rows.push(format!("{algo},{n},{a},{b},{c},{c_train}"));
         }
@@ -137,11 +213,14 @@ pub fn fig1_table(results: &Path, algos: &[String], ns: &[usize]) -> Result<()> 
 /// The metrics of a Fig. 3 test, as `real sweep` names its columns and as the time-line
 /// JSON names its fields.
 const FIG3_METRICS: [(&str, &str); 4] = [
-    ("ei", "error_index"),
-    ("hz", "frequency_hz"),
-    ("beta", "beta_normalised"),
-    ("reward", "reward"),
+    (columns::EI, "error_index"),
+    (columns::HZ, "frequency_hz"),
+    (columns::BETA, "beta_normalised"),
+    (columns::REWARD, "reward"),
 ];
+
+/// The time-line tests of a DBS run's controller: unattacked and under the trained attacker.
+const FIG3_TESTS: [&str; 2] = [UNATTACKED, TRAINED];
 
 /// The EI threshold of the paper's choice of C (Gao et al. 2020).
 const EI_THRESHOLD: f64 = 0.1;
@@ -167,7 +246,7 @@ pub const BASELINES: [(&str, &str); 3] = [
 pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
     let sweeps = results.join("sweeps");
     let mut header = "algo,stimulation_cost,final_return_mean".to_string();
-    for test in ["none", "trained"] {
+    for test in FIG3_TESTS {
         for (metric, _) in FIG3_METRICS {
             header += &format!(",{test}_{metric}_mean,{test}_{metric}_se");
         }
@@ -180,25 +259,27 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
     ];
     let mut choices = Vec::new();
     for algo in algos {
-        let Some(table) = SweepTable::read(&sweeps.join(format!("dbs-c-{algo}/table.csv")))? else {
+        let tuning_sweep = sweeps.join(format!("dbs-c-{algo}"));
+        let Some(table) = SweepTable::read(&tuning_sweep.join(TABLE))? else {
             continue;
         };
-        let key = "env.stimulation_cost";
-        let (Some(k), Some(status)) = (table.col(key), table.col("status")) else {
-            bail!("dbs-c-{algo}/table.csv has no {key} or status column");
+        let (Some(k), Some(status)) = (table.col(STIMULATION_COST), table.col(columns::STATUS))
+        else {
+            bail!(
+                "dbs-c-{algo}/{TABLE} has no {STIMULATION_COST} or {} column",
+                columns::STATUS
+            );
         };
         for row in table.rows.iter().filter(|r| r[status] == "ok") {
             let mut line = format!(
                 "{algo},{},{}",
                 row[k],
-                table.mean_se(row, "").split(',').next().unwrap_or("")
+                table.col(columns::MEAN).map_or("", |c| row[c].as_str())
             );
-            for test in ["none", "trained"] {
+            for test in FIG3_TESTS {
                 for (metric, _) in FIG3_METRICS {
-                    line += &format!(
-                        ",{}",
-                        table.mean_se(row, &format!("timeline_{test}_{metric}_"))
-                    );
+                    let column = |stat: &str| columns::timeline(test, metric, stat);
+                    line += &format!(",{}", table.mean_se(row, column));
                 }
             }
             tuning.push(line);
@@ -208,18 +289,16 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
             continue;
         };
         println!("{algo}: chosen C = {cost}");
-        let standard = sweeps.join(format!(
-            "dbs-c-{algo}/runs/{key}={cost}/dbs-real-{algo}-seed1"
-        ));
-        let real = sweeps.join(format!(
-            "fig3-{algo}/runs/robust.adversarial_training=true/dbs-real-{algo}-seed1"
-        ));
+        let run = dbs_run_name(algo);
+        let standard = seed_dir(&tuning_sweep, STIMULATION_COST, cost, &run, 1);
+        let fig3_sweep = sweeps.join(format!("fig3-{algo}"));
+        let real = seed_dir(&fig3_sweep, ADVERSARIAL_TRAINING, "true", &run, 1);
         for (training, dir) in [("standard", &standard), ("real", &real)] {
-            for (test, file) in [
-                ("none", "timeline-agent.json"),
-                ("trained", "timeline-agent-trained-p0.1.json"),
-            ] {
-                if let Some(line) = fig3_row(&dir.join(file))? {
+            for test in FIG3_TESTS {
+                let Some(stem) = timeline_stem_of(dir, test)? else {
+                    continue;
+                };
+                if let Some(line) = fig3_row(&dir.join(format!("{stem}.json")))? {
                     fig3.push(format!("{algo},{training},{cost},{test},{line}"));
                 }
             }
@@ -235,7 +314,7 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
     if let Some(dir) = choices.first().map(|c| &c.standard) {
         let mut real = None;
         for (stimulation, _) in BASELINES {
-            let file = dir.join(format!("timeline-{stimulation}.json"));
+            let file = dir.join(format!("{}.json", baseline_stem(stimulation)));
             if !file.exists() {
                 let binary = match &real {
                     Some(binary) => binary,

@@ -18,6 +18,14 @@ pub enum AgentError {
     /// A checkpoint could not be restored into this agent.
     #[error("checkpoint does not fit this agent: {0}")]
     Checkpoint(String),
+    /// Training produced a non-finite value: the run's numbers are meaningless from here on.
+    /// `lane` is the first lane whose parameters are non-finite (`None` when the loss is
+    /// non-finite but every parameter still is finite: the loss sums all lanes).
+    #[error("non-finite {quantity}{}", lane.map_or(String::new(), |l| format!(" in lane {l}")))]
+    Diverged {
+        lane: Option<usize>,
+        quantity: &'static str,
+    },
     /// A tensor could not be read back from the backend.
     #[error("tensor read failed: {0}")]
     Tensor(String),

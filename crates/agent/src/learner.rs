@@ -351,6 +351,7 @@ impl QLearner {
             &inner,
         );
         let heads = self.ensemble.heads();
+        let mut last_loss = None;
         for (step, batch) in online.into_iter().enumerate() {
             let rows = step * b..(step + 1) * b;
             let step_target = td_target.clone().slice([0..self.lanes, rows, 0..heads]);
@@ -363,12 +364,30 @@ impl QLearner {
                 shape,
                 &self.device,
             );
+            if step + 1 == steps {
+                last_loss = Some(loss.clone());
+            }
             let grads = GradientsParams::from_grads(loss.backward(), &self.online);
             let network = std::mem::replace(&mut self.online, QNetwork { layers: Vec::new() });
             self.online = self.optimizer.step(self.config.lr, network, grads);
             self.counters.grad_steps += 1;
         }
         self.acting = None;
+        // Divergence check: one scalar read per round. The loss sums every lane, so on a
+        // non-finite one the parameters (just updated with its gradient) say which lane.
+        // A non-finite parameter shows in the next round's loss; before an evaluation or a
+        // checkpoint the loop checks the parameters themselves (`check_finite`).
+        if let Some(loss) = last_loss {
+            let value = loss
+                .try_into_vec_as::<f32>()
+                .map_err(|e| AgentError::Tensor(format!("{e:?}")))?;
+            if !value.iter().all(|v| v.is_finite()) {
+                return Err(AgentError::Diverged {
+                    lane: self.first_non_finite_lane()?,
+                    quantity: "TD loss",
+                });
+            }
+        }
         if self
             .counters
             .grad_steps
@@ -377,6 +396,32 @@ impl QLearner {
             self.target = self.online.valid();
         }
         Ok(())
+    }
+
+    /// Errs with [`AgentError::Diverged`] if a parameter of the online network is not finite.
+    pub fn check_finite(&self) -> Result<(), AgentError> {
+        match self.first_non_finite_lane()? {
+            Some(lane) => Err(AgentError::Diverged {
+                lane: Some(lane),
+                quantity: "parameters",
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// The first seed lane with a non-finite online parameter (tensors are lane-major, and a
+    /// seed's copies are adjacent network lanes).
+    fn first_non_finite_lane(&self) -> Result<Option<usize>, AgentError> {
+        let copies = self.shape.lanes / self.lanes;
+        let mut first: Option<usize> = None;
+        for tensor in self.online.to_host()? {
+            let per_lane = tensor.len() / self.shape.lanes;
+            if let Some(idx) = tensor.iter().position(|v| !v.is_finite()) {
+                let lane = idx / per_lane / copies;
+                first = Some(first.map_or(lane, |f| f.min(lane)));
+            }
+        }
+        Ok(first)
     }
 
     /// Saves networks, optimizer, replays, streams and counters; `streams` adds the

@@ -64,6 +64,14 @@ impl EnvConfig {
             EnvConfig::Dbs(_) => "dbs".into(),
         }
     }
+
+    /// N of an N-Chain run.
+    pub fn chain_length(&self) -> Option<usize> {
+        match self {
+            EnvConfig::Nchain(c) => Some(c.n),
+            EnvConfig::Dbs(_) => None,
+        }
+    }
 }
 
 impl RunConfig {

@@ -1,27 +1,24 @@
 //! `real eval`: the attack test of paper Fig. 1 on any saved run, and the pieces `real train`
 //! shares with it (train an attacker, test under each attacker, write the table).
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
 use real_env::bgm::Condition;
 use real_env::{DbsConfig, DbsEnv, Env, NChain};
+use real_results::layout::{ATTACKER, CONFIG};
 use real_robust::{
-    Attacker, Stimulation, TestOutcome, TimelineSpec, agent_seeds, dbs_timelines, test_protagonist,
-    train_attacker,
+    Attacker, FinalTestSetup, Stimulation, TestOutcome, TimelineReport, TimelineSpec,
+    dbs_timelines, test_protagonist, train_fresh_attacker,
 };
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
+use crate::checkpoint::Checkpoint;
 use crate::config::{EnvConfig, RunConfig};
-use crate::output::{AttackSummary, write_atomic};
-use crate::timeline::{TimelineReport, attack_label};
-use crate::train::{CONFIG, Checkpoint};
-
-/// The attacker trained against a run's final protagonist, saved next to its checkpoint.
-pub const ATTACKER: &str = "attacker.bin";
+use crate::output::{AttackSummary, outcomes_csv, write_atomic, write_timelines};
+use crate::train::attack_progress;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -129,13 +126,22 @@ fn attacker_of<E: Env + Clone>(
             if robust.attack_env_steps == 0 {
                 bail!("--adversary trained: the run's `robust.attack_env_steps` is 0");
             }
+            let adversary = config.adversary_config();
+            let setup = FinalTestSetup {
+                robust: Some(&robust),
+                adversary: &adversary,
+                backend: config.backend,
+                bootstrap_on_truncation: config.train.bootstrap_on_truncation,
+                timeline: config.timeline_spec(),
+            };
             let trained = train_fresh_attacker(
-                config,
+                &setup,
                 protagonist,
                 env,
                 seeds,
                 robust.attack_train_p.unwrap_or(p),
                 robust.attack_env_steps,
+                &mut attack_progress(config),
             )?;
             (Attacker::Trained, trained, "trained".to_string())
         }
@@ -160,7 +166,7 @@ struct LoadedRun<E> {
     label: String,
 }
 
-fn load_run<E: Env + Clone + DeserializeOwned>(
+fn load_run<E: Env + Clone + Serialize + DeserializeOwned>(
     config: &RunConfig,
     args: &EvalArgs,
     p: f64,
@@ -268,17 +274,17 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
         &spec,
         p,
     )?;
-    let (adversary, p) = attack_label(attacker, &attacker_label, p);
     let report = TimelineReport::new(
         &args.stimulation,
-        &adversary,
+        attacker,
+        &attacker_label,
         p,
         &seeds,
         &timelines,
         &spec,
         env.config().ei_window_ms,
     );
-    report.write(&args.run, &seeds, &timelines)?;
+    write_timelines(&args.run, &report, &seeds, &timelines)?;
     println!("{}", report.line());
     Ok(())
 }
@@ -309,91 +315,4 @@ fn load_attacker<E: Env>(dir: &Path, env: &E, lanes: usize) -> Result<Box<dyn Ag
     )?;
     agent.restore(snapshot)?;
     Ok(agent)
-}
-
-/// Trains a fresh attacker (the run's `[adversary]` config, seeds derived from the run's)
-/// against the frozen `protagonist` for `env_steps` per seed; `None` if the budget is 0.
-pub fn train_fresh_attacker<E: Env + Clone>(
-    config: &RunConfig,
-    protagonist: &mut dyn Agent,
-    env: &E,
-    seeds: &[u64],
-    p: f64,
-    env_steps: u64,
-) -> Result<Option<Box<dyn Agent>>> {
-    if env_steps == 0 {
-        return Ok(None);
-    }
-    let mut attacker = build_agent(
-        &config.adversary_config(),
-        env.observation_dim(),
-        env.n_actions(),
-        &agent_seeds(seeds, "attack"),
-        config.backend,
-    )?;
-    let mut on_progress = |step: u64| {
-        if step.is_multiple_of(10_000) {
-            eprintln!("attack: {step}/{env_steps} adversary steps");
-        }
-    };
-    let bootstrap = config.train.bootstrap_on_truncation;
-    train_attacker(
-        protagonist,
-        attacker.as_mut(),
-        env,
-        seeds,
-        p,
-        env_steps,
-        bootstrap,
-        &mut on_progress,
-    )?;
-    Ok(Some(attacker))
-}
-
-/// The protagonist's test under no adversary, a random one and (if given) the trained one:
-/// per lane, one outcome per attacker.
-pub fn attack_outcomes<E: Env + Clone>(
-    protagonist: &mut dyn Agent,
-    mut trained: Option<&mut (dyn Agent + 'static)>,
-    env: &E,
-    seeds: &[u64],
-    p: f64,
-    episodes: usize,
-) -> Result<Vec<Vec<TestOutcome>>> {
-    let mut per_lane = vec![Vec::new(); seeds.len()];
-    let mut attackers = vec![Attacker::None, Attacker::Random];
-    if trained.is_some() {
-        attackers.push(Attacker::Trained);
-    }
-    for attacker in attackers {
-        let outcomes = test_protagonist(
-            protagonist,
-            attacker,
-            trained.as_deref_mut(),
-            env,
-            seeds,
-            p,
-            episodes,
-        )?;
-        for (lane, outcome) in outcomes.into_iter().enumerate() {
-            per_lane[lane].push(outcome);
-        }
-    }
-    Ok(per_lane)
-}
-
-/// `seed,attacker,p,episodes,mean_return,std_err`: one row per seed and attacker.
-pub fn outcomes_csv(seeds: &[u64], per_lane: &[Vec<TestOutcome>]) -> String {
-    let mut out = String::from("seed,attacker,p,episodes,mean_return,std_err\n");
-    for (seed, outcomes) in seeds.iter().zip(per_lane) {
-        for o in outcomes {
-            let s = AttackSummary::from(o);
-            let _ = writeln!(
-                out,
-                "{seed},{},{},{},{},{}",
-                s.attacker, s.p, s.episodes, s.mean_return, s.std_err
-            );
-        }
-    }
-    out
 }

@@ -1,12 +1,12 @@
 //! `real`: train, evaluate and sweep REAL agents from TOML configs.
 
 mod bgm;
+mod checkpoint;
 mod config;
 mod dbs;
 mod eval;
 mod output;
 mod sweep;
-mod timeline;
 mod train;
 
 use std::process::ExitCode;

@@ -1,4 +1,5 @@
-//! Everything the `real` binary writes: atomic files, evals.csv, summary.json, checkpoints.
+//! Everything the `real` binary writes: atomic files, evals.csv, summary.json, attack.csv,
+//! delays.csv and the Fig. 3 time lines.
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -6,8 +7,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use real_env::Actor;
-use real_robust::{DelayRecord, EvalRecord, LaneReport, TestOutcome};
+use real_results::layout::SUMMARY;
+use real_robust::{DelayRecord, EvalRecord, LaneReport, TestOutcome, TimelineReport, TimelineStep};
 use serde::{Deserialize, Serialize};
+
+use crate::config::RunConfig;
 
 /// Writes `bytes` to `path` through a temporary file in the same folder and a rename, so a
 /// crash never leaves a half-written file and never destroys the previous version.
@@ -87,7 +91,66 @@ pub struct Summary {
     /// DBS runs: the Fig. 3 time lines of the final controller, unattacked and (with an
     /// attack test) under the trained attacker.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
-    pub timeline: Vec<crate::timeline::TimelineReport>,
+    pub timeline: Vec<TimelineReport>,
+}
+
+/// Why a run stopped before its end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunFailure {
+    /// `"diverged"`: training produced a non-finite value.
+    pub kind: String,
+    /// The whole message, as `real train` printed it.
+    pub message: String,
+    /// Whose training failed: `protagonist` or `adversary` (REAL's, or the attacker's).
+    pub learner: String,
+    /// The learner's env step at which it was found.
+    pub env_step: u64,
+    /// The seed whose lane failed, if it is known.
+    pub seed: Option<u64>,
+    /// What was non-finite (`TD loss`, `parameters`).
+    pub quantity: String,
+}
+
+/// `summary.json` of a seed whose run failed: what it is, and why it stopped. Its evals.csv
+/// and the last checkpoint are the ones written before the failure.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FailedSummary {
+    pub name: String,
+    pub algo: String,
+    pub env: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub n: Option<usize>,
+    pub seed: u64,
+    pub failure: RunFailure,
+}
+
+impl FailedSummary {
+    pub fn new(config: &RunConfig, seed: u64, failure: RunFailure) -> Self {
+        Self {
+            name: config.name.clone(),
+            algo: config.agent.algo.name().to_string(),
+            env: config.env.label(),
+            n: config.env.chain_length(),
+            seed,
+            failure,
+        }
+    }
+}
+
+/// A seed's summary.json, finished or failed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum SeedSummary {
+    Finished(Box<Summary>),
+    Failed(Box<FailedSummary>),
+}
+
+impl SeedSummary {
+    /// Reads `dir/summary.json`; `None` if there is none or it is not a summary.
+    pub fn read(dir: &Path) -> Option<Self> {
+        let text = std::fs::read_to_string(dir.join(SUMMARY)).ok()?;
+        serde_json::from_str(&text).ok()
+    }
 }
 
 /// The protagonist's test return under one attacker.
@@ -112,15 +175,27 @@ impl From<&TestOutcome> for AttackSummary {
     }
 }
 
+/// `seed,attacker,p,episodes,mean_return,std_err`: one row per seed and attacker.
+pub fn outcomes_csv(seeds: &[u64], per_lane: &[Vec<TestOutcome>]) -> String {
+    let mut out = String::from("seed,attacker,p,episodes,mean_return,std_err\n");
+    for (seed, outcomes) in seeds.iter().zip(per_lane) {
+        for o in outcomes {
+            let s = AttackSummary::from(o);
+            let _ = writeln!(
+                out,
+                "{seed},{},{},{},{},{}",
+                s.attacker, s.p, s.episodes, s.mean_return, s.std_err
+            );
+        }
+    }
+    out
+}
+
 /// `learner,episode,delay`: the realised delays of one seed.
 pub fn delays_csv(log: &[(Actor, DelayRecord)]) -> String {
     let mut out = String::from("learner,episode,delay\n");
     for (actor, record) in log {
-        let learner = match actor {
-            Actor::Protagonist => "protagonist",
-            Actor::Adversary => "adversary",
-        };
-        let _ = writeln!(out, "{learner},{},{}", record.episode, record.delay);
+        let _ = writeln!(out, "{},{},{}", actor.name(), record.episode, record.delay);
     }
     out
 }
@@ -137,4 +212,47 @@ pub fn process_usage() -> (f64, f64) {
     let cpu = secs(usage.ru_utime) + secs(usage.ru_stime);
     // ru_maxrss is in kilobytes on Linux.
     (cpu, usage.ru_maxrss as f64 / 1024.0)
+}
+
+/// Writes `<stem>.csv` (the steps of `timelines`, per seed and episode) and `<stem>.json`
+/// (`report`) into `dir`.
+pub fn write_timelines(
+    dir: &Path,
+    report: &TimelineReport,
+    seeds: &[u64],
+    timelines: &[Vec<Vec<TimelineStep>>],
+) -> Result<()> {
+    let stem = report.stem();
+    write_atomic(
+        &dir.join(format!("{stem}.csv")),
+        timeline_csv(seeds, timelines).as_bytes(),
+    )?;
+    let json = serde_json::to_string_pretty(report)? + "\n";
+    write_atomic(&dir.join(format!("{stem}.json")), json.as_bytes())
+}
+
+/// `seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward`: one
+/// row per control step (error_index empty where no SMC pulse fell in the window).
+fn timeline_csv(seeds: &[u64], timelines: &[Vec<Vec<TimelineStep>>]) -> String {
+    let mut out = String::from(
+        "seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward\n",
+    );
+    for (seed, episodes) in seeds.iter().zip(timelines) {
+        for (episode, steps) in episodes.iter().enumerate() {
+            for s in steps {
+                let ei = s.error_index.map_or(String::new(), |e| e.to_string());
+                let _ = writeln!(
+                    out,
+                    "{seed},{episode},{},{},{},{},{},{ei},{}",
+                    s.time_ms,
+                    u8::from(s.on),
+                    u8::from(s.attacked),
+                    s.frequency_hz,
+                    s.beta_normalised,
+                    s.reward
+                );
+            }
+        }
+    }
+    out
 }

@@ -17,13 +17,16 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use real_robust::stats::SeedStats;
+use real_results::layout::{
+    self, CHECKPOINT, CONFIG, RUNS, SUMMARY, SWEEP, TABLE, columns, group_dir_name, seed_dir_name,
+};
+use real_results::stats::{MeanSe, SeedStats};
+use real_robust::TimelineReport;
 use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;
-use crate::output::{Summary, write_atomic};
-use crate::timeline::{MeanSe, TimelineReport};
-use crate::train::{CHECKPOINT, CONFIG, group_dir_name, parse_seeds, seed_dir_name};
+use crate::output::{RunFailure, SeedSummary, Summary, write_atomic};
+use crate::train::parse_seeds;
 
 #[derive(clap::Args)]
 pub struct SweepArgs {
@@ -130,15 +133,7 @@ struct Combination {
 
 impl Combination {
     fn label(&self) -> String {
-        if self.assignment.is_empty() {
-            return "base".into();
-        }
-        let parts: Vec<String> = self
-            .assignment
-            .iter()
-            .map(|(k, v)| format!("{k}={v}"))
-            .collect();
-        parts.join(",")
+        layout::combination_label(&self.assignment)
     }
 
     fn overrides(&self, base: &[String]) -> Vec<String> {
@@ -190,28 +185,34 @@ pub fn run(args: SweepArgs) -> Result<()> {
             }
         }
     }
-    let failures = execute(&mut sweeps, queue, jobs)?;
+    execute(&mut sweeps, queue, jobs)?;
 
     for sweep in &sweeps {
         let table = table_csv(&sweep.axes, &sweep.combos, &sweep.seeds);
-        let path = sweep.root.join("table.csv");
+        let path = sweep.root.join(TABLE);
         write_atomic(&path, table.as_bytes())?;
         print!("{}", table_text(&sweep.combos, &sweep.seeds));
         eprintln!("table: {}", path.display());
     }
-    let invalid: usize = sweeps
+    // Invalid, failed now, or failed before (a recorded divergence is not run again).
+    let not_ok: usize = sweeps
         .iter()
-        .map(|s| s.combos.iter().filter(|c| c.config.is_err()).count())
+        .map(|s| {
+            s.combos
+                .iter()
+                .filter(|c| status(c, &seed_summaries(c, &s.seeds), s.seeds.len()) != "ok")
+                .count()
+        })
         .sum();
     let total: usize = sweeps.iter().map(|s| s.combos.len()).sum();
-    if failures + invalid > 0 {
+    if not_ok > 0 {
         let tables: Vec<String> = sweeps
             .iter()
-            .map(|s| s.root.join("table.csv").display().to_string())
+            .map(|s| s.root.join(TABLE).display().to_string())
             .collect();
         bail!(
             "{} of {} combinations did not complete (see the status column of {})",
-            failures + invalid,
+            not_ok,
             total,
             tables.join(", ")
         );
@@ -242,7 +243,9 @@ fn prepare(spec: SweepSpec) -> Result<Sweep> {
                 config: Err(String::new()),
                 failure: None,
             };
-            c.dir = root.join("runs").join(dir_name(&c.label()));
+            c.dir = root
+                .join(RUNS)
+                .join(layout::combination_dir_name(&c.label()));
             c.config = RunConfig::load(&spec.config, &c.overrides(&spec.set))
                 .map_err(|e| format!("{e:#}"));
             c
@@ -255,7 +258,7 @@ fn prepare(spec: SweepSpec) -> Result<Sweep> {
         seeds: &seeds,
     };
     write_atomic(
-        &root.join("sweep.json"),
+        &root.join(SWEEP),
         (serde_json::to_string_pretty(&record)? + "\n").as_bytes(),
     )?;
     Ok(Sweep {
@@ -336,20 +339,6 @@ fn product(axes: &[Axis]) -> Vec<Vec<(String, String)>> {
     out
 }
 
-/// A folder name for a label: anything but `[A-Za-z0-9._=+-]` becomes `_`.
-fn dir_name(label: &str) -> String {
-    label
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "._=+-".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
-}
-
 /// Folder of `seed` in a combination's folder (what `real train` makes of `--out`).
 fn seed_dir(dir: &Path, config: &RunConfig, seed: u64) -> PathBuf {
     dir.join(seed_dir_name(&config.name, seed))
@@ -362,7 +351,9 @@ fn work(config: &RunConfig, dir: &Path, seeds: &[u64]) -> Result<Work> {
     let mut missing = Vec::new();
     for &seed in seeds {
         let sdir = seed_dir(dir, config, seed);
-        let done = sdir.join("summary.json").exists() && records(&sdir, config, seed);
+        // A recorded failure counts as done: the run is a function of its config and seed,
+        // so it would fail again.
+        let done = sdir.join(SUMMARY).exists() && records(&sdir, config, seed);
         if !done {
             missing.push(seed);
         }
@@ -402,16 +393,16 @@ enum Report {
     },
 }
 
-/// Runs the queued work (sweep, combination, what it needs), `jobs` processes at once;
-/// returns how many failed.
+/// Runs the queued work (sweep, combination, what it needs), `jobs` processes at once; a
+/// failed job's error goes to its combination.
 fn execute(
     sweeps: &mut [Sweep],
     mut queue: VecDeque<(usize, usize, Work)>,
     jobs: usize,
-) -> Result<usize> {
+) -> Result<()> {
     let total = queue.len();
     if total == 0 {
-        return Ok(0);
+        return Ok(());
     }
     let named = sweeps.len() > 1;
     let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
@@ -528,7 +519,7 @@ fn execute(
     if let Some(bar) = overall {
         bar.finish_and_clear();
     }
-    Ok(failed)
+    Ok(())
 }
 
 /// Progress units per job on the overall bar.
@@ -597,25 +588,41 @@ fn parse_progress(line: &str) -> Option<(u64, u64, f64)> {
     Some((step, total, words.next()?.parse().ok()?))
 }
 
-/// Per-seed summaries of a combination that exist.
-fn summaries(combo: &Combination, seeds: &[u64]) -> Vec<Option<Summary>> {
+/// Per-seed summaries of a combination that exist, finished or failed.
+fn seed_summaries(combo: &Combination, seeds: &[u64]) -> Vec<Option<SeedSummary>> {
     let Ok(config) = &combo.config else {
         return vec![None; seeds.len()];
     };
     seeds
         .iter()
-        .map(|&seed| {
-            let path = seed_dir(&combo.dir, config, seed).join("summary.json");
-            let text = std::fs::read_to_string(path).ok()?;
-            serde_json::from_str(&text).ok()
+        .map(|&seed| SeedSummary::read(&seed_dir(&combo.dir, config, seed)))
+        .collect()
+}
+
+/// The finished runs' summaries among `all`, per seed.
+fn finished(all: &[Option<SeedSummary>]) -> Vec<Option<&Summary>> {
+    all.iter()
+        .map(|s| match s {
+            Some(SeedSummary::Finished(summary)) => Some(summary.as_ref()),
+            _ => None,
         })
         .collect()
 }
 
-fn status(combo: &Combination, done: usize, seeds: usize) -> String {
-    match (&combo.config, &combo.failure) {
-        (Err(e), _) => format!("invalid: {e}"),
-        (_, Some(e)) => format!("failed: {e}"),
+/// The first failure recorded among `all`.
+fn recorded_failure(all: &[Option<SeedSummary>]) -> Option<&RunFailure> {
+    all.iter().find_map(|s| match s {
+        Some(SeedSummary::Failed(failed)) => Some(&failed.as_ref().failure),
+        _ => None,
+    })
+}
+
+fn status(combo: &Combination, summaries: &[Option<SeedSummary>], seeds: usize) -> String {
+    let done = finished(summaries).iter().flatten().count();
+    match (&combo.config, recorded_failure(summaries), &combo.failure) {
+        (Err(e), _, _) => format!("invalid: {e}"),
+        (_, Some(failure), _) => format!("failed: {}", failure.message),
+        (_, None, Some(e)) => format!("failed: {e}"),
         _ if done < seeds => format!("incomplete: {done} of {seeds} seeds"),
         _ => "ok".into(),
     }
@@ -628,7 +635,9 @@ fn status(combo: &Combination, done: usize, seeds: usize) -> String {
 /// standard error over all time lines of all seeds, per attacker; then every seed's final
 /// return.
 fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
-    let all: Vec<Vec<Option<Summary>>> = combos.iter().map(|c| summaries(c, seeds)).collect();
+    let recorded: Vec<Vec<Option<SeedSummary>>> =
+        combos.iter().map(|c| seed_summaries(c, seeds)).collect();
+    let all: Vec<Vec<Option<&Summary>>> = recorded.iter().map(|r| finished(r)).collect();
     let mut attackers: Vec<String> = Vec::new();
     for summary in all.iter().flatten().flatten() {
         for a in &summary.attack {
@@ -651,25 +660,39 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
     for axis in axes {
         let _ = write!(out, "{},", csv_field(&axis.key));
     }
-    out.push_str("status,seeds,mean,se,ci95_low,ci95_high,iqm,env_steps_per_cpu_s");
+    let header = [
+        columns::STATUS,
+        columns::SEEDS,
+        columns::MEAN,
+        columns::SE,
+        columns::CI95_LOW,
+        columns::CI95_HIGH,
+        columns::IQM,
+        columns::ENV_STEPS_PER_CPU_S,
+    ];
+    out.push_str(&header.join(","));
     for name in &attackers {
-        for stat in ["mean", "se", "ci95_low", "ci95_high"] {
-            let _ = write!(out, ",attack_{name}_{stat}");
+        for stat in [
+            columns::MEAN,
+            columns::SE,
+            columns::CI95_LOW,
+            columns::CI95_HIGH,
+        ] {
+            let _ = write!(out, ",{}", columns::attack(name, stat));
         }
     }
     for name in &timelines {
         for (metric, _) in TIMELINE_METRICS {
-            let _ = write!(
-                out,
-                ",timeline_{name}_{metric}_mean,timeline_{name}_{metric}_se"
-            );
+            for stat in [columns::MEAN, columns::SE] {
+                let _ = write!(out, ",{}", columns::timeline(name, metric, stat));
+            }
         }
     }
-    for seed in seeds {
-        let _ = write!(out, ",seed_{seed}");
+    for &seed in seeds {
+        let _ = write!(out, ",{}", columns::seed(seed));
     }
     out.push('\n');
-    for (combo, sums) in combos.iter().zip(&all) {
+    for ((combo, sums), recorded) in combos.iter().zip(&all).zip(&recorded) {
         let values: Vec<f64> = sums.iter().flatten().map(|s| s.final_return).collect();
         for (_, value) in &combo.assignment {
             let _ = write!(out, "{},", csv_field(value));
@@ -677,7 +700,7 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
         let _ = write!(
             out,
             "{},{}",
-            csv_field(&status(combo, values.len(), seeds.len())),
+            csv_field(&status(combo, recorded, seeds.len())),
             values.len()
         );
         match SeedStats::of(&values) {
@@ -699,7 +722,7 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
         match speeds.is_empty() {
             true => out.push(','),
             false => {
-                let _ = write!(out, ",{:.0}", real_robust::stats::mean(&speeds));
+                let _ = write!(out, ",{:.0}", real_results::stats::mean(&speeds));
             }
         }
         for name in &attackers {
@@ -775,7 +798,8 @@ fn table_text(combos: &[Combination], seeds: &[u64]) -> String {
         "combination", "mean +- se", "95% CI", "IQM"
     );
     for combo in combos {
-        let values: Vec<f64> = summaries(combo, seeds)
+        let recorded = seed_summaries(combo, seeds);
+        let values: Vec<f64> = finished(&recorded)
             .iter()
             .flatten()
             .map(|s| s.final_return)
@@ -793,7 +817,7 @@ fn table_text(combos: &[Combination], seeds: &[u64]) -> String {
                 let _ = writeln!(
                     out,
                     "{label:width$}  {}",
-                    status(combo, values.len(), seeds.len())
+                    status(combo, &recorded, seeds.len())
                 );
             }
         }
@@ -858,7 +882,7 @@ mod tests {
         assert_eq!(csv_field("[32,32]"), "\"[32,32]\"");
         assert_eq!(csv_field("say \"x\", y"), "\"say \"\"x\"\", y\"");
         assert_eq!(
-            dir_name("agent.hidden=[32,32],env.n=5"),
+            layout::combination_dir_name("agent.hidden=[32,32],env.n=5"),
             "agent.hidden=_32_32__env.n=5"
         );
     }

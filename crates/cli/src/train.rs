@@ -6,22 +6,20 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use real_agent::{Agent, BackendKind, build_agent, flush_denormals};
-use real_env::{DbsEnv, Env, NChain};
+use real_agent::{BackendKind, build_agent, flush_denormals};
+use real_env::{DbsEnv, NChain};
+use real_results::layout::{ATTACK, ATTACKER, CONFIG, DELAYS, EVALS, SUMMARY};
 use real_robust::{
-    AdversarySetup, Attacker, Event, Stimulation, TimelineStep, Trainer, TrainerState, agent_seeds,
-    dbs_timelines,
+    AdversarySetup, Event, FinalTestSetup, RobustError, RunEnv, Trainer, TrainerState, agent_seeds,
+    final_tests,
 };
-use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
 
+use crate::checkpoint::{Checkpoint, RunLayout};
 use crate::config::{EnvConfig, RunConfig};
-use crate::eval::{ATTACKER, attack_outcomes, outcomes_csv, train_fresh_attacker};
-use crate::output::{Summary, delays_csv, evals_csv, final_return, process_usage, write_atomic};
-use crate::timeline::{TimelineReport, attack_label};
-
-pub(crate) const CHECKPOINT: &str = "checkpoint.bin";
-pub(crate) const CONFIG: &str = "config.toml";
+use crate::output::{
+    FailedSummary, RunFailure, Summary, delays_csv, evals_csv, final_return, outcomes_csv,
+    process_usage, write_atomic, write_timelines,
+};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -47,43 +45,6 @@ pub struct TrainArgs {
     resume: Option<PathBuf>,
 }
 
-/// The resumable record of a run: the loop's state plus where its results go.
-#[derive(Serialize, Deserialize)]
-pub struct Checkpoint<E> {
-    pub seeds: Vec<u64>,
-    pub seed_dirs: Vec<PathBuf>,
-    /// Wall and CPU seconds spent before this checkpoint (earlier sessions of the run).
-    wall_s: f64,
-    cpu_s: f64,
-    pub state: TrainerState<E>,
-}
-
-impl<E: Env + DeserializeOwned> Checkpoint<E> {
-    /// Reads `dir/checkpoint.bin`.
-    pub fn read(dir: &Path) -> Result<Self> {
-        let path = dir.join(CHECKPOINT);
-        let bytes = std::fs::read(&path)
-            .with_context(|| format!("cannot read checkpoint {}", path.display()))?;
-        let ckpt: Self = postcard::from_bytes(&bytes).with_context(|| {
-            format!(
-                "checkpoint {} is damaged or from another version",
-                path.display()
-            )
-        })?;
-        // postcard is not self-describing: bytes of another version can decode into a
-        // nonsensical state instead of failing. One env per seed is the cheap check.
-        if ckpt.state.side.envs.len() != ckpt.seeds.len() || ckpt.seeds.is_empty() {
-            bail!(
-                "checkpoint {} is damaged or from another version ({} seeds, {} envs)",
-                path.display(),
-                ckpt.seeds.len(),
-                ckpt.state.side.envs.len()
-            );
-        }
-        Ok(ckpt)
-    }
-}
-
 /// REAL's adversary, when the config asks for adversarial training.
 fn adversary_setup(
     config: &RunConfig,
@@ -107,23 +68,10 @@ fn adversary_setup(
     }))
 }
 
-/// Where a run writes.
-struct Layout {
-    seeds: Vec<u64>,
-    seed_dirs: Vec<PathBuf>,
-    /// Holds config.toml and checkpoint.bin: the seed folder for one seed, a group folder for
-    /// several.
-    checkpoint_dir: PathBuf,
-}
-
 pub fn run(args: TrainArgs) -> Result<()> {
     flush_denormals();
     if let Some(dir) = &args.resume {
-        let config = RunConfig::load(&dir.join(CONFIG), &[])?;
-        return match &config.env {
-            EnvConfig::Nchain(_) => resume::<NChain>(&config, dir),
-            EnvConfig::Dbs(_) => resume::<DbsEnv>(&config, dir),
-        };
+        return resume(dir);
     }
     let path = args
         .config
@@ -136,7 +84,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         (None, None) => vec![config.seed],
     };
     config.seed = seeds[0];
-    let layout = layout(&config, &seeds, args.out.as_deref());
+    let layout = RunLayout::new(&config.name, &seeds, args.out.as_deref());
     for (dir, &seed) in layout.seed_dirs.iter().zip(&seeds) {
         let seed_config = RunConfig {
             seed,
@@ -148,14 +96,51 @@ pub fn run(args: TrainArgs) -> Result<()> {
         &layout.checkpoint_dir.join(CONFIG),
         config.to_toml()?.as_bytes(),
     )?;
+    layout.write_seeds()?;
+    start_on_env(&config, layout)
+}
+
+/// `--resume DIR`: from its checkpoint, or, if the run was killed before its first one, from
+/// the start with its recorded config.
+fn resume(dir: &Path) -> Result<()> {
+    let config_path = dir.join(CONFIG);
+    if !config_path.exists() {
+        bail!(
+            "cannot resume {}: it holds no {CONFIG} (not a run folder, or the run never started)",
+            dir.display()
+        );
+    }
+    let config = RunConfig::load(&config_path, &[])?;
+    let has_checkpoint = match &config.env {
+        EnvConfig::Nchain(_) => Checkpoint::<NChain>::exists(dir),
+        EnvConfig::Dbs(_) => Checkpoint::<DbsEnv>::exists(dir),
+    };
+    if has_checkpoint {
+        return match &config.env {
+            EnvConfig::Nchain(_) => resume_from_checkpoint::<NChain>(&config, dir),
+            EnvConfig::Dbs(_) => resume_from_checkpoint::<DbsEnv>(&config, dir),
+        };
+    }
+    let layout = RunLayout::recorded(dir, &config.name, config.seed)?;
+    eprintln!(
+        "{} holds no checkpoint yet: starting the run over from its recorded config {}",
+        dir.display(),
+        config_path.display()
+    );
+    start_on_env(&config, layout)
+}
+
+/// A fresh run of `config` on its env, one lane per seed of `layout`.
+fn start_on_env(config: &RunConfig, layout: RunLayout) -> Result<()> {
     match &config.env {
-        EnvConfig::Nchain(c) => start(&config, NChain::new(c)?, &seeds, layout),
-        EnvConfig::Dbs(c) => start(&config, crate::dbs::calibrated_env(c)?, &seeds, layout),
+        EnvConfig::Nchain(c) => start(config, NChain::new(c)?, layout),
+        EnvConfig::Dbs(c) => start(config, crate::dbs::calibrated_env(c)?, layout),
     }
 }
 
 /// A fresh run on `env`, one lane per seed.
-fn start<E: RunEnv>(config: &RunConfig, env: E, seeds: &[u64], layout: Layout) -> Result<()> {
+fn start<E: RunEnv>(config: &RunConfig, env: E, layout: RunLayout) -> Result<()> {
+    let seeds = &layout.seeds;
     let agent = build_agent(
         &config.agent,
         env.observation_dim(),
@@ -175,7 +160,7 @@ fn start<E: RunEnv>(config: &RunConfig, env: E, seeds: &[u64], layout: Layout) -
     drive(config, trainer, layout, 0.0, 0.0)
 }
 
-fn resume<E: RunEnv>(config: &RunConfig, dir: &Path) -> Result<()> {
+fn resume_from_checkpoint<E: RunEnv>(config: &RunConfig, dir: &Path) -> Result<()> {
     let ckpt: Checkpoint<E> = Checkpoint::read(dir)?;
     let env = ckpt.state.env();
     let (obs_dim, n_actions) = (env.observation_dim(), env.n_actions());
@@ -188,7 +173,7 @@ fn resume<E: RunEnv>(config: &RunConfig, dir: &Path) -> Result<()> {
     )?;
     let adversary = adversary_setup(config, obs_dim, n_actions, &ckpt.seeds)?;
     let trainer = Trainer::resume(config.train.clone(), agent, adversary, ckpt.state)?;
-    let layout = Layout {
+    let layout = RunLayout {
         seeds: ckpt.seeds,
         seed_dirs: ckpt.seed_dirs,
         checkpoint_dir: dir.to_path_buf(),
@@ -196,11 +181,58 @@ fn resume<E: RunEnv>(config: &RunConfig, dir: &Path) -> Result<()> {
     drive(config, trainer, layout, ckpt.wall_s, ckpt.cpu_s)
 }
 
-/// Runs the loop to the end, writing evals, checkpoints and summaries as it goes.
+/// Runs the loop and the tests after it to the end, writing evals, checkpoints and summaries
+/// as it goes. A divergence is recorded in every seed's summary.json (the evals and the last
+/// checkpoint stay as they were: nothing diverged was written) and returned as the error.
 fn drive<E: RunEnv>(
     config: &RunConfig,
+    trainer: Trainer<E>,
+    layout: RunLayout,
+    wall_before: f64,
+    cpu_before: f64,
+) -> Result<()> {
+    let result = train_and_test(config, trainer, &layout, wall_before, cpu_before);
+    let Err(err) = result else { return Ok(()) };
+    let Some(RobustError::Diverged {
+        learner,
+        env_step,
+        lane,
+        quantity,
+    }) = err.downcast_ref::<RobustError>()
+    else {
+        return Err(err);
+    };
+    let seed = lane.map(|l| layout.seeds[l]);
+    let message = format!(
+        "training diverged at env step {env_step} of the {}, {}: non-finite {quantity}",
+        learner.name(),
+        seed.map_or("seed unknown (every seed's loss is summed)".into(), |s| {
+            format!("seed {s}")
+        }),
+    );
+    let failure = RunFailure {
+        kind: "diverged".into(),
+        message: message.clone(),
+        learner: learner.name().into(),
+        env_step: *env_step,
+        seed,
+        quantity: (*quantity).into(),
+    };
+    for (dir, &run_seed) in layout.seed_dirs.iter().zip(&layout.seeds) {
+        let summary = FailedSummary::new(config, run_seed, failure.clone());
+        let json = serde_json::to_string_pretty(&summary)? + "\n";
+        write_atomic(&dir.join(SUMMARY), json.as_bytes())?;
+    }
+    bail!(
+        "{message}; the last good checkpoint and {EVALS} are kept, the failure is recorded in \
+         each seed's {SUMMARY} (try a smaller `agent.lr`)"
+    )
+}
+
+fn train_and_test<E: RunEnv>(
+    config: &RunConfig,
     mut trainer: Trainer<E>,
-    layout: Layout,
+    layout: &RunLayout,
     wall_before: f64,
     cpu_before: f64,
 ) -> Result<()> {
@@ -224,15 +256,14 @@ fn drive<E: RunEnv>(
             cpu_s,
             state: state.clone(),
         };
-        let bytes = postcard::to_stdvec(&ckpt).context("cannot serialise checkpoint")?;
-        write_atomic(&layout.checkpoint_dir.join(CHECKPOINT), &bytes)
+        ckpt.write(&layout.checkpoint_dir)
     };
     let mut on_event = |event: Event<'_, E>| -> Result<(), String> {
         match event {
             Event::Progress { env_step } => progress.step(env_step),
             Event::Eval { evals } => {
                 for (dir, lane_evals) in layout.seed_dirs.iter().zip(evals) {
-                    write_atomic(&dir.join("evals.csv"), evals_csv(lane_evals).as_bytes())
+                    write_atomic(&dir.join(EVALS), evals_csv(lane_evals).as_bytes())
                         .map_err(|e| format!("{e:#}"))?;
                 }
                 let latest: Vec<f64> = evals
@@ -247,61 +278,44 @@ fn drive<E: RunEnv>(
         }
         Ok(())
     };
-    trainer.run(&mut on_event).map_err(anyhow::Error::from)?;
+    trainer.run(&mut on_event)?;
     progress.finish();
 
     // The final state is kept too: `real eval` and adversary training start from it.
+    trainer.check_finite()?;
     let state = trainer.state()?;
     save_checkpoint(&state, &started)?;
-    // Wall and CPU time of training only: the attack test that follows is not counted.
+    // Wall and CPU time of training only: the tests that follow are not counted.
     let (wall_s, cpu_s) = spent(&started);
     let env = trainer.env().clone();
-    let mut attacker = match &config.robust {
-        Some(robust) => train_fresh_attacker(
-            config,
-            trainer.agent_mut(),
-            &env,
-            &layout.seeds,
-            robust.attack_train_p(),
-            robust.attack_env_steps,
-        )?,
-        None => None,
+    let adversary = config.adversary_config();
+    let setup = FinalTestSetup {
+        robust: config.robust.as_ref(),
+        adversary: &adversary,
+        backend: config.backend,
+        bootstrap_on_truncation: config.train.bootstrap_on_truncation,
+        timeline: config.timeline_spec(),
     };
-    if let Some(attacker) = &attacker {
+    let tests = final_tests(
+        &setup,
+        trainer.agent_mut(),
+        &env,
+        &layout.seeds,
+        &mut attack_progress(config),
+    )?;
+    if let Some(attacker) = &tests.attacker {
         let bytes =
             postcard::to_stdvec(&attacker.snapshot()?).context("cannot serialise the attacker")?;
         write_atomic(&layout.checkpoint_dir.join(ATTACKER), &bytes)?;
     }
-    let attack = match &config.robust {
-        Some(robust) => {
-            let outcomes = attack_outcomes(
-                trainer.agent_mut(),
-                attacker.as_deref_mut(),
-                &env,
-                &layout.seeds,
-                robust.p,
-                robust.test_episodes,
-            )?;
-            write_atomic(
-                &layout.checkpoint_dir.join("attack.csv"),
-                outcomes_csv(&layout.seeds, &outcomes).as_bytes(),
-            )?;
-            Some(outcomes)
-        }
-        None => None,
-    };
-    let lane_tests = env.final_test(
-        config,
-        trainer.agent_mut(),
-        attacker.as_deref_mut(),
-        &layout.seeds,
-    )?;
+    if config.robust.is_some() {
+        write_atomic(
+            &layout.checkpoint_dir.join(ATTACK),
+            outcomes_csv(&layout.seeds, &tests.attack).as_bytes(),
+        )?;
+    }
     let (_, peak_rss_mb) = process_usage();
     let counters = trainer.agent().counters();
-    let n = match &config.env {
-        EnvConfig::Nchain(c) => Some(c.n),
-        EnvConfig::Dbs(_) => None,
-    };
     for (lane, ((dir, &seed), evals)) in layout
         .seed_dirs
         .iter()
@@ -309,28 +323,33 @@ fn drive<E: RunEnv>(
         .zip(trainer.evals())
         .enumerate()
     {
-        let lane_attack = attack.as_ref().map(|o| o[lane].clone()).unwrap_or_default();
+        let lane_attack = tests.attack.get(lane).cloned().unwrap_or_default();
         if !lane_attack.is_empty() {
             write_atomic(
-                &dir.join("attack.csv"),
+                &dir.join(ATTACK),
                 outcomes_csv(&[seed], std::slice::from_ref(&lane_attack)).as_bytes(),
             )?;
         }
         let mut timeline = Vec::new();
-        for test in lane_tests.get(lane).into_iter().flatten() {
-            test.report
-                .write(dir, &[seed], std::slice::from_ref(&test.steps))?;
+        for test in tests.env_tests.get(lane).into_iter().flatten() {
+            eprintln!("seed {seed}: {}", test.report.line());
+            write_timelines(
+                dir,
+                &test.report,
+                &[seed],
+                std::slice::from_ref(&test.steps),
+            )?;
             timeline.push(test.report.brief());
         }
         let delay_log = trainer.delay_log(lane);
         if !delay_log.is_empty() {
-            write_atomic(&dir.join("delays.csv"), delays_csv(&delay_log).as_bytes())?;
+            write_atomic(&dir.join(DELAYS), delays_csv(&delay_log).as_bytes())?;
         }
         let summary = Summary {
             name: config.name.clone(),
             algo: config.agent.algo.name().to_string(),
             env: config.env.label(),
-            n,
+            n: config.env.chain_length(),
             seed,
             backend: backend_name(config.backend),
             lanes: layout.seeds.len(),
@@ -347,7 +366,7 @@ fn drive<E: RunEnv>(
             timeline,
         };
         let json = serde_json::to_string_pretty(&summary)? + "\n";
-        write_atomic(&dir.join("summary.json"), json.as_bytes())?;
+        write_atomic(&dir.join(SUMMARY), json.as_bytes())?;
         if layout.seeds.len() == 1 {
             println!("{json}");
         } else {
@@ -361,110 +380,22 @@ fn drive<E: RunEnv>(
     Ok(())
 }
 
-/// One lane's time lines of one test: its report and its steps, per episode.
-pub struct LaneTimelines {
-    pub report: TimelineReport,
-    pub steps: Vec<Vec<TimelineStep>>,
-}
-
-/// An environment a run can train on, with what it adds to the final test.
-pub trait RunEnv: Env + Clone + Serialize + DeserializeOwned {
-    /// Per lane, the env's own tests of the final protagonist (none by default).
-    fn final_test(
-        &self,
-        _config: &RunConfig,
-        _protagonist: &mut dyn Agent,
-        _attacker: Option<&mut (dyn Agent + 'static)>,
-        _seeds: &[u64],
-    ) -> Result<Vec<Vec<LaneTimelines>>> {
-        Ok(Vec::new())
-    }
-}
-
-impl RunEnv for NChain {}
-
-/// DBS: the Fig. 3 time lines of the final controller, unattacked and, for a run with an
-/// attack test, under its trained attacker at `robust.p`.
-impl RunEnv for DbsEnv {
-    fn final_test(
-        &self,
-        config: &RunConfig,
-        protagonist: &mut dyn Agent,
-        mut attacker: Option<&mut (dyn Agent + 'static)>,
-        seeds: &[u64],
-    ) -> Result<Vec<Vec<LaneTimelines>>> {
-        let spec = config.timeline_spec();
-        let p = config.robust.as_ref().map_or(0.0, |r| r.p);
-        let mut per_lane: Vec<Vec<LaneTimelines>> = (0..seeds.len()).map(|_| Vec::new()).collect();
-        let mut tests = vec![Attacker::None];
-        if attacker.is_some() {
-            tests.push(Attacker::Trained);
+/// The attacker's progress line, every 10 000 of its env steps.
+pub fn attack_progress(config: &RunConfig) -> impl FnMut(u64) {
+    let budget = config
+        .robust
+        .as_ref()
+        .map_or(0, |robust| robust.attack_env_steps);
+    move |step: u64| {
+        if step.is_multiple_of(10_000) {
+            eprintln!("attack: {step}/{budget} adversary steps");
         }
-        for who in tests {
-            let timelines = dbs_timelines(
-                Stimulation::Controller(&mut *protagonist),
-                who,
-                attacker.as_deref_mut(),
-                self,
-                seeds,
-                &spec,
-                p,
-            )?;
-            let (adversary, p) = attack_label(who, who.name(), p);
-            for (lane, steps) in timelines.into_iter().enumerate() {
-                let report = TimelineReport::new(
-                    "agent",
-                    &adversary,
-                    p,
-                    &seeds[lane..=lane],
-                    std::slice::from_ref(&steps),
-                    &spec,
-                    self.config().ei_window_ms,
-                );
-                eprintln!("seed {}: {}", seeds[lane], report.line());
-                per_lane[lane].push(LaneTimelines { report, steps });
-            }
-        }
-        Ok(per_lane)
     }
 }
 
 /// Backend of a run, as the summary spells it.
 pub fn backend_name(backend: BackendKind) -> String {
     format!("{backend:?}").to_lowercase()
-}
-
-/// Folder name of one seed's results.
-pub(crate) fn seed_dir_name(name: &str, seed: u64) -> String {
-    format!("{name}-seed{seed}")
-}
-
-/// Folder name of the shared config and checkpoint of seeds trained together.
-pub(crate) fn group_dir_name(name: &str, seeds: &[u64]) -> String {
-    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
-    format!("{name}-seeds{}", list.join("_"))
-}
-
-fn layout(config: &RunConfig, seeds: &[u64], out: Option<&Path>) -> Layout {
-    let seed_dir = |parent: &Path, seed: u64| parent.join(seed_dir_name(&config.name, seed));
-    if let [seed] = seeds {
-        let dir = out
-            .map(Path::to_path_buf)
-            .unwrap_or_else(|| seed_dir(Path::new("results/runs"), *seed));
-        return Layout {
-            seeds: seeds.to_vec(),
-            seed_dirs: vec![dir.clone()],
-            checkpoint_dir: dir,
-        };
-    }
-    let parent = out
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from("results/runs"));
-    Layout {
-        seeds: seeds.to_vec(),
-        seed_dirs: seeds.iter().map(|&s| seed_dir(&parent, s)).collect(),
-        checkpoint_dir: parent.join(group_dir_name(&config.name, seeds)),
-    }
 }
 
 /// `1..10` (inclusive), `1..=10`, or `1,4,7`.

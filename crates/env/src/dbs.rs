@@ -312,8 +312,8 @@ pub struct BetaCalibration {
 }
 
 impl Default for BetaCalibration {
-    /// 16 episodes of 5 s (after the warm-up), one batch: 9 s on the shared dev machine; the
-    /// default config then gives 1.775e-3 (spikes/ms)^2.
+    /// 16 episodes of 5 s (after the warm-up), simulated as one batch; the default config then
+    /// gives 1.775e-3 (spikes/ms)^2.
     fn default() -> Self {
         Self {
             n_seeds: 16,

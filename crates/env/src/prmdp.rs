@@ -23,6 +23,16 @@ pub enum Actor {
     Adversary,
 }
 
+impl Actor {
+    /// `"protagonist"` or `"adversary"`, as files and messages spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Actor::Protagonist => "protagonist",
+            Actor::Adversary => "adversary",
+        }
+    }
+}
+
 /// What one PR-MDP step returns: the inner step, who acted, and the executed action.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MixedStep<'a> {

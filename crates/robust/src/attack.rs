@@ -10,7 +10,6 @@ use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
 use crate::rollout::{Opponent, Scratch, Side, SideStreams, learning_step, play_episodes};
-use crate::stats;
 use crate::{DelayConfig, RobustError};
 
 const ATTACK_STREAMS: SideStreams = SideStreams {
@@ -48,12 +47,12 @@ pub struct TestOutcome {
 
 impl TestOutcome {
     pub fn mean_return(&self) -> f64 {
-        stats::mean(&self.returns)
+        real_results::stats::mean(&self.returns)
     }
 
     /// Standard error of the mean return.
     pub fn std_err(&self) -> f64 {
-        stats::standard_error(&self.returns)
+        real_results::stats::standard_error(&self.returns)
     }
 }
 

@@ -1,5 +1,5 @@
 use real_agent::AgentError;
-use real_env::EnvError;
+use real_env::{Actor, EnvError};
 
 /// What can go wrong in a training loop.
 #[derive(Debug, thiserror::Error)]
@@ -18,7 +18,36 @@ pub enum RobustError {
     /// A checkpoint does not fit the run being resumed.
     #[error("checkpoint does not fit this run: {0}")]
     Checkpoint(String),
+    /// A learner's training produced a non-finite value (the agent's `Diverged`), at its
+    /// `env_step`-th env step; `lane` as the agent reports it.
+    #[error(
+        "the {} diverged at env step {env_step}: non-finite {quantity}{}",
+        learner.name(),
+        lane.map_or(String::new(), |l| format!(" in lane {l}"))
+    )]
+    Diverged {
+        learner: Actor,
+        env_step: u64,
+        lane: Option<usize>,
+        quantity: &'static str,
+    },
     /// The caller's event handler failed (for example, a results file could not be written).
     #[error("{0}")]
     Observer(String),
+}
+
+impl RobustError {
+    /// `err` from `learner`'s agent at its `env_step`-th env step: a divergence gets the
+    /// learner and the step, anything else passes through.
+    pub(crate) fn from_agent(err: AgentError, learner: Actor, env_step: u64) -> Self {
+        match err {
+            AgentError::Diverged { lane, quantity } => Self::Diverged {
+                learner,
+                env_step,
+                lane,
+                quantity,
+            },
+            other => Self::Agent(other),
+        }
+    }
 }

@@ -192,8 +192,10 @@ pub fn learning_step<E: Env>(
             obs.copy_from_slice(&scratch.next_obs);
         }
     }
-    learner.end_env_step()?;
     side.env_steps += 1;
+    learner
+        .end_env_step()
+        .map_err(|e| RobustError::from_agent(e, role, side.env_steps))?;
     Ok(())
 }
 

@@ -13,11 +13,14 @@ use rand::RngExt;
 use real_agent::rng::stream;
 use real_agent::{Agent, AgentError};
 use real_env::{DbsConfig, DbsEnv, Env, action_frequency_hz};
+use real_results::layout;
+use real_results::stats::MeanSe;
 use serde::{Deserialize, Serialize};
 
 use crate::attack::{Attacker, opponent};
 use crate::rollout::Opponent;
-use crate::{RobustError, stats};
+
+use crate::RobustError;
 
 /// What stimulates once the time line switches on.
 pub enum Stimulation<'a> {
@@ -131,8 +134,9 @@ impl TimelineSummary {
     /// `ei_window_ms` long.
     pub fn of(steps: &[TimelineStep], switch_on_ms: f64, ei_window_ms: f64) -> Self {
         let on: Vec<&TimelineStep> = steps.iter().filter(|s| s.on).collect();
-        let mean_of =
-            |f: fn(&TimelineStep) -> f64| stats::mean(&on.iter().map(|s| f(s)).collect::<Vec<_>>());
+        let mean_of = |f: fn(&TimelineStep) -> f64| {
+            real_results::stats::mean(&on.iter().map(|s| f(s)).collect::<Vec<_>>())
+        };
         // Half a sample of slack for the rounding of step ends.
         let ei: Vec<f64> = on
             .iter()
@@ -140,11 +144,124 @@ impl TimelineSummary {
             .filter_map(|s| s.error_index)
             .collect();
         Self {
-            error_index: (!ei.is_empty()).then(|| stats::mean(&ei)),
+            error_index: (!ei.is_empty()).then(|| real_results::stats::mean(&ei)),
             beta_normalised: mean_of(|s| s.beta_normalised),
             frequency_hz: mean_of(|s| s.frequency_hz),
             reward: mean_of(|s| s.reward),
         }
+    }
+}
+
+/// One time line's summary, labelled by its seed and episode.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LabelledSummary {
+    pub seed: u64,
+    pub episode: usize,
+    #[serde(flatten)]
+    pub summary: TimelineSummary,
+}
+
+/// The time lines of one stimulation under one attacker, summarised after switch-on. Every
+/// time line (seed and episode) is one evaluation sample; the mean EI is over the time lines
+/// that have an EI window wholly after switch-on.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TimelineReport {
+    pub stimulation: String,
+    pub adversary: String,
+    pub p: f64,
+    pub off_ms: f64,
+    pub on_ms: f64,
+    pub ei_window_ms: f64,
+    pub timelines: usize,
+    /// `None` if no time line has an EI window with an SMC pulse after switch-on.
+    pub error_index: Option<MeanSe>,
+    pub beta_normalised: MeanSe,
+    pub frequency_hz: MeanSe,
+    pub reward: MeanSe,
+    /// Each time line's means (left out of summary.json).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub per_timeline: Vec<LabelledSummary>,
+}
+
+impl TimelineReport {
+    /// The report of `timelines` (per seed, per episode) of `stimulation` under `attacker`,
+    /// labelled `label` (e.g. `trained`, or the folder a saved attacker came from); an
+    /// unattacked report is labelled `none` with p = 0.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        stimulation: &str,
+        attacker: Attacker,
+        label: &str,
+        p: f64,
+        seeds: &[u64],
+        timelines: &[Vec<Vec<TimelineStep>>],
+        spec: &TimelineSpec,
+        ei_window_ms: f64,
+    ) -> Self {
+        let mut per_timeline = Vec::new();
+        for (&seed, episodes) in seeds.iter().zip(timelines) {
+            for (episode, steps) in episodes.iter().enumerate() {
+                per_timeline.push(LabelledSummary {
+                    seed,
+                    episode,
+                    summary: TimelineSummary::of(steps, spec.off_ms, ei_window_ms),
+                });
+            }
+        }
+        let column = |f: fn(&TimelineSummary) -> f64| {
+            let values: Vec<f64> = per_timeline.iter().map(|t| f(&t.summary)).collect();
+            MeanSe::of(&values)
+        };
+        let ei: Vec<f64> = per_timeline
+            .iter()
+            .filter_map(|t| t.summary.error_index)
+            .collect();
+        let (adversary, p) = match attacker {
+            Attacker::None => ("none".to_string(), 0.0),
+            _ => (label.to_string(), p),
+        };
+        Self {
+            stimulation: stimulation.into(),
+            adversary,
+            p,
+            off_ms: spec.off_ms,
+            on_ms: spec.on_ms,
+            ei_window_ms,
+            timelines: per_timeline.len(),
+            error_index: (!ei.is_empty()).then(|| MeanSe::of(&ei)),
+            beta_normalised: column(|s| s.beta_normalised),
+            frequency_hz: column(|s| s.frequency_hz),
+            reward: column(|s| s.reward),
+            per_timeline,
+        }
+    }
+
+    /// The file stem of its time lines ([`layout::timeline_stem`]).
+    pub fn stem(&self) -> String {
+        layout::timeline_stem(&self.stimulation, &self.adversary, self.p)
+    }
+
+    /// The report without the per-time-line rows, for summary.json.
+    pub fn brief(&self) -> Self {
+        Self {
+            per_timeline: Vec::new(),
+            ..self.clone()
+        }
+    }
+
+    /// One line for a reader.
+    pub fn line(&self) -> String {
+        format!(
+            "{}: after switch-on, over {} time lines: EI {}, P_beta {}, frequency {} Hz, \
+             reward {}",
+            self.stem(),
+            self.timelines,
+            self.error_index
+                .map_or("none (no SMC pulse)".into(), |e| e.to_string()),
+            self.beta_normalised,
+            self.frequency_hz,
+            self.reward
+        )
     }
 }
 

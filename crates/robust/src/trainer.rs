@@ -33,7 +33,7 @@ pub struct EvalRecord {
 
 impl EvalRecord {
     pub fn mean_return(&self) -> f64 {
-        crate::stats::mean(&self.returns)
+        real_results::stats::mean(&self.returns)
     }
 }
 
@@ -273,11 +273,6 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
         self.agent.as_mut()
     }
 
-    /// The adversary of REAL training, if any.
-    pub fn adversary_mut(&mut self) -> Option<&mut (dyn Agent + 'static)> {
-        self.adversary.as_mut().map(|a| a.agent.as_mut())
-    }
-
     /// Where Algorithm 1 stands (`None` for standard training).
     pub fn phase(&self) -> Option<&Phase> {
         self.adversary.as_ref().map(|a| &a.phase)
@@ -302,14 +297,30 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
                 report(on_event(Event::Progress { env_step }))?;
             }
             if env_step.is_multiple_of(self.config.eval_every) {
+                // No evaluation (nor checkpoint, below) of a diverged network is recorded.
+                self.check_finite()?;
                 self.evaluate()?;
                 report(on_event(Event::Eval { evals: &self.evals }))?;
             }
             let every = self.config.checkpoint_every;
             if every > 0 && env_step.is_multiple_of(every) && env_step < self.config.env_steps {
+                self.check_finite()?;
                 let state = self.state()?;
                 report(on_event(Event::Checkpoint(&state)))?;
             }
+        }
+        Ok(())
+    }
+
+    /// Errs with [`RobustError::Diverged`] if a parameter of either learner is not finite.
+    pub fn check_finite(&self) -> Result<(), RobustError> {
+        self.agent
+            .check_finite()
+            .map_err(|e| RobustError::from_agent(e, Actor::Protagonist, self.side.env_steps))?;
+        if let Some(a) = &self.adversary {
+            a.agent
+                .check_finite()
+                .map_err(|e| RobustError::from_agent(e, Actor::Adversary, a.side.env_steps))?;
         }
         Ok(())
     }

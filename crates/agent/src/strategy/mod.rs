@@ -71,6 +71,10 @@ pub trait Agent: Send {
     fn end_env_step(&mut self) -> Result<(), AgentError> {
         self.learner_mut().end_env_step()
     }
+    /// Errs with [`AgentError::Diverged`] if a network parameter is not finite.
+    fn check_finite(&self) -> Result<(), AgentError> {
+        self.learner().check_finite()
+    }
     /// Env and gradient step counts.
     fn counters(&self) -> Counters {
         self.learner().counters()

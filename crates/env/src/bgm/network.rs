@@ -191,11 +191,6 @@ impl BatchedNetwork {
         &self.spikes[first..first + self.n_neurons]
     }
 
-    /// Forgets every spike recorded so far (the lists keep their capacity).
-    pub fn clear_spikes(&mut self) {
-        self.spikes.iter_mut().for_each(Vec::clear);
-    }
-
     /// Forgets the spikes recorded before `sample`, so that a long closed-loop run keeps only
     /// the span its read-outs still look at (the lists keep their capacity).
     pub fn forget_spikes_before(&mut self, sample: u64) {

@@ -3,10 +3,12 @@
 //! Scores of RL runs are few (10 seeds) and often bimodal (a seed finds the far end of the
 //! chain or it does not), so every table gives, beside the mean and its standard error, a
 //! percentile-bootstrap confidence interval and the interquartile mean (Agarwal et al. 2021).
+//! [`MeanSe`] is the plain mean and standard error of the DBS time lines (over test networks
+//! and control steps), with [`MeanSe::pooled`] to merge groups of samples exactly.
 
-use rand::RngExt;
-
-use real_agent::rng::stream;
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
 
 /// Mean, spread and robust summaries of one set of per-seed scores.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,6 +43,75 @@ impl SeedStats {
     }
 }
 
+/// A mean and its standard error (of samples that may be split into groups).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MeanSe {
+    pub mean: f64,
+    pub se: f64,
+}
+
+impl MeanSe {
+    pub fn of(values: &[f64]) -> Self {
+        Self {
+            mean: mean(values),
+            se: standard_error(values),
+        }
+    }
+
+    /// The mean and standard error of all samples of several groups together, from each
+    /// group's sample count and `MeanSe`: what [`MeanSe::of`] gives on the concatenated
+    /// samples.
+    pub fn pooled(groups: &[(usize, MeanSe)]) -> Self {
+        let total: usize = groups.iter().map(|(n, _)| n).sum();
+        if total == 0 {
+            return Self::of(&[]);
+        }
+        let mean = groups.iter().map(|(n, g)| *n as f64 * g.mean).sum::<f64>() / total as f64;
+        if total == 1 {
+            return Self { mean, se: 0.0 };
+        }
+        // Sum of squared deviations: within each group, (n - 1) s^2 = n (n - 1) se^2, plus
+        // between groups, n (m_g - m)^2.
+        let squares: f64 = groups
+            .iter()
+            .map(|&(n, g)| {
+                let n = n as f64;
+                // A group of one has no spread of its own (and maybe a NaN se).
+                let within = if n > 1.0 {
+                    n * (n - 1.0) * g.se * g.se
+                } else {
+                    0.0
+                };
+                within + n * (g.mean - mean).powi(2)
+            })
+            .sum();
+        let variance = squares / (total - 1) as f64;
+        Self {
+            mean,
+            se: (variance / total as f64).sqrt(),
+        }
+    }
+}
+
+impl std::fmt::Display for MeanSe {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.4} (se {:.4})", self.mean, self.se)
+    }
+}
+
+/// Mean and 95% bootstrap interval of `values` as `(mean, low, high)`, or `None` if there
+/// are none; one value has the interval of a point.
+pub fn mean_ci(values: &[f64]) -> Option<(f64, f64, f64)> {
+    match values {
+        [] => None,
+        [v] => Some((*v, *v, *v)),
+        _ => {
+            let (low, high) = bootstrap_ci(values, 0.95, BOOTSTRAP_RESAMPLES);
+            Some((mean(values), low, high))
+        }
+    }
+}
+
 pub fn mean(values: &[f64]) -> f64 {
     values.iter().sum::<f64>() / values.len() as f64
 }
@@ -65,11 +136,21 @@ pub fn interquartile_mean(values: &[f64]) -> f64 {
     mean(&sorted[cut..sorted.len() - cut])
 }
 
+/// The seed of the bootstrap's generator. It is the state that `real_agent::rng::stream(0,
+/// "stats/bootstrap")` starts from (the stream the bootstrap drew from before this crate was
+/// split off, so intervals recorded earlier are reproduced; `real-robust` tests the match).
+pub const BOOTSTRAP_SEED: u64 = 0x4a68_8790_f827_b7ca;
+
+/// The bootstrap's generator, always started from [`BOOTSTRAP_SEED`].
+pub fn bootstrap_rng() -> Xoshiro256PlusPlus {
+    Xoshiro256PlusPlus::seed_from_u64(BOOTSTRAP_SEED)
+}
+
 /// Percentile-bootstrap interval of the mean at `level` (e.g. 0.95), from `resamples`
 /// resamples drawn with a fixed stream: the same values always give the same interval.
 pub fn bootstrap_ci(values: &[f64], level: f64, resamples: usize) -> (f64, f64) {
     let n = values.len();
-    let mut rng = stream(0, "stats/bootstrap");
+    let mut rng = bootstrap_rng();
     let mut means: Vec<f64> = (0..resamples)
         .map(|_| (0..n).map(|_| values[rng.random_range(0..n)]).sum::<f64>() / n as f64)
         .collect();
@@ -133,5 +214,28 @@ mod tests {
         assert_eq!(quantile(&sorted, 0.0), 1.0);
         assert_eq!(quantile(&sorted, 1.0), 4.0);
         assert!((quantile(&sorted, 0.025) - 1.075).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pooled_groups_equal_the_concatenated_samples() {
+        let a = [0.1, 0.4, 0.2];
+        let b = [0.9, 0.3];
+        let c = [0.5];
+        let all: Vec<f64> = a.iter().chain(&b).chain(&c).copied().collect();
+        let pooled = MeanSe::pooled(&[
+            (a.len(), MeanSe::of(&a)),
+            (b.len(), MeanSe::of(&b)),
+            (c.len(), MeanSe::of(&c)),
+        ]);
+        let direct = MeanSe::of(&all);
+        assert!((pooled.mean - direct.mean).abs() < 1e-12);
+        assert!(
+            (pooled.se - direct.se).abs() < 1e-12,
+            "{pooled:?} vs {direct:?}"
+        );
+        // By hand: mean 2.4 / 6 = 0.4; squares 0.09 + 0 + 0.04 + 0.25 + 0.01 + 0.01 = 0.4,
+        // variance 0.4 / 5 = 0.08, se = sqrt(0.08 / 6).
+        assert!((pooled.mean - 0.4).abs() < 1e-12);
+        assert!((pooled.se - (0.08f64 / 6.0).sqrt()).abs() < 1e-12);
     }
 }

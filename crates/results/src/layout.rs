@@ -1,0 +1,151 @@
+//! The names of a run's files and folders and of a sweep table's columns.
+//!
+//! A run folder (one seed) holds [`CONFIG`], [`EVALS`], [`SUMMARY`], and as they apply
+//! [`ATTACK`], [`DELAYS`] and the time lines [`timeline_stem`]`.{csv,json}`; the folder with
+//! the checkpoint ([`CHECKPOINT`], [`ATTACKER`]) is the seed's own for one seed and a group
+//! folder ([`group_dir_name`]) for seeds trained together. A sweep writes [`TABLE`] and
+//! [`SWEEP`], and its runs under `runs/<combination>/`.
+
+/// The resolved config of a run (in every seed folder, and in a group folder).
+pub const CONFIG: &str = "config.toml";
+/// The resumable state of a run.
+pub const CHECKPOINT: &str = "checkpoint.bin";
+/// The seeds of a run, written when it starts (so a run killed before its first checkpoint
+/// can start over).
+pub const SEEDS: &str = "seeds.json";
+/// The trained attacker of the attack test.
+pub const ATTACKER: &str = "attacker.bin";
+/// One row per evaluation.
+pub const EVALS: &str = "evals.csv";
+/// What a finished (or failed) run reports.
+pub const SUMMARY: &str = "summary.json";
+/// The attack test's returns.
+pub const ATTACK: &str = "attack.csv";
+/// The realised episode delays.
+pub const DELAYS: &str = "delays.csv";
+/// A sweep's table: one row per combination.
+pub const TABLE: &str = "table.csv";
+/// A sweep's record of its grid.
+pub const SWEEP: &str = "sweep.json";
+/// A sweep's run folders, one per combination, live here.
+pub const RUNS: &str = "runs";
+
+/// Folder of one seed's results.
+pub fn seed_dir_name(name: &str, seed: u64) -> String {
+    format!("{name}-seed{seed}")
+}
+
+/// Folder of the shared config and checkpoint of seeds trained together.
+pub fn group_dir_name(name: &str, seeds: &[u64]) -> String {
+    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    format!("{name}-seeds{}", list.join("_"))
+}
+
+/// The label of a sweep combination, `key=value,key=value` in axis order (`base` for a sweep
+/// without axes).
+pub fn combination_label<K: AsRef<str>, V: AsRef<str>>(assignment: &[(K, V)]) -> String {
+    if assignment.is_empty() {
+        return "base".into();
+    }
+    let parts: Vec<String> = assignment
+        .iter()
+        .map(|(k, v)| format!("{}={}", k.as_ref(), v.as_ref()))
+        .collect();
+    parts.join(",")
+}
+
+/// Folder of a sweep combination (under [`RUNS`]) from its label: anything but
+/// `[A-Za-z0-9._=+-]` becomes `_`.
+pub fn combination_dir_name(label: &str) -> String {
+    label
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._=+-".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// The file stem of a DBS time-line test: `timeline-<stimulation>`, plus
+/// `-<adversary>-p<P>` when attacked (`adversary` is `"none"` for no attacker).
+pub fn timeline_stem(stimulation: &str, adversary: &str, p: f64) -> String {
+    match adversary {
+        "none" => format!("timeline-{stimulation}"),
+        adversary => format!("timeline-{stimulation}-{adversary}-p{p}"),
+    }
+}
+
+/// `table.csv` columns.
+pub mod columns {
+    /// `ok`, `failed: ...`, `invalid: ...` or `incomplete: ...`.
+    pub const STATUS: &str = "status";
+    /// The statistics of the seeds' final returns.
+    pub const SEEDS: &str = "seeds";
+    pub const MEAN: &str = "mean";
+    pub const SE: &str = "se";
+    pub const CI95_LOW: &str = "ci95_low";
+    pub const CI95_HIGH: &str = "ci95_high";
+    pub const IQM: &str = "iqm";
+    pub const ENV_STEPS_PER_CPU_S: &str = "env_steps_per_cpu_s";
+
+    /// The statistics over seeds of the attack test's return under `attacker`: `stat` is
+    /// one of [`MEAN`], [`SE`], [`CI95_LOW`], [`CI95_HIGH`].
+    pub fn attack(attacker: &str, stat: &str) -> String {
+        format!("attack_{attacker}_{stat}")
+    }
+
+    /// The DBS time-line metrics of [`timeline`] columns: the Error Index, the stimulation
+    /// frequency (Hz), the normalised P_beta and the reward, after switch-on.
+    pub const EI: &str = "ei";
+    pub const HZ: &str = "hz";
+    pub const BETA: &str = "beta";
+    pub const REWARD: &str = "reward";
+
+    /// A DBS time-line metric ([`EI`], [`HZ`], [`BETA`], [`REWARD`]) under `adversary`, over
+    /// every time line of every seed: `stat` is [`MEAN`] or [`SE`].
+    pub fn timeline(adversary: &str, metric: &str, stat: &str) -> String {
+        format!("timeline_{adversary}_{metric}_{stat}")
+    }
+
+    /// One seed's final return.
+    pub fn seed(seed: u64) -> String {
+        format!("seed_{seed}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_the_ones_results_were_written_with() {
+        assert_eq!(seed_dir_name("nchain-dqn", 3), "nchain-dqn-seed3");
+        assert_eq!(group_dir_name("dbs", &[1, 2, 5]), "dbs-seeds1_2_5");
+        let label = combination_label(&[("env.n", "25"), ("algo", "\"x y\"")]);
+        assert_eq!(label, "env.n=25,algo=\"x y\"");
+        assert_eq!(combination_dir_name(&label), "env.n=25_algo=_x_y_");
+        assert_eq!(combination_label::<&str, &str>(&[]), "base");
+        assert_eq!(timeline_stem("agent", "none", 0.0), "timeline-agent");
+        assert_eq!(
+            timeline_stem("agent", "trained", 0.1),
+            "timeline-agent-trained-p0.1"
+        );
+        assert_eq!(
+            columns::attack("trained", columns::MEAN),
+            "attack_trained_mean"
+        );
+        assert_eq!(
+            columns::timeline("none", "ei", columns::SE),
+            "timeline_none_ei_se"
+        );
+        let metrics = [columns::EI, columns::HZ, columns::BETA, columns::REWARD];
+        assert_eq!(metrics, ["ei", "hz", "beta", "reward"]);
+        assert_eq!(
+            columns::timeline("trained", columns::HZ, columns::MEAN),
+            "timeline_trained_hz_mean"
+        );
+    }
+}

@@ -1,0 +1,12 @@
+//! What results look like on disk, and the statistics that summarise them.
+//!
+//! [`layout`] names every file and folder of a run and of a sweep, and the columns of a
+//! sweep's `table.csv`; [`stats`] is the statistics over seeds (mean, standard error,
+//! bootstrap interval, IQM) and over time lines. The `real` binary writes with them and
+//! `xtask` reads with them, so a file name or a column cannot change on one side only.
+//!
+//! **Architecture invariant:** this crate knows nothing of Burn, agents or environments, so
+//! xtask builds without Burn.
+
+pub mod layout;
+pub mod stats;
