@@ -9,9 +9,10 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Result;
+use real_results::layout::columns;
 
 use crate::plots::strategy_label;
-use crate::tables::SweepTable;
+use crate::tables::{SweepTable, sweep_table};
 
 /// What the tables of a results folder are, for its README.
 pub const TABLES: &str = "\
@@ -56,7 +57,8 @@ fn read_keyed(path: &Path, key_columns: usize) -> Result<BTreeMap<String, BTreeM
     Ok(out)
 }
 
-/// `mean (se)`.
+/// `mean (se)` of `<prefix>_mean` and `<prefix>_se`: columns of this task's own tables
+/// (`tables/fig1.csv`, `tables/fig3.csv`, written by [`crate::tables`]), not of a sweep's.
 fn cell(row: &BTreeMap<String, f64>, prefix: &str) -> Option<(f64, f64)> {
     Some((
         *row.get(&format!("{prefix}_mean"))?,
@@ -243,7 +245,8 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
         ));
     }
 
-    let delay = |name: &str| read_keyed(&results.join(format!("sweeps/{name}/table.csv")), 1);
+    let sweeps = results.join("sweeps");
+    let delay = |name: &str| read_keyed(&sweep_table(&sweeps, name), 1);
     let (standard, real) = (delay("delay-lmcdqn")?, delay("delay-real-lmcdqn")?);
     if standard.is_empty() && real.is_empty() {
         out.push(
@@ -256,7 +259,7 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
             let mut v: Vec<(f64, String)> = t
                 .iter()
                 .filter_map(|(k, row)| {
-                    let (m, s) = (row.get("mean")?, row.get("se")?);
+                    let (m, s) = (row.get(columns::MEAN)?, row.get(columns::SE)?);
                     Some((k.parse::<f64>().ok()?, format!("{k}: {m:.2} ({s:.2})")))
                 })
                 .collect();
@@ -265,7 +268,7 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
         };
         let lowest = |t: &BTreeMap<String, BTreeMap<String, f64>>| {
             t.values()
-                .filter_map(|row| row.get("mean").copied())
+                .filter_map(|row| row.get(columns::MEAN).copied())
                 .fold(f64::INFINITY, f64::min)
         };
         let holds = lowest(&real) >= lowest(&standard);

@@ -11,6 +11,7 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use real_results::layout::{SUMMARY, seed_dir_name};
 
 #[derive(Parser)]
 #[command(name = "xtask", about = "Repository tasks for REAL")]
@@ -131,22 +132,26 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
         let baselines: Vec<(String, PathBuf)> = tables::BASELINES
             .iter()
             .map(|(name, label)| {
+                let stem = tables::baseline_stem(name);
                 (
                     label.to_string(),
-                    first.standard.join(format!("timeline-{name}.csv")),
+                    first.standard.join(format!("{stem}.csv")),
                 )
             })
             .collect();
-        let controllers: Vec<(String, PathBuf, PathBuf)> = choices
-            .iter()
-            .map(|c| {
-                (
-                    format!("{} (C = {})", plots::strategy_label(&c.algo), c.cost),
-                    c.standard.join("timeline-agent.csv"),
-                    c.real.join("timeline-agent-trained-p0.1.csv"),
-                )
-            })
-            .collect();
+        // The controller's time lines, as its run's summary.json names them.
+        let csv = |run: &Path, adversary: &str| -> Result<Option<PathBuf>> {
+            let stem = tables::timeline_stem_of(run, adversary)?;
+            Ok(stem.map(|stem| run.join(format!("{stem}.csv"))))
+        };
+        let mut controllers = Vec::new();
+        for c in &choices {
+            controllers.push((
+                format!("{} (C = {})", plots::strategy_label(&c.algo), c.cost),
+                csv(&c.standard, tables::UNATTACKED)?,
+                csv(&c.real, tables::TRAINED)?,
+            ));
+        }
         figures.extend(plots::fig3(&baselines, &controllers, SWITCH_ON_MS)?);
     }
     figures.extend(plots::delay(
@@ -212,7 +217,7 @@ fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Res
                     .arg(&out)
                     .args([
                         "--set",
-                        &format!("env.n={n}"),
+                        &format!("{}={n}", tables::CHAIN_LENGTH),
                         "--set",
                         &format!("train.env_steps={env_steps}"),
                     ])
@@ -227,10 +232,9 @@ fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Res
                 let summary_dir = if seeds == "1" {
                     out.clone()
                 } else {
-                    out.join(format!("nchain-{algo}-seed1"))
+                    out.join(seed_dir_name(&format!("nchain-{algo}"), 1))
                 };
-                let text = std::fs::read_to_string(summary_dir.join("summary.json"))
-                    .context("summary.json")?;
+                let text = std::fs::read_to_string(summary_dir.join(SUMMARY)).context(SUMMARY)?;
                 let s: serde_json::Value = serde_json::from_str(&text)?;
                 let row = format!(
                     "{algo},{backend},{},{},{:.2},{:.0},{:.1},{:.3}",

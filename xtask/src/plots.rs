@@ -9,10 +9,14 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use real_results::layout::{EVALS, TABLE, columns};
 use real_results::stats::mean_ci;
 
 use crate::figures::{Line, Panel, Style};
-use crate::tables::{SweepTable, split_csv_line};
+use crate::tables::{
+    CHAIN_LENGTH, Columns, DELAY_LAMBDA, SweepTable, combination_dir, final_return, split_csv_line,
+    sweep_table, trained_attack,
+};
 
 /// A line through `(x, samples)` points: the mean and interval of each point's samples.
 pub fn line_of(label: &str, points: &BTreeMap<OrderedX, Vec<f64>>) -> Line {
@@ -105,31 +109,33 @@ pub fn fig1(
     algos: &[String],
     ns: &[usize],
 ) -> Result<Vec<(String, Vec<Panel>, usize)>> {
-    let settings = [
+    // Per figure: its stem, the sweep it reads, the columns of the return it shows (by
+    // statistic) and its title.
+    let settings: [(&str, &str, Columns, &str); 3] = [
         (
             "fig1a",
             "fig1b",
-            "",
+            final_return,
             "(a) trained and tested without adversary",
         ),
         (
             "fig1b",
             "fig1b",
-            "attack_trained_",
+            trained_attack,
             "(b) standard training, tested under attack",
         ),
         (
             "fig1c",
             "fig1c",
-            "attack_trained_",
+            trained_attack,
             "(c) REAL training, tested under attack",
         ),
     ];
     let mut figures = Vec::new();
-    for (stem, sweep, prefix, title) in settings {
+    for (stem, sweep, column, title) in settings {
         let mut lines = Vec::new();
         for algo in algos {
-            let Some(table) = SweepTable::read(&sweeps.join(format!("{sweep}-{algo}/table.csv")))?
+            let Some(table) = SweepTable::read(&sweep_table(sweeps, &format!("{sweep}-{algo}")))?
             else {
                 continue;
             };
@@ -141,17 +147,19 @@ pub fn fig1(
                 high: Vec::new(),
             };
             for n in ns {
-                let Some(row) = table.row("env.n", &n.to_string()) else {
+                let Some(row) = table.row(CHAIN_LENGTH, &n.to_string()) else {
                     continue;
                 };
-                let get = |name: &str| {
+                let get = |stat: &str| {
                     table
-                        .col(&format!("{prefix}{name}"))
+                        .col(&column(stat))
                         .and_then(|c| row[c].parse::<f64>().ok())
                 };
-                if let (Some(m), Some(lo), Some(hi)) =
-                    (get("mean"), get("ci95_low"), get("ci95_high"))
-                {
+                if let (Some(m), Some(lo), Some(hi)) = (
+                    get(columns::MEAN),
+                    get(columns::CI95_LOW),
+                    get(columns::CI95_HIGH),
+                ) {
                     line.x.push(*n as f64);
                     line.mean.push(m);
                     line.low.push(lo);
@@ -175,10 +183,11 @@ pub fn fig1(
             for n in ns {
                 let mut lines = Vec::new();
                 for algo in algos {
-                    let dir = sweeps.join(format!("{sweep}-{algo}/runs/env.n={n}"));
+                    let sweep_dir = sweeps.join(format!("{sweep}-{algo}"));
+                    let dir = combination_dir(&sweep_dir, CHAIN_LENGTH, &n.to_string());
                     let mut points: BTreeMap<OrderedX, Vec<f64>> = BTreeMap::new();
-                    for run in run_dirs_with(&dir, "evals.csv") {
-                        for (step, value) in read_evals(&run.join("evals.csv"))? {
+                    for run in run_dirs_with(&dir, EVALS) {
+                        for (step, value) in read_evals(&run.join(EVALS))? {
                             points.entry(OrderedX(step)).or_default().push(value);
                         }
                     }
@@ -242,10 +251,11 @@ fn read_timelines(path: &Path) -> Result<[BTreeMap<OrderedX, Vec<f64>>; 2]> {
 /// Fig. 3: P_beta and EI over time for the baselines and each strategy's controller; (a, b)
 /// controllers trained and tested without adversary, (c, d) trained with REAL and tested
 /// under an adversary trained against them. `controllers[i] = (label, csv without attack,
-/// csv under attack)`; `baselines = (label, csv)`.
+/// csv under attack)` (`None` if the run recorded no such time lines); `baselines = (label,
+/// csv)`. Files that do not exist are left out.
 pub fn fig3(
     baselines: &[(String, PathBuf)],
-    controllers: &[(String, PathBuf, PathBuf)],
+    controllers: &[(String, Option<PathBuf>, Option<PathBuf>)],
     switch_on_ms: f64,
 ) -> Result<Vec<(String, Vec<Panel>, usize)>> {
     let mut baseline_series = Vec::new();
@@ -263,7 +273,7 @@ pub fn fig3(
         let mut series = baseline_series.clone();
         for (label, plain, attacked) in controllers {
             let path = if which == 1 { plain } else { attacked };
-            if path.is_file() {
+            if let Some(path) = path.as_ref().filter(|p| p.is_file()) {
                 series.push((label.clone(), read_timelines(path)?));
             }
         }
@@ -304,10 +314,11 @@ pub fn delay(
 ) -> Result<Vec<(String, Vec<Panel>, usize)>> {
     let mut lines = Vec::new();
     for (label, dir) in sweeps {
-        let Some(table) = SweepTable::read(&dir.join("table.csv"))? else {
+        let Some(table) = SweepTable::read(&dir.join(TABLE))? else {
             continue;
         };
-        let (Some(key), Some(status)) = (table.col("delay.lambda"), table.col("status")) else {
+        let (Some(key), Some(status)) = (table.col(DELAY_LAMBDA), table.col(columns::STATUS))
+        else {
             continue;
         };
         let mut line = Line {
@@ -326,9 +337,9 @@ pub fn delay(
             let get = |name: &str| table.col(name).and_then(|c| row[c].parse::<f64>().ok());
             if let (Some(x), Some(m), Some(lo), Some(hi)) = (
                 row[key].parse::<f64>().ok(),
-                get("mean"),
-                get("ci95_low"),
-                get("ci95_high"),
+                get(columns::MEAN),
+                get(columns::CI95_LOW),
+                get(columns::CI95_HIGH),
             ) {
                 line.x.push(x);
                 line.mean.push(m);

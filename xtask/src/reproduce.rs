@@ -12,8 +12,12 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use real_results::layout::{RUNS, SUMMARY};
 
-use crate::tables::{SweepTable, choose_cost};
+use crate::tables::{
+    ADVERSARIAL_TRAINING, CHAIN_LENGTH, DELAY_LAMBDA, STIMULATION_COST, SweepTable, choose_cost,
+    sweep_table,
+};
 use crate::{FIG1_ALGOS, FIG3_ALGOS, plots, real_binary, render_figures, repo};
 
 /// The scale of a reproduction.
@@ -138,11 +142,11 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
             for (name, adversarial) in [("fig1b", false), ("fig1c", true)] {
                 let mut set = owned(&scale.nchain_set);
                 if !adversarial {
-                    set.push("robust.adversarial_training=false".into());
+                    set.push(format!("{ADVERSARIAL_TRAINING}=false"));
                 }
                 specs.push(SweepSpec {
                     config: configs(&format!("nchain/real-{algo}.toml")),
-                    grid: vec![format!("env.n={}", ns.join(","))],
+                    grid: vec![format!("{CHAIN_LENGTH}={}", ns.join(","))],
                     set,
                     seeds: scale.seeds.into(),
                     out: sweeps.join(format!("{name}-{algo}")),
@@ -153,10 +157,10 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
     if wants(Only::Fig3) {
         for algo in FIG3_ALGOS {
             let mut set = owned(&scale.dbs_set);
-            set.push("robust.adversarial_training=false".into());
+            set.push(format!("{ADVERSARIAL_TRAINING}=false"));
             specs.push(SweepSpec {
                 config: configs(&format!("dbs/real-{algo}.toml")),
-                grid: vec![format!("env.stimulation_cost={}", scale.costs)],
+                grid: vec![format!("{STIMULATION_COST}={}", scale.costs)],
                 set,
                 seeds: "1".into(),
                 out: sweeps.join(format!("dbs-c-{algo}")),
@@ -169,14 +173,14 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
             ("delay-real-lmcdqn", "nchain/delay-real-lmcdqn.toml"),
         ] {
             let mut set = owned(&scale.nchain_set);
-            set.push(format!("env.n={}", scale.delay_n));
+            set.push(format!("{CHAIN_LENGTH}={}", scale.delay_n));
             if !config.contains("real") {
                 // Only REAL configs have an attack test to shorten.
                 set.retain(|s| !s.starts_with("robust."));
             }
             specs.push(SweepSpec {
                 config: configs(config),
-                grid: vec![format!("delay.lambda={}", scale.lambdas)],
+                grid: vec![format!("{DELAY_LAMBDA}={}", scale.lambdas)],
                 set,
                 seeds: scale.seeds.into(),
                 out: sweeps.join(name),
@@ -190,17 +194,18 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
 fn stage2(scale: &Scale, sweeps: &Path) -> Result<Vec<SweepSpec>> {
     let mut specs = Vec::new();
     for algo in FIG3_ALGOS {
-        let Some(table) = SweepTable::read(&sweeps.join(format!("dbs-c-{algo}/table.csv")))? else {
+        let Some(table) = SweepTable::read(&sweep_table(sweeps, &format!("dbs-c-{algo}")))? else {
             continue;
         };
         let Some(cost) = choose_cost(&table.dbs_candidates()).map(str::to_string) else {
             continue;
         };
         let mut set: Vec<String> = scale.dbs_set.iter().map(|s| s.to_string()).collect();
-        set.push(format!("env.stimulation_cost={cost}"));
+        set.push(format!("{STIMULATION_COST}={cost}"));
         specs.push(SweepSpec {
             config: configs(&format!("dbs/real-{algo}.toml")),
-            grid: vec!["robust.adversarial_training=true".into()],
+            // One combination, whose folder `tables::fig3_table` reads.
+            grid: vec![format!("{ADVERSARIAL_TRAINING}=true")],
             set,
             seeds: "1".into(),
             out: sweeps.join(format!("fig3-{algo}")),
@@ -299,12 +304,12 @@ fn runs_cpu_s(sweeps: &Path) -> f64 {
     };
     let mut total = 0.0;
     for sweep in dirs(sweeps) {
-        for combination in dirs(&sweep.join("runs")) {
+        for combination in dirs(&sweep.join(RUNS)) {
             // One process per combination normally; a resumed or partly rerun one may have
             // several summaries with different process times: count each distinct one once.
             let mut seen: Vec<f64> = Vec::new();
             for seed in dirs(&combination) {
-                let Ok(text) = std::fs::read_to_string(seed.join("summary.json")) else {
+                let Ok(text) = std::fs::read_to_string(seed.join(SUMMARY)) else {
                     continue;
                 };
                 let Ok(json) = serde_json::from_str::<serde_json::Value>(&text) else {
@@ -376,108 +381,218 @@ fn write_readme(results: &Path, profile: Profile, figures: &[PathBuf], wall_s: f
 mod tests {
     use super::*;
     use crate::figures::tests::png_size;
+    use crate::tables::{
+        BASELINES, TRAINED, UNATTACKED, baseline_stem, dbs_run_name, seed_dir, sweep_table,
+    };
+    use real_results::layout::columns::{
+        BETA, CI95_HIGH, CI95_LOW, EI, ENV_STEPS_PER_CPU_S, HZ, IQM, MEAN, REWARD, SE, SEEDS,
+        STATUS,
+    };
+    use real_results::layout::{EVALS, TABLE, columns, timeline_stem};
+    use serde_json::{Value, json};
 
     fn write(path: &Path, text: &str) {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
         std::fs::write(path, text).unwrap();
     }
 
-    /// A results folder with every kind of input the figures read: sweep tables for Fig. 1,
-    /// the C tuning and the delays, learning curves, and time lines with their reports.
+    /// A sweep's `table.csv` header as `real sweep` writes it: the axis, the statistics of
+    /// the seeds' final returns, per attacker those of the attack test, per adversary the DBS
+    /// time lines' metrics, then each seed's final return.
+    fn table_header(axis: &str, attackers: &[&str], adversaries: &[&str], seeds: &[u64]) -> String {
+        let mut header = vec![axis.to_string()];
+        let stats = [
+            STATUS,
+            SEEDS,
+            MEAN,
+            SE,
+            CI95_LOW,
+            CI95_HIGH,
+            IQM,
+            ENV_STEPS_PER_CPU_S,
+        ];
+        header.extend(stats.map(String::from));
+        for attacker in attackers {
+            for stat in [MEAN, SE, CI95_LOW, CI95_HIGH] {
+                header.push(columns::attack(attacker, stat));
+            }
+        }
+        for adversary in adversaries {
+            for metric in [EI, HZ, BETA, REWARD] {
+                for stat in [MEAN, SE] {
+                    header.push(columns::timeline(adversary, metric, stat));
+                }
+            }
+        }
+        header.extend(seeds.iter().map(|&seed| columns::seed(seed)));
+        header.join(",") + "\n"
+    }
+
+    /// The `robust.p` of the synthetic REAL runs: not the configs' 0.1, so that a time-line
+    /// file name built by hand instead of read from summary.json fails the test.
+    const P: f64 = 0.2;
+
+    /// A time-line report as `real` writes it (`<stem>.json`, and without `per_timeline` in
+    /// summary.json): two time lines after switch-on.
+    fn report(stimulation: &str, adversary: &str, ei: f64, hz: f64) -> Value {
+        json!({
+            "stimulation": stimulation,
+            "adversary": adversary,
+            "p": if adversary == UNATTACKED { 0.0 } else { P },
+            "off_ms": 1000.0,
+            "on_ms": 1000.0,
+            "ei_window_ms": 1000.0,
+            "timelines": 2,
+            "error_index": {"mean": ei, "se": 0.01},
+            "beta_normalised": {"mean": 0.5, "se": 0.1},
+            "frequency_hz": {"mean": hz, "se": 1.0},
+            "reward": {"mean": -1.0, "se": 0.1},
+        })
+    }
+
+    /// `<stem>.csv` of two time lines (10 control steps each, switched on at step 5) around
+    /// `level`.
+    fn timeline_csv(level: f64) -> String {
+        let mut s = String::from(
+            "seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward\n",
+        );
+        for episode in 0..2 {
+            for t in 0..10 {
+                let on = u8::from(t >= 5);
+                let v = level + 0.1 * episode as f64 + 0.01 * t as f64;
+                s += &format!(
+                    "1,{episode},{},{on},0,60,{v},{},-1\n",
+                    1100 + 100 * t,
+                    v / 2.0
+                );
+            }
+        }
+        s
+    }
+
+    /// Writes the time lines `tests` (report, level of its CSV) into `dir` under their stems.
+    fn write_timelines(dir: &Path, tests: &[(Value, f64)]) {
+        for (report, level) in tests {
+            let stem = timeline_stem(
+                report["stimulation"].as_str().unwrap(),
+                report["adversary"].as_str().unwrap(),
+                report["p"].as_f64().unwrap(),
+            );
+            let mut full = report.clone();
+            full["per_timeline"] = json!([{"label": "1/0"}, {"label": "1/1"}]);
+            write(&dir.join(format!("{stem}.json")), &full.to_string());
+            write(&dir.join(format!("{stem}.csv")), &timeline_csv(*level));
+        }
+    }
+
+    /// A finished seed's summary.json (the fields the tasks read, and the tests after
+    /// training: the attack test's return, for DBS runs the time lines).
+    fn summary(name: &str, seed: u64, final_return: f64, timeline: &[(Value, f64)]) -> String {
+        let mut s = json!({
+            "name": name,
+            "seed": seed,
+            "lanes": 1,
+            "env_steps": 2000,
+            "cpu_s": 10.0 + seed as f64,
+            "env_steps_per_cpu_s": 1000.0,
+            "final_return": final_return,
+            "attack": [{"attacker": TRAINED, "p": P, "episodes": 10,
+                        "mean_return": final_return - 1.0, "std_err": 0.5}],
+        });
+        if !timeline.is_empty() {
+            s["timeline"] = timeline.iter().map(|(r, _)| r.clone()).collect();
+        }
+        s.to_string()
+    }
+
+    /// A results folder with every kind of input the figures read, named as `real` names
+    /// them: sweep tables for Fig. 1, the C tuning and the delays, learning curves, and the
+    /// DBS runs' time lines with their reports and the summaries that list them.
     fn synthetic_results(root: &Path) {
         let sweeps = root.join("sweeps");
-        let fig1_header = "env.n,status,seeds,mean,se,ci95_low,ci95_high,iqm,env_steps_per_cpu_s,\
-            attack_trained_mean,attack_trained_se,attack_trained_ci95_low,attack_trained_ci95_high";
+        let fig1_header = table_header(CHAIN_LENGTH, &[TRAINED], &[], &[1, 2]);
         for algo in FIG1_ALGOS {
+            let run = format!("nchain-real-{algo}");
             for (k, sweep) in ["fig1b", "fig1c"].iter().enumerate() {
                 let c = k as f64;
                 let table = format!(
-                    "{fig1_header}\n25,ok,2,9,0.5,8,10,9,1000,{},0.5,7,9\n50,ok,2,6,1,4,8,6,1000,{},1,3,7\n",
+                    "{fig1_header}25,ok,2,9,0.5,8,10,9,1000,{},0.5,7,9,8.5,9.5\n\
+                     50,ok,2,6,1,4,8,6,1000,{},1,3,7,5,7\n",
                     8.0 + c,
                     5.0 + c
                 );
-                write(&sweeps.join(format!("{sweep}-{algo}/table.csv")), &table);
+                let sweep = sweeps.join(format!("{sweep}-{algo}"));
+                write(&sweep.join(TABLE), &table);
                 for seed in [1, 2] {
                     let evals = format!(
                         "env_step,grad_step,mean_return,return_0\n1000,1,0,0\n2000,1001,{seed},{seed}\n"
                     );
-                    let dir = format!("{sweep}-{algo}/runs/env.n=25/run-seed{seed}");
-                    write(&sweeps.join(dir).join("evals.csv"), &evals);
+                    let dir = seed_dir(&sweep, CHAIN_LENGTH, "25", &run, seed);
+                    write(&dir.join(EVALS), &evals);
+                    write(&dir.join(SUMMARY), &summary(&run, seed, seed as f64, &[]));
                 }
             }
         }
-        let timeline_csv = |level: f64| {
-            let mut s = String::from(
-                "seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward\n",
-            );
-            for episode in 0..2 {
-                for t in 0..10 {
-                    let on = u8::from(t >= 5);
-                    let v = level + 0.1 * episode as f64 + 0.01 * t as f64;
-                    s += &format!(
-                        "1,{episode},{},{on},0,60,{v},{},-1\n",
-                        1100 + 100 * t,
-                        v / 2.0
-                    );
-                }
-            }
-            s
-        };
-        let report = |ei: f64, hz: f64| {
-            format!(
-                r#"{{"timelines": 2, "error_index": {{"mean": {ei}, "se": 0.01}},
-                "frequency_hz": {{"mean": {hz}, "se": 1}}, "beta_normalised": {{"mean": 0.5, "se": 0.1}},
-                "reward": {{"mean": -1, "se": 0.1}}}}"#
-            )
-        };
+        let dbs_header = table_header(STIMULATION_COST, &[TRAINED], &[UNATTACKED, TRAINED], &[1]);
         for (i, algo) in FIG3_ALGOS.iter().enumerate() {
-            let mut table = String::from(
-                "env.stimulation_cost,status,seeds,mean,se,ci95_low,ci95_high,iqm,env_steps_per_cpu_s,\
-                 timeline_none_ei_mean,timeline_none_ei_se,timeline_none_hz_mean,timeline_none_hz_se\n",
-            );
+            let run = dbs_run_name(algo);
+            let tuning = sweeps.join(format!("dbs-c-{algo}"));
+            let mut table = dbs_header.clone();
             for (cost, ei, hz) in [("0.09", 0.05, 120.0), ("0.17", 0.3, 40.0)] {
-                table += &format!("{cost},ok,1,-90,0,-90,-90,-90,50,{ei},0.01,{hz},1\n");
+                let none = format!("{ei},0.01,{hz},1,0.5,0.1,-1,0.1");
+                let trained = format!("{},0.01,{hz},1,0.6,0.1,-1.1,0.1", ei + 0.05);
+                table += &format!(
+                    "{cost},ok,1,-90,0,-90,-90,-90,50,-95,0,-95,-95,{none},{trained},-90\n"
+                );
+                let standard = seed_dir(&tuning, STIMULATION_COST, cost, &run, 1);
+                let tests = [
+                    (report("agent", UNATTACKED, ei, hz), 0.3 + 0.1 * i as f64),
+                    (report("agent", TRAINED, ei + 0.05, hz), 0.5),
+                ];
+                write_timelines(&standard, &tests);
+                write(&standard.join(SUMMARY), &summary(&run, 1, -90.0, &tests));
             }
-            write(&sweeps.join(format!("dbs-c-{algo}/table.csv")), &table);
-            let standard = sweeps.join(format!(
-                "dbs-c-{algo}/runs/env.stimulation_cost=0.09/dbs-real-{algo}-seed1"
-            ));
-            write(
-                &standard.join("timeline-agent.csv"),
-                &timeline_csv(0.3 + 0.1 * i as f64),
+            write(&tuning.join(TABLE), &table);
+            let standard = seed_dir(&tuning, STIMULATION_COST, "0.09", &run, 1);
+            let fig3 = sweeps.join(format!("fig3-{algo}"));
+            let mut table = table_header(
+                ADVERSARIAL_TRAINING,
+                &[TRAINED],
+                &[UNATTACKED, TRAINED],
+                &[1],
             );
-            write(&standard.join("timeline-agent.json"), &report(0.05, 120.0));
-            let real = sweeps.join(format!(
-                "fig3-{algo}/runs/robust.adversarial_training=true/dbs-real-{algo}-seed1"
-            ));
-            write(
-                &real.join("timeline-agent-trained-p0.1.csv"),
-                &timeline_csv(0.4),
-            );
-            write(
-                &real.join("timeline-agent-trained-p0.1.json"),
-                &report(0.1, 100.0),
-            );
+            table += "true,ok,1,-95,0,-95,-95,-95,40,-96,0,-96,-96,\
+                      0.08,0.01,90,1,0.5,0.1,-1,0.1,0.1,0.01,100,1,0.5,0.1,-1,0.1,-95\n";
+            write(&fig3.join(TABLE), &table);
+            let real = seed_dir(&fig3, ADVERSARIAL_TRAINING, "true", &run, 1);
+            let tests = [
+                (report("agent", UNATTACKED, 0.08, 90.0), 0.35),
+                (report("agent", TRAINED, 0.1, 100.0), 0.4),
+            ];
+            write_timelines(&real, &tests);
+            write(&real.join(SUMMARY), &summary(&run, 1, -95.0, &tests));
             if i == 0 {
-                for (name, _) in crate::tables::BASELINES {
-                    write(
-                        &standard.join(format!("timeline-{name}.csv")),
-                        &timeline_csv(1.0),
-                    );
-                    write(
-                        &standard.join(format!("timeline-{name}.json")),
-                        &report(0.4, 0.0),
+                // `real eval --timeline --stimulation <name>` on the first chosen run: files
+                // only, its summary.json stays the training's.
+                for (name, _) in BASELINES {
+                    write_timelines(&standard, &[(report(name, UNATTACKED, 0.4, 0.0), 1.0)]);
+                    assert!(
+                        standard
+                            .join(format!("{}.json", baseline_stem(name)))
+                            .is_file()
                     );
                 }
             }
         }
+        let delay_header = table_header(DELAY_LAMBDA, &[], &[], &[1, 2]);
         for (name, shift) in [("delay-lmcdqn", 0.0), ("delay-real-lmcdqn", 1.0)] {
-            let mut table = String::from("delay.lambda,status,seeds,mean,se,ci95_low,ci95_high\n");
+            let mut table = delay_header.clone();
             for (lambda, mean) in [(1, 9.0), (5, 7.0)] {
                 let m = mean + shift;
-                table += &format!("{lambda},ok,2,{m},0.5,{},{}\n", m - 1.0, m + 1.0);
+                let (lo, hi) = (m - 1.0, m + 1.0);
+                table += &format!("{lambda},ok,2,{m},0.5,{lo},{hi},{m},1000,{lo},{hi}\n");
             }
-            write(&sweeps.join(format!("{name}/table.csv")), &table);
+            write(&sweep_table(&sweeps, name), &table);
         }
     }
 

@@ -45,6 +45,9 @@ pub fn seed_dir(sweep: &Path, key: &str, value: &str, run: &str, seed: u64) -> P
     combination_dir(sweep, key, value).join(seed_dir_name(run, seed))
 }
 
+/// The columns of one quantity: statistic (`columns::MEAN`, ...) -> column name.
+pub type Columns = fn(&str) -> String;
+
 /// Column of a statistic (`columns::MEAN`, ...) of the seeds' final returns.
 pub fn final_return(stat: &str) -> String {
     stat.to_string()
@@ -138,12 +141,13 @@ impl SweepTable {
         let value = |row: &[String], name: &str| -> Option<f64> {
             self.col(name).and_then(|c| row[c].parse().ok())
         };
+        let unattacked = |metric: &str| columns::timeline(UNATTACKED, metric, columns::MEAN);
         self.rows
             .iter()
             .filter(|r| r[status] == "ok")
             .filter_map(|row| {
-                let ei = value(row, &columns::timeline(UNATTACKED, columns::EI, columns::MEAN))?;
-                let hz = value(row, &columns::timeline(UNATTACKED, columns::HZ, columns::MEAN))?;
+                let ei = value(row, &unattacked(columns::EI))?;
+                let hz = value(row, &unattacked(columns::HZ))?;
                 Some((row[k].clone(), ei, hz))
             })
             .collect()
@@ -191,9 +195,8 @@ pub fn fig1_table(results: &Path, algos: &[String], ns: &[usize]) -> Result<()> 
         let c = SweepTable::read(&sweep_table(&sweeps, &format!("fig1c-{algo}")))?;
         for n in ns.iter().map(usize::to_string) {
             let n = n.as_str();
-            let a_row = a.as_ref().and_then(|t| t.row(CHAIN_LENGTH, n).map(|r| (t, r)));
-            let b_row = b.as_ref().and_then(|t| t.row(CHAIN_LENGTH, n).map(|r| (t, r)));
-            let c_row = c.as_ref().and_then(|t| t.row(CHAIN_LENGTH, n).map(|r| (t, r)));
+            let [a_row, b_row, c_row] =
+                [&a, &b, &c].map(|t| t.as_ref().and_then(|t| Some((t, t.row(CHAIN_LENGTH, n)?))));
             if a_row.is_none() && b_row.is_none() && c_row.is_none() {
                 continue;
             }
@@ -367,7 +370,38 @@ fn fig3_row(path: &Path) -> Result<Option<String>> {
 
 #[cfg(test)]
 mod tests {
-    use super::{choose_cost, split_csv_line};
+    use super::{TRAINED, UNATTACKED, choose_cost, split_csv_line, timeline_stem_of};
+
+    #[test]
+    fn a_runs_time_lines_are_named_by_its_summary() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = tmp.path();
+        assert_eq!(timeline_stem_of(run, UNATTACKED).unwrap(), None);
+        let summary = run.join(real_results::layout::SUMMARY);
+        // A failed run's summary has no time lines.
+        std::fs::write(
+            &summary,
+            r#"{"name": "dbs", "failure": {"kind": "diverged"}}"#,
+        )
+        .unwrap();
+        assert_eq!(timeline_stem_of(run, UNATTACKED).unwrap(), None);
+        std::fs::write(
+            &summary,
+            r#"{"name": "dbs", "timeline": [
+                {"stimulation": "agent", "adversary": "none", "p": 0.0, "timelines": 10},
+                {"stimulation": "agent", "adversary": "trained", "p": 0.25, "timelines": 10}]}"#,
+        )
+        .unwrap();
+        let stem = |adversary| timeline_stem_of(run, adversary).unwrap();
+        assert_eq!(stem(UNATTACKED).as_deref(), Some("timeline-agent"));
+        assert_eq!(
+            stem(TRAINED).as_deref(),
+            Some("timeline-agent-trained-p0.25")
+        );
+        assert_eq!(stem("saved"), None);
+        std::fs::write(&summary, "{").unwrap();
+        assert!(timeline_stem_of(run, UNATTACKED).is_err());
+    }
 
     #[test]
     fn the_cost_is_the_lowest_frequency_below_the_ei_threshold_else_the_lowest_ei() {

@@ -3,9 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{AgentError, invalid};
-use crate::optim::AdamSgldConfig;
-use crate::strategy::{BootstrappedConfig, DqnConfig, NoisyNetConfig, PheConfig};
+use crate::error::{AgentError, invalid, require};
+use crate::strategy::{BootstrappedConfig, DqnConfig, LmcdqnConfig, NoisyNetConfig, PheConfig};
 
 /// The exploration strategy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -80,7 +79,7 @@ pub struct AgentConfig {
     pub dqn: DqnConfig,
     /// Adam LMCDQN's optimizer.
     #[serde(default)]
-    pub lmcdqn: AdamSgldConfig,
+    pub lmcdqn: LmcdqnConfig,
     /// Bootstrapped DQN's heads and masks.
     #[serde(default)]
     pub bootstrapped: BootstrappedConfig,
@@ -138,7 +137,7 @@ impl AgentConfig {
             train_every: defaults::train_every(),
             grad_steps: None,
             dqn: DqnConfig::default(),
-            lmcdqn: AdamSgldConfig::default(),
+            lmcdqn: LmcdqnConfig::default(),
             bootstrapped: BootstrappedConfig::default(),
             noisynet: NoisyNetConfig::default(),
             phe: PheConfig::default(),
@@ -148,7 +147,7 @@ impl AgentConfig {
     /// Gradient steps per training round, with the strategy's default filled in.
     pub fn grad_steps(&self) -> u64 {
         self.grad_steps.unwrap_or(match self.algo {
-            Algo::Lmcdqn => 4,
+            Algo::Lmcdqn => crate::strategy::LMCDQN_GRAD_STEPS,
             Algo::Dqn | Algo::Bootstrapped | Algo::Noisynet | Algo::Phe => 1,
         })
     }
@@ -169,18 +168,10 @@ impl AgentConfig {
                 format!("layer widths must be >= 1, got {:?}", self.hidden),
             ));
         }
-        if !(self.lr > 0.0 && self.lr.is_finite()) {
-            return Err(invalid("lr", format!("must be > 0, got {}", self.lr)));
-        }
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return Err(invalid(
-                "gamma",
-                format!("must be in [0, 1], got {}", self.gamma),
-            ));
-        }
-        if self.batch_size == 0 {
-            return Err(invalid("batch_size", "must be >= 1, got 0"));
-        }
+        require(self.lr > 0.0 && self.lr.is_finite(), "lr", "> 0", self.lr)?;
+        let gamma = self.gamma;
+        require((0.0..=1.0).contains(&gamma), "gamma", "in [0, 1]", gamma)?;
+        require(self.batch_size >= 1, "batch_size", ">= 1", self.batch_size)?;
         if self.replay_capacity < self.batch_size {
             return Err(invalid(
                 "batch_size",
@@ -195,9 +186,7 @@ impl AgentConfig {
             ("train_every", self.train_every),
             ("grad_steps", self.grad_steps()),
         ] {
-            if value == 0 {
-                return Err(invalid(key, "must be >= 1, got 0"));
-            }
+            require(value >= 1, key, ">= 1", value)?;
         }
         if self.learning_starts < self.batch_size as u64 {
             return Err(invalid(

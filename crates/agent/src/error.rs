@@ -31,6 +31,19 @@ pub enum AgentError {
     Tensor(String),
 }
 
+/// `Ok` if `holds`, else the error for `key`: "must be `rule`, got `value`".
+pub(crate) fn require(
+    holds: bool,
+    key: &str,
+    rule: &str,
+    value: impl std::fmt::Display,
+) -> Result<(), AgentError> {
+    match holds {
+        true => Ok(()),
+        false => Err(invalid(key, format!("must be {rule}, got {value}"))),
+    }
+}
+
 pub(crate) fn invalid(key: &str, message: impl Into<String>) -> AgentError {
     AgentError::InvalidConfig {
         key: key.to_string(),

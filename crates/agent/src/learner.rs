@@ -365,7 +365,13 @@ impl QLearner {
                 &self.device,
             );
             if step + 1 == steps {
-                last_loss = Some(loss.clone());
+                // Read before the backward pass, so the loss has one owner again when
+                // backward runs (a second handle would keep Burn from reusing buffers).
+                last_loss = Some(
+                    loss.clone()
+                        .try_into_vec_as::<f32>()
+                        .map_err(|e| AgentError::Tensor(format!("{e:?}")))?,
+                );
             }
             let grads = GradientsParams::from_grads(loss.backward(), &self.online);
             let network = std::mem::replace(&mut self.online, QNetwork { layers: Vec::new() });
@@ -377,16 +383,11 @@ impl QLearner {
         // non-finite one the parameters (just updated with its gradient) say which lane.
         // A non-finite parameter shows in the next round's loss; before an evaluation or a
         // checkpoint the loop checks the parameters themselves (`check_finite`).
-        if let Some(loss) = last_loss {
-            let value = loss
-                .try_into_vec_as::<f32>()
-                .map_err(|e| AgentError::Tensor(format!("{e:?}")))?;
-            if !value.iter().all(|v| v.is_finite()) {
-                return Err(AgentError::Diverged {
-                    lane: self.first_non_finite_lane()?,
-                    quantity: "TD loss",
-                });
-            }
+        if last_loss.is_some_and(|value| !value.iter().all(|v| v.is_finite())) {
+            return Err(AgentError::Diverged {
+                lane: self.first_non_finite_lane()?,
+                quantity: "TD loss",
+            });
         }
         if self
             .counters

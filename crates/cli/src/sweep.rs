@@ -779,10 +779,10 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
 /// The time-line metrics of the table: column name, value.
 type TimelineMetric = (&'static str, fn(&TimelineReport) -> Option<MeanSe>);
 const TIMELINE_METRICS: [TimelineMetric; 4] = [
-    ("ei", |r| r.error_index),
-    ("hz", |r| Some(r.frequency_hz)),
-    ("beta", |r| Some(r.beta_normalised)),
-    ("reward", |r| Some(r.reward)),
+    (columns::EI, |r| r.error_index),
+    (columns::HZ, |r| Some(r.frequency_hz)),
+    (columns::BETA, |r| Some(r.beta_normalised)),
+    (columns::REWARD, |r| Some(r.reward)),
 ];
 
 /// The table for a reader: label, mean +- se, CI, IQM.

@@ -20,7 +20,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{AgentError, invalid};
+use crate::error::{AgentError, require};
 use crate::rng::StreamRng;
 
 /// Hyperparameters of [`AdamSgld`] (defaults: the public reference code's N-Chain settings,
@@ -56,23 +56,17 @@ impl AdamSgldConfig {
     /// Checks ranges; keys are relative to the config's own section.
     pub fn validate(&self) -> Result<(), AgentError> {
         for (key, value) in [("beta1", self.beta1), ("beta2", self.beta2)] {
-            if !(0.0..1.0).contains(&value) {
-                return Err(invalid(key, format!("must be in [0, 1), got {value}")));
-            }
+            require((0.0..1.0).contains(&value), key, "in [0, 1)", value)?;
         }
-        if !(self.eps > 0.0) {
-            return Err(invalid("eps", format!("must be > 0, got {}", self.eps)));
-        }
-        if !(self.a >= 0.0) {
-            return Err(invalid("a", format!("must be >= 0, got {}", self.a)));
-        }
-        if !(self.noise_scale >= 0.0) {
-            return Err(invalid(
-                "noise_scale",
-                format!("must be >= 0, got {}", self.noise_scale),
-            ));
-        }
-        Ok(())
+        // Written so that NaN fails every check.
+        require(self.eps > 0.0, "eps", "> 0", self.eps)?;
+        require(self.a >= 0.0, "a", ">= 0", self.a)?;
+        require(
+            self.noise_scale >= 0.0,
+            "noise_scale",
+            ">= 0",
+            self.noise_scale,
+        )
     }
 
     /// The optimizer, drawing its noise from `noise`.

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
 use crate::config::AgentConfig;
-use crate::error::{AgentError, invalid};
+use crate::error::{AgentError, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
 use crate::rng::{StreamRng, stream};
@@ -47,16 +47,9 @@ impl Default for BootstrappedConfig {
 
 impl BootstrappedConfig {
     pub fn validate(&self) -> Result<(), AgentError> {
-        if self.n_heads == 0 {
-            return Err(invalid("n_heads", "must be >= 1, got 0"));
-        }
-        if !(self.p_mask > 0.0 && self.p_mask <= 1.0) {
-            return Err(invalid(
-                "p_mask",
-                format!("must be in (0, 1], got {}", self.p_mask),
-            ));
-        }
-        Ok(())
+        require(self.n_heads >= 1, "n_heads", ">= 1", self.n_heads)?;
+        let p = self.p_mask;
+        require(p > 0.0 && p <= 1.0, "p_mask", "in (0, 1]", p)
     }
 }
 
@@ -120,13 +113,7 @@ pub fn majority_vote(q: &[f32], n_actions: usize) -> usize {
 }
 
 impl Agent for BootstrappedDqn {
-    fn learner(&self) -> &QLearner {
-        &self.learner
-    }
-
-    fn learner_mut(&mut self) -> &mut QLearner {
-        &mut self.learner
-    }
+    learner_field!();
 
     fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         let q = self.learner.q_values(obs, Weights::Mean)?;

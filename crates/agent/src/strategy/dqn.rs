@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
 use crate::config::AgentConfig;
-use crate::error::{AgentError, invalid};
+use crate::error::{AgentError, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
 use crate::strategy::{Agent, torch_adam};
 
@@ -40,9 +40,7 @@ impl DqnConfig {
             ("epsilon_start", self.epsilon_start),
             ("epsilon_end", self.epsilon_end),
         ] {
-            if !(0.0..=1.0).contains(&value) {
-                return Err(invalid(key, format!("must be in [0, 1], got {value}")));
-            }
+            require((0.0..=1.0).contains(&value), key, "in [0, 1]", value)?;
         }
         Ok(())
     }
@@ -81,13 +79,7 @@ impl Dqn {
 }
 
 impl Agent for Dqn {
-    fn learner(&self) -> &QLearner {
-        &self.learner
-    }
-
-    fn learner_mut(&mut self) -> &mut QLearner {
-        &mut self.learner
-    }
+    learner_field!();
 
     fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         let epsilon = self.schedule.epsilon(self.learner.counters().env_steps);

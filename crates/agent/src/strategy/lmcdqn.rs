@@ -8,11 +8,19 @@ use crate::backend::BackendKind;
 use crate::config::AgentConfig;
 use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
-use crate::optim::NoiseStreams;
+use crate::optim::{AdamSgldConfig, NoiseStreams};
 use crate::rng::stream;
 use crate::strategy::Agent;
 
 const NOISE_STREAM: &str = "sgld-noise";
+
+/// The `[agent.lmcdqn]` table: the hyperparameters of Adam SGLD (paper Algorithm 2), the
+/// optimizer whose noise makes the Q-network an approximate posterior sample.
+pub type LmcdqnConfig = AdamSgldConfig;
+
+/// J of paper Algorithm 2, the default `agent.grad_steps` of this strategy: Adam SGLD takes
+/// several noisy steps per env step, as the reference's `update_num` does.
+pub const DEFAULT_GRAD_STEPS: u64 = 4;
 
 /// The Adam LMCDQN agent.
 pub struct AdamLmcDqn {
@@ -43,13 +51,7 @@ impl AdamLmcDqn {
 }
 
 impl Agent for AdamLmcDqn {
-    fn learner(&self) -> &QLearner {
-        &self.learner
-    }
-
-    fn learner_mut(&mut self) -> &mut QLearner {
-        &mut self.learner
-    }
+    learner_field!();
 
     fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         self.learner.greedy(obs, Weights::Mean, actions)

@@ -1,5 +1,19 @@
 //! The exploration strategies, one file each, behind one [`Agent`] interface.
 
+/// [`Agent::learner`] and [`Agent::learner_mut`] of a strategy whose [`QLearner`] is its
+/// `learner` field (every strategy here): write `learner_field!();` in its `impl Agent`.
+macro_rules! learner_field {
+    () => {
+        fn learner(&self) -> &QLearner {
+            &self.learner
+        }
+
+        fn learner_mut(&mut self) -> &mut QLearner {
+            &mut self.learner
+        }
+    };
+}
+
 mod bootstrapped;
 mod dqn;
 mod lmcdqn;
@@ -8,7 +22,8 @@ mod phe;
 
 pub use bootstrapped::{BootstrappedConfig, BootstrappedDqn};
 pub use dqn::{Dqn, DqnConfig};
-pub use lmcdqn::AdamLmcDqn;
+pub(crate) use lmcdqn::DEFAULT_GRAD_STEPS as LMCDQN_GRAD_STEPS;
+pub use lmcdqn::{AdamLmcDqn, LmcdqnConfig};
 pub use noisynet::{NoisyNetConfig, NoisyNetDqn};
 pub use phe::{Phe, PheConfig};
 

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
 use crate::config::AgentConfig;
-use crate::error::{AgentError, invalid};
+use crate::error::{AgentError, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
 use crate::strategy::{Agent, torch_adam};
 use crate::td::Ensemble;
@@ -39,13 +39,13 @@ impl Default for NoisyNetConfig {
 
 impl NoisyNetConfig {
     pub fn validate(&self) -> Result<(), AgentError> {
-        if !(self.sigma0 >= 0.0 && self.sigma0.is_finite()) {
-            return Err(invalid(
-                "sigma0",
-                format!("must be >= 0, got {}", self.sigma0),
-            ));
-        }
-        Ok(())
+        let sigma0 = self.sigma0;
+        require(
+            sigma0 >= 0.0 && sigma0.is_finite(),
+            "sigma0",
+            ">= 0",
+            sigma0,
+        )
     }
 }
 
@@ -73,13 +73,7 @@ impl NoisyNetDqn {
 }
 
 impl Agent for NoisyNetDqn {
-    fn learner(&self) -> &QLearner {
-        &self.learner
-    }
-
-    fn learner_mut(&mut self) -> &mut QLearner {
-        &mut self.learner
-    }
+    learner_field!();
 
     fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         self.learner.greedy(obs, Weights::Sampled, actions)

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
 use crate::config::AgentConfig;
-use crate::error::{AgentError, invalid};
+use crate::error::{AgentError, invalid, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
 use crate::rng::{StreamRng, stream};
@@ -51,16 +51,9 @@ impl Default for PheConfig {
 
 impl PheConfig {
     pub fn validate(&self) -> Result<(), AgentError> {
-        if self.n_copies == 0 {
-            return Err(invalid("n_copies", "must be >= 1, got 0"));
-        }
-        if !(self.sigma >= 0.0 && self.sigma.is_finite()) {
-            return Err(invalid(
-                "sigma",
-                format!("must be >= 0, got {}", self.sigma),
-            ));
-        }
-        Ok(())
+        require(self.n_copies >= 1, "n_copies", ">= 1", self.n_copies)?;
+        let sigma = self.sigma;
+        require(sigma >= 0.0 && sigma.is_finite(), "sigma", ">= 0", sigma)
     }
 }
 
@@ -128,13 +121,7 @@ impl Phe {
 }
 
 impl Agent for Phe {
-    fn learner(&self) -> &QLearner {
-        &self.learner
-    }
-
-    fn learner_mut(&mut self) -> &mut QLearner {
-        &mut self.learner
-    }
+    learner_field!();
 
     fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         self.greedy_on_max(obs, actions)
