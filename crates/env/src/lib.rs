@@ -21,6 +21,7 @@ pub use dbs::{
     action_frequency_hz,
 };
 pub use error::{CsvProblem, EnvError};
+pub use nchain::oracle as nchain_oracle;
 pub use nchain::{NChain, NChainConfig};
 pub use prmdp::{Actor, CoinRng, MixedStep, PrMdp};
 

@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Env, EnvError, Step};
 
+pub mod oracle;
+
 /// Reward for pushing right at the right end.
 const RIGHT_END_REWARD: f64 = 1.0;
 /// Reward for pushing left at the left end: the small, immediate lure.
@@ -60,6 +62,26 @@ impl NChainConfig {
     }
 }
 
+/// One move on a chain of `n` states: the reward (decided by the state before the move) and
+/// the next state.
+pub(crate) fn transition(n: usize, state: usize, action: usize) -> (f64, usize) {
+    let last = n - 1;
+    let reward = match (action, state) {
+        (1, s) if s == last => RIGHT_END_REWARD,
+        (0, 0) => LEFT_END_REWARD,
+        _ => 0.0,
+    };
+    let next = if action == 1 {
+        (state + 1).min(last)
+    } else {
+        state.saturating_sub(1)
+    };
+    (reward, next)
+}
+
+/// The state every episode starts in.
+pub(crate) const START_STATE: usize = 1;
+
 /// The N-Chain environment. Deterministic; its whole state is serialisable for checkpoints.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct NChain {
@@ -79,7 +101,7 @@ impl NChain {
         let mut env = Self {
             n: config.n,
             horizon: config.horizon(),
-            state: 1,
+            state: START_STATE,
             steps: 0,
             done: false,
             obs: vec![0.0; config.n],
@@ -105,7 +127,7 @@ impl Env for NChain {
     }
 
     fn reset(&mut self, _seed: Option<u64>) -> &[f32] {
-        self.state = 1;
+        self.state = START_STATE;
         self.steps = 0;
         self.done = false;
         self.encode();
@@ -122,17 +144,8 @@ impl Env for NChain {
         if self.done {
             return Err(EnvError::EpisodeOver);
         }
-        let last = self.n - 1;
-        let reward = match (action, self.state) {
-            (1, s) if s == last => RIGHT_END_REWARD,
-            (0, 0) => LEFT_END_REWARD,
-            _ => 0.0,
-        };
-        self.state = if action == 1 {
-            (self.state + 1).min(last)
-        } else {
-            self.state.saturating_sub(1)
-        };
+        let (reward, next) = transition(self.n, self.state, action);
+        self.state = next;
         self.steps += 1;
         self.done = self.steps >= self.horizon;
         self.encode();
