@@ -140,12 +140,7 @@ fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
         ],
     );
     std::fs::write(run.join("checkpoint.bin"), vec![0u8; 4096]).unwrap();
-    let out = common::real()
-        .arg("train")
-        .arg("--resume")
-        .arg(&run)
-        .output()
-        .unwrap();
+    let out = common::resume(&run);
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -161,7 +156,6 @@ fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
 /// and ends with the same evals as a run that was never interrupted, seed by seed.
 #[test]
 fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
-    use std::time::{Duration, Instant};
     let tmp = tempfile::tempdir().unwrap();
     let args = [
         "--set",
@@ -178,31 +172,16 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
 
     let cut = tmp.path().join("cut");
     let group = cut.join("nchain-lmcdqn-seeds1_2");
-    let mut child = common::train_command("nchain/lmcdqn.toml", &cut, &args)
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while !group.join("seeds.json").exists() {
-        assert!(
-            Instant::now() < deadline,
-            "the run never recorded its seeds"
-        );
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    common::kill_once_written(
+        common::train_command("nchain/lmcdqn.toml", &cut, &args),
+        &group.join("seeds.json"),
+    );
     assert!(
         !group.join("checkpoint.bin").exists(),
         "killed before any checkpoint"
     );
 
-    let out = real()
-        .arg("train")
-        .arg("--resume")
-        .arg(&group)
-        .output()
-        .unwrap();
+    let out = common::resume(&group);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("starting the run over"), "{stderr}");
@@ -216,12 +195,7 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
     // A folder that holds neither a config nor a checkpoint is no run to resume.
     let empty = tmp.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
-    let out = real()
-        .arg("train")
-        .arg("--resume")
-        .arg(&empty)
-        .output()
-        .unwrap();
+    let out = common::resume(&empty);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("holds no config.toml"), "{stderr}");

@@ -82,6 +82,33 @@ pub fn alone_evals(config_rel: &str, out: &Path, args: &[&str], seed: u64) -> Ve
     std::fs::read(out.join("evals.csv")).unwrap()
 }
 
+/// Starts `command` (its stderr discarded) and kills it as soon as `marker` exists.
+pub fn kill_once_written(mut command: Command, marker: &Path) {
+    use std::time::{Duration, Instant};
+    let mut child = command.stderr(std::process::Stdio::null()).spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !marker.exists() {
+        assert!(
+            Instant::now() < deadline,
+            "{} never written",
+            marker.display()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
+/// `real train --resume DIR`, run to its end.
+pub fn resume(dir: &Path) -> Output {
+    real()
+        .arg("train")
+        .arg("--resume")
+        .arg(dir)
+        .output()
+        .expect("the real binary runs")
+}
+
 /// Runs `config_rel` with `args` to the end in `dir/full`; runs it again in `dir/cut`, kills
 /// it as soon as its first checkpoint exists, and resumes it. Returns both `evals.csv`.
 pub fn uninterrupted_and_resumed(
@@ -89,40 +116,19 @@ pub fn uninterrupted_and_resumed(
     dir: &Path,
     args: &[&str],
 ) -> (Vec<u8>, Vec<u8>) {
-    use std::time::{Duration, Instant};
     let full = dir.join("full");
     train(config_rel, &full, args);
 
     let cut = dir.join("cut");
-    let mut child = real()
-        .arg("train")
-        .arg("--config")
-        .arg(config(config_rel))
-        .arg("--out")
-        .arg(&cut)
-        .args(args)
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(120);
-    while !cut.join("checkpoint.bin").exists() {
-        assert!(Instant::now() < deadline, "no checkpoint written");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_once_written(
+        train_command(config_rel, &cut, args),
+        &cut.join("checkpoint.bin"),
+    );
     assert!(
         !cut.join("summary.json").exists(),
         "the run was stopped before its end"
     );
-    let status = real()
-        .arg("train")
-        .arg("--resume")
-        .arg(&cut)
-        .stderr(std::process::Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success());
+    assert!(resume(&cut).status.success());
     (
         std::fs::read(full.join("evals.csv")).unwrap(),
         std::fs::read(cut.join("evals.csv")).unwrap(),

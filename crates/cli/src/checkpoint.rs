@@ -97,11 +97,6 @@ pub struct Checkpoint<E> {
 }
 
 impl<E: Env + Serialize + DeserializeOwned> Checkpoint<E> {
-    /// Whether `dir` holds a checkpoint.
-    pub fn exists(dir: &Path) -> bool {
-        dir.join(CHECKPOINT).exists()
-    }
-
     /// Reads `dir/checkpoint.bin`.
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join(CHECKPOINT);

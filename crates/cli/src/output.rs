@@ -59,9 +59,9 @@ pub fn final_return(evals: &[EvalRecord], window: usize) -> f64 {
     tail.iter().map(EvalRecord::mean_return).sum::<f64>() / tail.len().max(1) as f64
 }
 
-/// `summary.json` of one seed.
+/// What a run is: the first fields of every `summary.json`, finished or failed.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Summary {
+pub struct RunIdentity {
     pub name: String,
     pub algo: String,
     pub env: String,
@@ -69,6 +69,26 @@ pub struct Summary {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub n: Option<usize>,
     pub seed: u64,
+}
+
+impl RunIdentity {
+    /// Seed `seed` of the run `config` describes.
+    pub fn of(config: &RunConfig, seed: u64) -> Self {
+        Self {
+            name: config.name.clone(),
+            algo: config.agent.algo.name().to_string(),
+            env: config.env.label(),
+            n: config.env.chain_length(),
+            seed,
+        }
+    }
+}
+
+/// `summary.json` of one seed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Summary {
+    #[serde(flatten)]
+    pub run: RunIdentity,
     pub backend: String,
     /// Seeds trained together in this process (their wall and CPU time are shared).
     pub lanes: usize,
@@ -115,26 +135,9 @@ pub struct RunFailure {
 /// and the last checkpoint are the ones written before the failure.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FailedSummary {
-    pub name: String,
-    pub algo: String,
-    pub env: String,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub n: Option<usize>,
-    pub seed: u64,
+    #[serde(flatten)]
+    pub run: RunIdentity,
     pub failure: RunFailure,
-}
-
-impl FailedSummary {
-    pub fn new(config: &RunConfig, seed: u64, failure: RunFailure) -> Self {
-        Self {
-            name: config.name.clone(),
-            algo: config.agent.algo.name().to_string(),
-            env: config.env.label(),
-            n: config.env.chain_length(),
-            seed,
-            failure,
-        }
-    }
 }
 
 /// A seed's summary.json, finished or failed.

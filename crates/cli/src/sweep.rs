@@ -187,23 +187,29 @@ pub fn run(args: SweepArgs) -> Result<()> {
     }
     execute(&mut sweeps, queue, jobs)?;
 
+    // Invalid, failed now, or failed before (a recorded divergence is not run again).
+    let mut not_ok = 0;
     for sweep in &sweeps {
-        let table = table_csv(&sweep.axes, &sweep.combos, &sweep.seeds);
+        let recorded: Vec<Vec<Option<SeedSummary>>> = sweep
+            .combos
+            .iter()
+            .map(|c| seed_summaries(c, &sweep.seeds))
+            .collect();
+        let table = table_csv(&sweep.axes, &sweep.combos, &recorded, &sweep.seeds);
         let path = sweep.root.join(TABLE);
         write_atomic(&path, table.as_bytes())?;
-        print!("{}", table_text(&sweep.combos, &sweep.seeds));
+        print!(
+            "{}",
+            table_text(&sweep.combos, &recorded, sweep.seeds.len())
+        );
         eprintln!("table: {}", path.display());
+        not_ok += sweep
+            .combos
+            .iter()
+            .zip(&recorded)
+            .filter(|(c, r)| status(c, r, sweep.seeds.len()) != "ok")
+            .count();
     }
-    // Invalid, failed now, or failed before (a recorded divergence is not run again).
-    let not_ok: usize = sweeps
-        .iter()
-        .map(|s| {
-            s.combos
-                .iter()
-                .filter(|c| status(c, &seed_summaries(c, &s.seeds), s.seeds.len()) != "ok")
-                .count()
-        })
-        .sum();
     let total: usize = sweeps.iter().map(|s| s.combos.len()).sum();
     if not_ok > 0 {
         let tables: Vec<String> = sweeps
@@ -634,9 +640,12 @@ fn status(combo: &Combination, summaries: &[Option<SeedSummary>], seeds: usize) 
 /// the Fig. 3 time lines' EI, frequency (Hz), P_beta and reward after switch-on, mean and
 /// standard error over all time lines of all seeds, per attacker; then every seed's final
 /// return.
-fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
-    let recorded: Vec<Vec<Option<SeedSummary>>> =
-        combos.iter().map(|c| seed_summaries(c, seeds)).collect();
+fn table_csv(
+    axes: &[Axis],
+    combos: &[Combination],
+    recorded: &[Vec<Option<SeedSummary>>],
+    seeds: &[u64],
+) -> String {
     let all: Vec<Vec<Option<&Summary>>> = recorded.iter().map(|r| finished(r)).collect();
     let mut attackers: Vec<String> = Vec::new();
     for summary in all.iter().flatten().flatten() {
@@ -692,7 +701,7 @@ fn table_csv(axes: &[Axis], combos: &[Combination], seeds: &[u64]) -> String {
         let _ = write!(out, ",{}", columns::seed(seed));
     }
     out.push('\n');
-    for ((combo, sums), recorded) in combos.iter().zip(&all).zip(&recorded) {
+    for ((combo, sums), recorded) in combos.iter().zip(&all).zip(recorded) {
         let values: Vec<f64> = sums.iter().flatten().map(|s| s.final_return).collect();
         for (_, value) in &combo.assignment {
             let _ = write!(out, "{},", csv_field(value));
@@ -786,7 +795,11 @@ const TIMELINE_METRICS: [TimelineMetric; 4] = [
 ];
 
 /// The table for a reader: label, mean +- se, CI, IQM.
-fn table_text(combos: &[Combination], seeds: &[u64]) -> String {
+fn table_text(
+    combos: &[Combination],
+    recorded: &[Vec<Option<SeedSummary>>],
+    seeds: usize,
+) -> String {
     let width = combos
         .iter()
         .map(|c| c.label().len())
@@ -797,16 +810,15 @@ fn table_text(combos: &[Combination], seeds: &[u64]) -> String {
         "{:width$}  {:>16}  {:>17}  {:>7}  seeds\n",
         "combination", "mean +- se", "95% CI", "IQM"
     );
-    for combo in combos {
-        let recorded = seed_summaries(combo, seeds);
-        let values: Vec<f64> = finished(&recorded)
+    for (combo, recorded) in combos.iter().zip(recorded) {
+        let values: Vec<f64> = finished(recorded)
             .iter()
             .flatten()
             .map(|s| s.final_return)
             .collect();
         let label = combo.label();
         match SeedStats::of(&values) {
-            Some(s) if values.len() == seeds.len() => {
+            Some(s) if values.len() == seeds => {
                 let _ = writeln!(
                     out,
                     "{label:width$}  {:>8.3} +- {:<5.3}  [{:>6.3}, {:>6.3}]  {:>7.3}  {}",
@@ -814,11 +826,7 @@ fn table_text(combos: &[Combination], seeds: &[u64]) -> String {
                 );
             }
             _ => {
-                let _ = writeln!(
-                    out,
-                    "{label:width$}  {}",
-                    status(combo, &recorded, seeds.len())
-                );
+                let _ = writeln!(out, "{label:width$}  {}", status(combo, recorded, seeds));
             }
         }
     }

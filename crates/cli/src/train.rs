@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use real_agent::{BackendKind, build_agent, flush_denormals};
 use real_env::{DbsEnv, NChain};
-use real_results::layout::{ATTACK, ATTACKER, CONFIG, DELAYS, EVALS, SUMMARY};
+use real_results::layout::{ATTACK, ATTACKER, CHECKPOINT, CONFIG, DELAYS, EVALS, SUMMARY};
 use real_robust::{
     AdversarySetup, Event, FinalTestSetup, RobustError, RunEnv, Trainer, TrainerState, agent_seeds,
     final_tests,
@@ -17,8 +17,8 @@ use real_robust::{
 use crate::checkpoint::{Checkpoint, RunLayout};
 use crate::config::{EnvConfig, RunConfig};
 use crate::output::{
-    FailedSummary, RunFailure, Summary, delays_csv, evals_csv, final_return, outcomes_csv,
-    process_usage, write_atomic, write_timelines,
+    FailedSummary, RunFailure, RunIdentity, Summary, delays_csv, evals_csv, final_return,
+    outcomes_csv, process_usage, write_atomic, write_timelines,
 };
 
 #[derive(clap::Args)]
@@ -111,11 +111,7 @@ fn resume(dir: &Path) -> Result<()> {
         );
     }
     let config = RunConfig::load(&config_path, &[])?;
-    let has_checkpoint = match &config.env {
-        EnvConfig::Nchain(_) => Checkpoint::<NChain>::exists(dir),
-        EnvConfig::Dbs(_) => Checkpoint::<DbsEnv>::exists(dir),
-    };
-    if has_checkpoint {
+    if dir.join(CHECKPOINT).exists() {
         return match &config.env {
             EnvConfig::Nchain(_) => resume_from_checkpoint::<NChain>(&config, dir),
             EnvConfig::Dbs(_) => resume_from_checkpoint::<DbsEnv>(&config, dir),
@@ -219,7 +215,10 @@ fn drive<E: RunEnv>(
         quantity: (*quantity).into(),
     };
     for (dir, &run_seed) in layout.seed_dirs.iter().zip(&layout.seeds) {
-        let summary = FailedSummary::new(config, run_seed, failure.clone());
+        let summary = FailedSummary {
+            run: RunIdentity::of(config, run_seed),
+            failure: failure.clone(),
+        };
         let json = serde_json::to_string_pretty(&summary)? + "\n";
         write_atomic(&dir.join(SUMMARY), json.as_bytes())?;
     }
@@ -346,11 +345,7 @@ fn train_and_test<E: RunEnv>(
             write_atomic(&dir.join(DELAYS), delays_csv(&delay_log).as_bytes())?;
         }
         let summary = Summary {
-            name: config.name.clone(),
-            algo: config.agent.algo.name().to_string(),
-            env: config.env.label(),
-            n: config.env.chain_length(),
-            seed,
+            run: RunIdentity::of(config, seed),
             backend: backend_name(config.backend),
             lanes: layout.seeds.len(),
             env_steps: trainer.env_step(),
