@@ -82,11 +82,17 @@ fn p_one_executes_only_adversary_actions() {
     let s = summary(tmp.path());
     assert_eq!(s["adversary_takeovers"], 3000, "{s}");
     let attack = std::fs::read_to_string(tmp.path().join("attack.csv")).unwrap();
-    assert_eq!(
-        attack.lines().count(),
-        4,
-        "header + none, random, trained:\n{attack}"
+    let lines: Vec<&str> = attack.lines().collect();
+    assert_eq!(lines.len(), 2, "header + one seed:\n{attack}");
+    assert!(
+        lines[0].starts_with(
+            "seed,p,episodes,none_return,none_se,random_return,random_se,trained_return,\
+             trained_se,exact_unattacked_return,exact_best_response_return,\
+             exact_trained_attacker_return,robust_optimum_return,exact_damage_ratio"
+        ),
+        "{attack}"
     );
+    assert!(lines[1].starts_with("1,1,"), "seed 1 at p = 1:\n{attack}");
 }
 
 /// A delayed run logs its delays and counts what is still pending; `real eval` tests any

@@ -1,27 +1,81 @@
 //! One sentence per claim of the paper, computed from the result tables: what the paper
 //! says, what the runs here give, and whether that reproduces it.
 //!
-//! The rules are deliberately simple and stated in each sentence: a difference counts only
-//! when it exceeds two standard errors of the difference (independent seeds:
-//! `sqrt(se_1^2 + se_2^2)`).
+//! Each sentence states the rule it applies, one of two:
+//! - *paired* (the same protagonists tested two ways, as (a) and (b)): the mean of the
+//!   per-seed differences with a 95% bootstrap interval over seeds; a change counts when the
+//!   interval excludes zero ([`paired_change`]);
+//! - *unpaired* (seeds trained two ways, as (b) and (c), or standard and delayed training):
+//!   the difference of means with a 95% bootstrap interval that resamples each side on its
+//!   own, and the probability of improvement P(Y > X) (Agarwal et al. 2021); a change counts
+//!   when the interval excludes zero ([`unpaired_change`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Result;
 use real_results::layout::columns;
+use real_results::stats::{
+    Difference, paired_difference, probability_of_improvement, unpaired_difference,
+};
 
 use crate::plots::strategy_label;
-use crate::tables::{SweepTable, sweep_table};
+use crate::tables::{CHAIN_LENGTH, SOLVED_RETURN, SweepTable, split_csv_line, sweep_table};
+
+/// Which way a difference went under a rule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Change {
+    /// The interval lies wholly below zero.
+    Lower,
+    /// The interval lies wholly above zero.
+    Higher,
+    /// The interval contains zero.
+    None,
+}
+
+impl Change {
+    fn of(d: &Difference) -> Self {
+        if d.clearly_negative() {
+            Change::Lower
+        } else if d.clearly_positive() {
+            Change::Higher
+        } else {
+            Change::None
+        }
+    }
+}
+
+/// The paired rule: `after - before` on the same seeds (`None` without matching seeds).
+pub fn paired_change(before: &[f64], after: &[f64]) -> Option<(Change, Difference)> {
+    let d = paired_difference(before, after)?;
+    Some((Change::of(&d), d))
+}
+
+/// The unpaired rule: `mean(y) - mean(x)` of independent seeds, and P(y > x).
+pub fn unpaired_change(x: &[f64], y: &[f64]) -> Option<(Change, Difference, f64)> {
+    let d = unpaired_difference(x, y)?;
+    Some((Change::of(&d), d, probability_of_improvement(x, y)))
+}
+
+/// `m [lo, hi]` of a difference.
+fn show(d: &Difference) -> String {
+    format!("{:+.2} [{:+.2}, {:+.2}]", d.mean, d.ci95.0, d.ci95.1)
+}
 
 /// What the tables of a results folder are, for its README.
 pub const TABLES: &str = "\
-- `tables/fig1.csv`: per strategy and N, mean and standard error over seeds of (a) the final \
-return of standard training (the mean of its last evaluations), (b) that protagonist's return \
-over the test episodes under a PR-MDP adversary (p = 0.01) trained against it, (c) the same for \
-a protagonist trained with REAL, and `c_train`, REAL training's own final return. From \
-`sweeps/fig1b-<algo>` (`configs/nchain/real-<algo>.toml --set robust.adversarial_training=false`) \
-and `sweeps/fig1c-<algo>` (`configs/nchain/real-<algo>.toml`).
+- `tables/fig1-seeds.csv`: per strategy, N and seed, (a) the final standard protagonist's \
+greedy test without adversary, (b) its test under a PR-MDP adversary (p = 0.01) trained \
+against it until its damage stopped growing, (c) the same for a protagonist trained with REAL, \
+and the exact values of N-Chain's oracle (the protagonist alone, against the exact best \
+response, against the trained attacker; the robust optimum). From `sweeps/fig1b-<algo>` \
+(`configs/nchain/real-<algo>.toml --set robust.adversarial_training=false`) and \
+`sweeps/fig1c-<algo>` (`configs/nchain/real-<algo>.toml`).
+- `tables/fig1.csv`: per strategy and N, the means and standard errors over seeds of (a), (b), \
+(c) and of `c_train` (REAL training's own final return), the share of seeds whose (a) solves \
+the chain, the paired difference (b) - (a) and the unpaired (c) - (b) with 95% bootstrap \
+intervals, P(c > b), the exact values' means and the smallest share of the best response's \
+damage a trained attacker did.
 - `tables/dbs-c.csv`: the DBS controllers trained without adversary at each C \
 (`configs/dbs/real-<algo>.toml --set robust.adversarial_training=false --grid \
 env.stimulation_cost=...`, `sweeps/dbs-c-<algo>`): final return, and after switch-on of the \
@@ -66,9 +120,32 @@ fn cell(row: &BTreeMap<String, f64>, prefix: &str) -> Option<(f64, f64)> {
     ))
 }
 
-/// Whether `x` exceeds `y` by more than two standard errors of the difference.
-fn clearly_above(x: (f64, f64), y: (f64, f64)) -> bool {
-    x.0 - y.0 > 2.0 * x.1.hypot(y.1)
+/// The seeds' final returns (`seed_<k>` columns) of a sweep table row.
+fn seed_values(table: &SweepTable, row: &[String]) -> Vec<f64> {
+    table
+        .header
+        .iter()
+        .zip(row)
+        .filter(|(h, _)| h.starts_with("seed_"))
+        .filter_map(|(_, v)| v.parse().ok())
+        .collect()
+}
+
+/// Per value of column `key_column`, the seeds' final returns of each completed row of a
+/// sweep table (empty if it does not exist).
+fn per_seed_returns(path: &Path, key_column: usize) -> Result<BTreeMap<String, Vec<f64>>> {
+    let mut out = BTreeMap::new();
+    let Some(table) = SweepTable::read(path)? else {
+        return Ok(out);
+    };
+    let status = table.col(columns::STATUS);
+    for row in &table.rows {
+        if status.is_some_and(|s| row[s] != "ok") {
+            continue;
+        }
+        out.insert(row[key_column].clone(), seed_values(&table, row));
+    }
+    Ok(out)
 }
 
 fn verdict(held: usize, of: usize) -> &'static str {
@@ -80,123 +157,219 @@ fn verdict(held: usize, of: usize) -> &'static str {
     }
 }
 
-pub fn sentences(results: &Path) -> Result<Vec<String>> {
-    let mut out = Vec::new();
-    let fig1 = read_keyed(&results.join("tables/fig1.csv"), 2)?;
-    let algos: Vec<String> = {
-        let mut v: Vec<String> = fig1
-            .keys()
-            .filter_map(|k| k.split('/').next().map(String::from))
-            .collect();
-        v.dedup();
-        v
+/// The rows of one cell of `tables/fig1-seeds.csv`, one per seed: column -> value.
+type SeedRows = Vec<BTreeMap<String, f64>>;
+
+/// Per `(algo, n)`, the seeds' rows of `tables/fig1-seeds.csv`.
+fn fig1_seeds(path: &Path) -> Result<BTreeMap<(String, usize), SeedRows>> {
+    let mut out: BTreeMap<(String, usize), SeedRows> = BTreeMap::new();
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(out);
     };
-    let ns: Vec<usize> = {
-        let mut v: Vec<usize> = fig1
-            .keys()
-            .filter_map(|k| k.split('/').nth(1)?.parse().ok())
-            .collect();
-        v.sort_unstable();
-        v.dedup();
-        v
+    let mut lines = text.lines().map(split_csv_line);
+    let Some(header) = lines.next() else {
+        return Ok(out);
     };
-    let get = |algo: &str, n: usize, setting: &str| {
-        fig1.get(&format!("{algo}/{n}"))
-            .and_then(|row| cell(row, setting))
-    };
-    let fmt = |x: Option<(f64, f64)>| x.map_or("-".into(), |(m, s)| format!("{m:.2} ({s:.2})"));
-    if let (Some(&first), Some(&last)) = (ns.first(), ns.last()) {
-        // (a): Bootstrapped and PHE drop as N grows; Adam LMCDQN holds and leads at the largest N.
-        let drops = ["bootstrapped", "phe"]
-            .iter()
-            .filter(|a| matches!((get(a, first, "a"), get(a, last, "a")), (Some(x), Some(y)) if clearly_above(x, y)))
-            .count();
-        let lmc_last = get("lmcdqn", last, "a");
-        let lmc_leads = lmc_last.is_some_and(|l| {
-            algos
-                .iter()
-                .filter(|a| *a != "lmcdqn")
-                .all(|a| get(a, last, "a").is_none_or(|o| l.0 >= o.0))
-        });
-        let list: Vec<String> = algos
-            .iter()
-            .map(|a| {
-                format!(
-                    "{} {} -> {}",
-                    strategy_label(a),
-                    fmt(get(a, first, "a")),
-                    fmt(get(a, last, "a"))
-                )
-            })
-            .collect();
-        out.push(format!(
-            "Fig. 1 (a), standard training: the paper finds Bootstrapped DQN and PHE competitive at \
-             N = 25 but dropping as N grows, with Adam LMCDQN holding up. Here (mean (se) over seeds, \
-             N = {first} -> {last}): {}. Bootstrapped DQN and PHE drop by more than 2 se in {drops} of 2, \
-             Adam LMCDQN {} at N = {last}: {}.",
-            list.join("; "),
-            if lmc_leads { "leads" } else { "does not lead" },
-            verdict(drops + usize::from(lmc_leads), 3)
-        ));
-        // Per (strategy, N) cell, how often `to` is clearly above and below `from`; and at how
-        // many N Adam LMCDQN has the best `to`.
-        let compare = |from: &str, to: &str| {
-            let (mut cells, mut above, mut below, mut lmc_best) = (0, 0, 0, 0);
-            for &n in &ns {
-                for a in &algos {
-                    if let (Some(x), Some(y)) = (get(a, n, from), get(a, n, to)) {
-                        cells += 1;
-                        above += usize::from(clearly_above(y, x));
-                        below += usize::from(clearly_above(x, y));
-                    }
-                }
-                let best = algos
-                    .iter()
-                    .filter_map(|a| get(a, n, to).map(|v| (a, v.0)))
-                    .max_by(|x, y| x.1.total_cmp(&y.1));
-                lmc_best += usize::from(best.is_some_and(|(a, _)| a == "lmcdqn"));
-            }
-            (cells, above, below, lmc_best)
+    for row in lines {
+        let (Some(algo), Some(n)) = (row.first(), row.get(1).and_then(|n| n.parse().ok())) else {
+            continue;
         };
-        // (b): every method drops from (a) to (b); Adam LMCDQN outperforms the others.
-        let (cells, _, dropped, lmc_best) = compare("a", "b");
-        out.push(format!(
-            "Fig. 1 (b), standard training tested under attack: the paper finds every method's \
-             return dropping from (a) and Adam LMCDQN ahead of the others. Here the return drops \
-             by more than 2 se in {dropped} of {cells} (strategy, N) cells, and Adam LMCDQN has \
-             the best (b) at {lmc_best} of {} N: {}.",
-            ns.len(),
-            verdict(
-                usize::from(dropped == cells) + usize::from(lmc_best == ns.len()),
-                2
-            )
-        ));
-        // (c): adversarial training improves every strategy; REAL Adam LMCDQN is the most robust.
-        let (cells, improved, worse, lmc_best) = compare("b", "c");
-        let per_n: Vec<String> = ns
+        let values = header
             .iter()
-            .map(|&n| {
-                let row: Vec<String> = algos
-                    .iter()
-                    .map(|a| format!("{} {}", strategy_label(a), fmt(get(a, n, "c"))))
-                    .collect();
-                format!("N = {n}: {}", row.join(", "))
-            })
+            .zip(&row)
+            .filter_map(|(h, v)| v.parse::<f64>().ok().map(|v| (h.clone(), v)))
             .collect();
+        out.entry((algo.clone(), n)).or_default().push(values);
+    }
+    Ok(out)
+}
+
+/// The Fig. 1 sentences from the per-seed table.
+fn fig1_sentences(results: &Path) -> Result<Vec<String>> {
+    let mut out = Vec::new();
+    let cells = fig1_seeds(&results.join("tables/fig1-seeds.csv"))?;
+    let mut algos: Vec<String> = cells.keys().map(|(a, _)| a.clone()).collect();
+    algos.dedup();
+    let mut ns: Vec<usize> = cells.keys().map(|&(_, n)| n).collect();
+    ns.sort_unstable();
+    ns.dedup();
+    let (Some(&first), Some(&last)) = (ns.first(), ns.last()) else {
+        return Ok(out);
+    };
+    // The seeds of one cell that have `column` (all of them, or the rule is not applied).
+    let column = |algo: &str, n: usize, name: &str| -> Vec<f64> {
+        let rows = cells
+            .get(&(algo.to_string(), n))
+            .map_or(&[][..], Vec::as_slice);
+        let values: Vec<f64> = rows.iter().filter_map(|r| r.get(name).copied()).collect();
+        if values.len() == rows.len() {
+            values
+        } else {
+            Vec::new()
+        }
+    };
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| real_results::stats::mean(v));
+    let fmt = |m: Option<f64>| m.map_or("-".into(), |m| format!("{m:.2}"));
+
+    // (a): Bootstrapped and PHE drop as N grows; Adam LMCDQN holds and leads at the largest N.
+    let drops = ["bootstrapped", "phe"]
+        .iter()
+        .filter(|a| {
+            let (x, y) = (column(a, first, "a"), column(a, last, "a"));
+            matches!(unpaired_change(&x, &y), Some((Change::Lower, _, _)))
+        })
+        .count();
+    let lmc_last = mean(&column("lmcdqn", last, "a"));
+    let lmc_leads = lmc_last.is_some_and(|l| {
+        algos
+            .iter()
+            .filter(|a| *a != "lmcdqn")
+            .all(|a| mean(&column(a, last, "a")).is_none_or(|o| l >= o))
+    });
+    let solved = |algo: &str, n: usize| {
+        let exact = column(algo, n, "b_exact_unattacked");
+        match exact.len() {
+            0 => "-".to_string(),
+            k => format!(
+                "{}/{k}",
+                exact.iter().filter(|&&v| v >= SOLVED_RETURN).count()
+            ),
+        }
+    };
+    let list: Vec<String> = algos
+        .iter()
+        .map(|a| {
+            let per_n: Vec<String> = ns
+                .iter()
+                .map(|&n| {
+                    format!(
+                        "{} ({} solved)",
+                        fmt(mean(&column(a, n, "a"))),
+                        solved(a, n)
+                    )
+                })
+                .collect();
+            format!("{} {}", strategy_label(a), per_n.join(" -> "))
+        })
+        .collect();
+    let ns_text: Vec<String> = ns.iter().map(usize::to_string).collect();
+    out.push(format!(
+        "Fig. 1 (a), standard training, the final protagonist's greedy test without adversary: \
+         the paper finds Bootstrapped DQN and PHE competitive at N = 25 but dropping as N grows, \
+         with Adam LMCDQN holding up. Here (mean over seeds and seeds that solve the chain, \
+         N = {}): {}. By the unpaired rule (95% bootstrap interval of the difference of means \
+         excluding zero), Bootstrapped DQN and PHE drop from N = {first} to N = {last} in \
+         {drops} of 2; Adam LMCDQN {} at N = {last} (by mean): {}.",
+        ns_text.join(", "),
+        list.join("; "),
+        if lmc_leads { "leads" } else { "does not lead" },
+        verdict(drops + usize::from(lmc_leads), 3)
+    ));
+
+    // The attacker behind (b) and (c), against the exact best response.
+    let mut ratios = Vec::new();
+    for (setting, prefix) in [("b", "b_exact"), ("c", "c_exact")] {
+        for (algo, n) in cells.keys() {
+            let u = column(algo, *n, &format!("{prefix}_unattacked"));
+            let best = column(algo, *n, &format!("{prefix}_best_response"));
+            let trained = column(algo, *n, &format!("{prefix}_trained_attacker"));
+            for ((u, b), t) in u.iter().zip(&best).zip(&trained) {
+                if u - b > 0.0 {
+                    ratios.push((setting, (u - t) / (u - b)));
+                }
+            }
+        }
+    }
+    if !ratios.is_empty() {
+        let below = ratios.iter().filter(|(_, r)| *r < 0.95).count();
+        let min = ratios.iter().map(|(_, r)| *r).fold(f64::INFINITY, f64::min);
         out.push(format!(
-            "Fig. 1 (c), REAL training tested under attack: the paper finds adversarial training \
-             improving every strategy over (b), and REAL with Adam LMCDQN the most robust. Here \
-             (c) exceeds (b) by more than 2 se in {improved} of {cells} cells (and falls below it \
-             in {worse}), and Adam LMCDQN has the best (c) at {lmc_best} of {} N ({}): {}.",
-            ns.len(),
-            per_n.join("; "),
-            verdict(
-                usize::from(improved == cells) + usize::from(lmc_best == ns.len()),
-                2
-            )
+            "The attacker of (b) and (c), trained until its damage stopped growing, evaluated \
+             exactly by dynamic programming on the chain: over {} protagonists whose exact best \
+             response does damage, it does at least 95% of that damage for {}, and at least \
+             {:.0}% for every one.",
+            ratios.len(),
+            ratios.len() - below,
+            100.0 * min
         ));
     }
 
+    // Per (strategy, N) cell: how a rule judges `to` against `from`; and at how many N Adam
+    // LMCDQN has the best mean `to`.
+    let lmc_best = |to: &str| {
+        ns.iter()
+            .filter(|&&n| {
+                algos
+                    .iter()
+                    .filter_map(|a| mean(&column(a, n, to)).map(|m| (a, m)))
+                    .max_by(|x, y| x.1.total_cmp(&y.1))
+                    .is_some_and(|(a, _)| a == "lmcdqn")
+            })
+            .count()
+    };
+    // (b): every method drops from (a) to (b); Adam LMCDQN outperforms the others.
+    let (mut cells_b, mut dropped, mut shown) = (0, 0, Vec::new());
+    for &n in &ns {
+        for a in &algos {
+            if let Some((change, d)) = paired_change(&column(a, n, "a"), &column(a, n, "b")) {
+                cells_b += 1;
+                dropped += usize::from(change == Change::Lower);
+                shown.push(format!("{} N = {n}: {}", strategy_label(a), show(&d)));
+            }
+        }
+    }
+    let lmc_b = lmc_best("b");
+    out.push(format!(
+        "Fig. 1 (b), standard training tested under attack: the paper finds every method's \
+         return dropping from (a) and Adam LMCDQN ahead of the others. Here, by the paired rule \
+         (the same protagonists: mean per-seed (b) - (a) with a 95% bootstrap interval over \
+         seeds, a drop when the interval lies below zero), the return drops in {dropped} of \
+         {cells_b} (strategy, N) cells ({}), and Adam LMCDQN has the best mean (b) at {lmc_b} \
+         of {} N: {}.",
+        shown.join("; "),
+        ns.len(),
+        verdict(
+            usize::from(cells_b > 0 && dropped == cells_b) + usize::from(lmc_b == ns.len()),
+            2
+        )
+    ));
+    // (c): adversarial training improves every strategy; REAL Adam LMCDQN is the most robust.
+    let (mut cells_c, mut improved, mut worse, mut shown) = (0, 0, 0, Vec::new());
+    for &n in &ns {
+        for a in &algos {
+            if let Some((change, d, p)) = unpaired_change(&column(a, n, "b"), &column(a, n, "c")) {
+                cells_c += 1;
+                improved += usize::from(change == Change::Higher);
+                worse += usize::from(change == Change::Lower);
+                shown.push(format!(
+                    "{} N = {n}: {}, P(c > b) = {p:.2}",
+                    strategy_label(a),
+                    show(&d)
+                ));
+            }
+        }
+    }
+    let lmc_c = lmc_best("c");
+    out.push(format!(
+        "Fig. 1 (c), REAL training tested under attack: the paper finds adversarial training \
+         improving every strategy over (b), and REAL with Adam LMCDQN the most robust. Here, by \
+         the unpaired rule (different training: the difference of means (c) - (b) with a 95% \
+         bootstrap interval, and the probability of improvement), (c) is above (b) in \
+         {improved} of {cells_c} cells and below it in {worse} ({}), and Adam LMCDQN has the \
+         best mean (c) at {lmc_c} of {} N: {}.",
+        shown.join("; "),
+        ns.len(),
+        verdict(
+            usize::from(cells_c > 0 && improved == cells_c) + usize::from(lmc_c == ns.len()),
+            2
+        )
+    ));
+    Ok(out)
+}
+
+/// The sentences of a results folder; `delay_n` is the chain length of its delay experiment.
+pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
+    let mut out = fig1_sentences(results)?;
     let fig3 = read_keyed(&results.join("tables/fig3.csv"), 4)?;
     let ei = |algo: &str, training: &str, test: &str| {
         fig3.iter()
@@ -246,7 +419,7 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
     }
 
     let sweeps = results.join("sweeps");
-    let delay = |name: &str| read_keyed(&sweep_table(&sweeps, name), 1);
+    let delay = |name: &str| per_seed_returns(&sweep_table(&sweeps, name), 0);
     let (standard, real) = (delay("delay-lmcdqn")?, delay("delay-real-lmcdqn")?);
     if standard.is_empty() && real.is_empty() {
         out.push(
@@ -255,32 +428,162 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
                 .to_string(),
         );
     } else {
-        let show = |t: &BTreeMap<String, BTreeMap<String, f64>>| {
-            let mut v: Vec<(f64, String)> = t
-                .iter()
-                .filter_map(|(k, row)| {
-                    let (m, s) = (row.get(columns::MEAN)?, row.get(columns::SE)?);
-                    Some((k.parse::<f64>().ok()?, format!("{k}: {m:.2} ({s:.2})")))
-                })
-                .collect();
-            v.sort_by(|a, b| a.0.total_cmp(&b.0));
-            v.into_iter().map(|x| x.1).collect::<Vec<_>>().join(", ")
+        // The same strategy without delay: standard training's final return at that N.
+        let fig1b = SweepTable::read(&sweep_table(&sweeps, "fig1b-lmcdqn"))?;
+        let no_delay: Vec<f64> = fig1b
+            .as_ref()
+            .and_then(|t| {
+                let row = t.row(CHAIN_LENGTH, &delay_n.to_string())?;
+                Some(seed_values(t, row))
+            })
+            .unwrap_or_default();
+        let judge = |runs: &BTreeMap<String, Vec<f64>>| {
+            let mut lower = 0;
+            let mut shown = Vec::new();
+            let mut by_lambda: Vec<(&String, &Vec<f64>)> = runs.iter().collect();
+            by_lambda.sort_by(|x, y| {
+                let key = |s: &str| s.parse::<f64>().unwrap_or(f64::INFINITY);
+                key(x.0).total_cmp(&key(y.0))
+            });
+            for (lambda, returns) in by_lambda {
+                if let Some((change, d, p)) = unpaired_change(&no_delay, returns) {
+                    lower += usize::from(change == Change::Lower);
+                    shown.push(format!("lambda {lambda}: {}, P = {p:.2}", show(&d)));
+                }
+            }
+            (lower, shown)
         };
-        let lowest = |t: &BTreeMap<String, BTreeMap<String, f64>>| {
-            t.values()
-                .filter_map(|row| row.get(columns::MEAN).copied())
-                .fold(f64::INFINITY, f64::min)
-        };
-        let holds = lowest(&real) >= lowest(&standard);
+        let (standard_lower, standard_shown) = judge(&standard);
+        let (real_lower, real_shown) = judge(&real);
+        let tested = !no_delay.is_empty() && !real_shown.is_empty();
         out.push(format!(
             "Delayed feedback: the paper finds that training with varying episodic delays handles \
-             them. Here Adam LMCDQN's final return per mean Poisson delay (episodes), standard \
-             training: {}; REAL: {}. REAL's worst case is {}below standard training's: {}.",
-            show(&standard),
-            show(&real),
-            if holds { "not " } else { "" },
-            verdict(usize::from(holds), 1)
+             them. Here, Adam LMCDQN's final return under Poisson delays (mean lambda episodes) \
+             against the same strategy without delay (N = {delay_n}, `sweeps/fig1b-lmcdqn`), by \
+             the unpaired rule (difference of means with a 95% bootstrap interval, and the \
+             probability that the delayed run does better): standard training {}; REAL {}. REAL \
+             falls below the no-delay run at {real_lower} delay(s), standard training at \
+             {standard_lower}: {}.",
+            if standard_shown.is_empty() {
+                "-".to_string()
+            } else {
+                standard_shown.join("; ")
+            },
+            if real_shown.is_empty() {
+                "-".to_string()
+            } else {
+                real_shown.join("; ")
+            },
+            verdict(usize::from(tested && real_lower == 0), usize::from(tested))
         ));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Ten seeds whose returns spread widely, as N-Chain's solve-or-fail seeds do.
+    const SPREAD: [f64; 10] = [0.1, 10.0, 9.9, 0.2, 10.0, 9.8, 0.1, 10.0, 9.7, 9.9];
+
+    fn shifted(by: f64) -> Vec<f64> {
+        SPREAD.iter().map(|v| v + by).collect()
+    }
+
+    #[test]
+    fn the_paired_rule_sees_a_clear_drop_a_clear_gain_and_a_tie() {
+        // Every seed loses 0.3 (+- 0.05): small against the spread between seeds, clear per seed.
+        let attacked: Vec<f64> = SPREAD
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v - 0.3 + 0.05 * (i % 3) as f64 - 0.05)
+            .collect();
+        let (change, d) = paired_change(&SPREAD, &attacked).unwrap();
+        assert_eq!(change, Change::Lower, "{d:?}");
+        assert!((d.mean + 0.3).abs() < 0.02);
+        let (change, _) = paired_change(&attacked, &SPREAD).unwrap();
+        assert_eq!(change, Change::Higher);
+        // Half the seeds up, half down by the same amount: no change.
+        let mixed: Vec<f64> = SPREAD
+            .iter()
+            .enumerate()
+            .map(|(i, v)| if i % 2 == 0 { v + 0.3 } else { v - 0.3 })
+            .collect();
+        assert_eq!(paired_change(&SPREAD, &mixed).unwrap().0, Change::None);
+        assert!(
+            paired_change(&SPREAD, &mixed[1..]).is_none(),
+            "seeds must pair up"
+        );
+    }
+
+    #[test]
+    fn the_unpaired_rule_sees_a_clear_drop_a_clear_gain_and_a_tie() {
+        // The same 0.3 shift that the paired rule sees is lost in the seeds' spread ...
+        assert_eq!(
+            unpaired_change(&SPREAD, &shifted(-0.3)).unwrap().0,
+            Change::None
+        );
+        // ... a shift beyond it is not.
+        let all_solved = [10.0, 9.9, 10.0, 9.8, 10.0, 9.9, 10.0, 10.0, 9.7, 9.9];
+        let (change, d, p) = unpaired_change(&SPREAD, &all_solved).unwrap();
+        assert_eq!(change, Change::Higher, "{d:?}");
+        assert!(p > 0.6, "P(improvement) {p}");
+        let (change, _, p) = unpaired_change(&all_solved, &SPREAD).unwrap();
+        assert_eq!(change, Change::Lower);
+        assert!(p < 0.4);
+        let (change, d, p) = unpaired_change(&SPREAD, &SPREAD).unwrap();
+        assert_eq!((change, d.mean, p), (Change::None, 0.0, 0.5));
+    }
+
+    /// A results folder with only `tables/fig1-seeds.csv`: one strategy, two N; at N = 25 the
+    /// attack drops every seed's return by about 0.4 and REAL adds nothing; at N = 50 the
+    /// attack does nothing and REAL solves every seed.
+    fn fig1_folder() -> tempfile::TempDir {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut csv = format!("{}\n", crate::tables::FIG1_SEEDS_HEADER);
+        for (seed, &a) in SPREAD.iter().enumerate() {
+            let seed = seed + 1;
+            let drop = 0.4 + 0.01 * (seed % 4) as f64;
+            let exact = format!("{a},{},{}", a - 0.5, a - 0.5);
+            csv += &format!(
+                "lmcdqn,25,{seed},{a},{},{},{exact},{exact},9.6\n",
+                a - drop,
+                a - drop
+            );
+            csv += &format!("lmcdqn,50,{seed},{a},{a},10,{exact},{exact},9.6\n");
+        }
+        std::fs::create_dir_all(tmp.path().join("tables")).unwrap();
+        std::fs::write(tmp.path().join("tables/fig1-seeds.csv"), csv).unwrap();
+        tmp
+    }
+
+    #[test]
+    fn fig1_sentences_apply_each_rule_cell_by_cell() {
+        let tmp = fig1_folder();
+        let s = fig1_sentences(tmp.path()).unwrap();
+        assert_eq!(s.len(), 4, "{s:#?}");
+        assert!(
+            s[0].contains("6.97 (3/10 solved) -> 6.97 (3/10 solved)"),
+            "{}",
+            s[0]
+        );
+        assert!(
+            s[1].contains("over 40 protagonists") && s[1].contains("for 40"),
+            "{}",
+            s[1]
+        );
+        assert!(s[2].contains("drops in 1 of 2"), "{}", s[2]);
+        assert!(s[2].ends_with("partly reproduced."), "{}", s[2]);
+        assert!(
+            s[3].contains("above (b) in 1 of 2 cells and below it in 0"),
+            "{}",
+            s[3]
+        );
+        assert!(
+            s[3].contains("N = 50: +3.03 [+0.16, +5.97], P(c > b) = 0.85"),
+            "{}",
+            s[3]
+        );
+    }
 }

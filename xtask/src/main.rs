@@ -24,6 +24,7 @@ struct Cli {
 enum Task {
     /// Measure training speed (env steps per CPU second, peak RSS) of `real train` on N-Chain
     /// for each backend and strategy, one seed and ten seeds batched; writes results/speed.csv.
+    /// Asking for flex builds `real` with its `flex` feature.
     Speed {
         /// Chain length.
         #[arg(long, default_value_t = 25)]
@@ -178,12 +179,15 @@ pub fn repo() -> PathBuf {
     xtask.parent().unwrap_or(xtask).to_path_buf()
 }
 
-/// Builds the `real` binary (release) and returns its path.
-pub fn real_binary(root: &Path) -> Result<PathBuf> {
-    let status = Command::new("cargo")
-        .args(["build", "--release", "-p", "real-cli"])
-        .current_dir(root)
-        .status()?;
+/// Builds the `real` binary (release, with the cargo `features` of real-cli) and returns its
+/// path.
+pub fn real_binary(root: &Path, features: &[&str]) -> Result<PathBuf> {
+    let mut cargo = Command::new("cargo");
+    cargo.args(["build", "--release", "-p", "real-cli"]);
+    if !features.is_empty() {
+        cargo.arg("--features").arg(features.join(","));
+    }
+    let status = cargo.current_dir(root).status()?;
     if !status.success() {
         bail!("building real failed");
     }
@@ -195,7 +199,13 @@ pub fn real_binary(root: &Path) -> Result<PathBuf> {
 
 fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Result<()> {
     let root = repo();
-    let real = real_binary(&root)?;
+    // The flex backend is a cargo feature of real-cli, off by default.
+    let features: &[&str] = if backends.iter().any(|b| b == "flex") {
+        &["flex"]
+    } else {
+        &[]
+    };
+    let real = real_binary(&root, features)?;
     let mut rows = vec![
         "algo,backend,lanes,env_steps,cpu_s,env_steps_per_cpu_s,peak_rss_mb,final_return"
             .to_string(),

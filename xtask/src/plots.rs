@@ -14,8 +14,8 @@ use real_results::stats::mean_ci;
 
 use crate::figures::{Line, Panel, Style};
 use crate::tables::{
-    CHAIN_LENGTH, Columns, DELAY_LAMBDA, SweepTable, combination_dir, final_return, split_csv_line,
-    sweep_table, trained_attack,
+    CHAIN_LENGTH, Columns, DELAY_LAMBDA, SweepTable, combination_dir, split_csv_line, sweep_table,
+    trained_attack, unattacked_test,
 };
 
 /// A line through `(x, samples)` points: the mean and interval of each point's samples.
@@ -102,7 +102,7 @@ fn read_evals(path: &Path) -> Result<Vec<(f64, f64)>> {
 
 /// Fig. 1: per setting, the return vs N of each strategy (10 seeds, 95% CI), and the
 /// learning curves of standard and REAL training per N. Reads `<sweeps>/fig1b-<algo>` (its
-/// final return is setting (a), its attacked return (b)) and `fig1c-<algo>` ((c), and REAL's
+/// final protagonist's unattacked test is setting (a), its attacked return (b)) and `fig1c-<algo>` ((c), and REAL's
 /// learning curves). Returns `(file stem, panels, columns)` per figure.
 pub fn fig1(
     sweeps: &Path,
@@ -115,7 +115,7 @@ pub fn fig1(
         (
             "fig1a",
             "fig1b",
-            final_return,
+            unattacked_test,
             "(a) trained and tested without adversary",
         ),
         (

@@ -76,6 +76,8 @@ impl Profile {
                     "train.eval_episodes=5",
                     "train.final_window=2",
                     "robust.attack_env_steps=500",
+                    "robust.attack_eval_every=250",
+                    "robust.attack_eval_episodes=10",
                     "robust.test_episodes=10",
                 ],
                 dbs_set: vec![
@@ -87,6 +89,8 @@ impl Profile {
                     "agent.random_steps=100",
                     "agent.learning_starts=100",
                     "robust.attack_env_steps=100",
+                    "robust.attack_eval_every=50",
+                    "robust.attack_eval_episodes=1",
                     "robust.test_episodes=1",
                     "robust.episodes_per_phase=2",
                     "timeline.episodes=2",
@@ -248,7 +252,7 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
     let jobs = jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let real = real_binary(&root)?;
+    let real = real_binary(&root, &[])?;
     let mut complete = run_plan(
         &real,
         &results,
@@ -348,7 +352,7 @@ fn write_readme(results: &Path, profile: Profile, figures: &[PathBuf], wall_s: f
         runs_cpu_s(&results.join("sweeps")) / 3600.0,
     );
     let _ = writeln!(out, "## The paper's claims\n");
-    for sentence in crate::claims::sentences(results)? {
+    for sentence in crate::claims::sentences(results, profile.scale().delay_n)? {
         let _ = writeln!(out, "- {sentence}");
     }
     let _ = writeln!(out, "\n## Figures\n");
@@ -496,7 +500,9 @@ mod tests {
             "cpu_s": 10.0 + seed as f64,
             "env_steps_per_cpu_s": 1000.0,
             "final_return": final_return,
-            "attack": [{"attacker": TRAINED, "p": P, "episodes": 10,
+            "attack": [{"attacker": UNATTACKED, "p": 0.0, "episodes": 10,
+                        "mean_return": final_return, "std_err": 0.0},
+                       {"attacker": TRAINED, "p": P, "episodes": 10,
                         "mean_return": final_return - 1.0, "std_err": 0.5}],
         });
         if !timeline.is_empty() {
@@ -631,7 +637,7 @@ mod tests {
             "{fig3}"
         );
         assert!(fig3.contains("\nuntreated,none,,none,2,"), "{fig3}");
-        let claims = crate::claims::sentences(tmp.path()).unwrap();
+        let claims = crate::claims::sentences(tmp.path(), 25).unwrap();
         assert_eq!(claims.len(), 6, "{claims:#?}");
         assert!(
             claims[4].contains("EI 0.100 (0.010) at 100 Hz")

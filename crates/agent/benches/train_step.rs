@@ -1,5 +1,5 @@
 //! Cost of one gradient step and of one action, for the N-Chain network (N = 25, 32-32 MLP,
-//! batch 32), on both backends, for one lane and for ten lanes sharing one stack.
+//! batch 32), on every built backend (`--features flex` adds flex), for one lane and for ten lanes sharing one stack.
 //!
 //! Expected on the 2-core CI machine: a single-lane Adam SGLD step well under 100 us; ten
 //! lanes at a few times the single-lane cost, not ten times; Bootstrapped DQN's ten heads and
@@ -31,6 +31,7 @@ fn filled_agent(algo: Algo, lanes: usize, backend: BackendKind) -> Box<dyn real_
                 reward: 0.0,
                 next_obs: &obs,
                 terminal: false,
+                next_action: None,
             };
             agent.remember(lane, &t);
         }
@@ -41,7 +42,7 @@ fn filled_agent(algo: Algo, lanes: usize, backend: BackendKind) -> Box<dyn real_
 
 fn bench(c: &mut Criterion) {
     flush_denormals();
-    for backend in [BackendKind::Ndarray, BackendKind::Flex] {
+    for &backend in BackendKind::BUILT {
         let cases = [
             (Algo::Lmcdqn, 1),
             (Algo::Dqn, 1),

@@ -3,6 +3,8 @@
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
+use crate::error::AgentError;
+
 /// The Burn CPU backend. NdArray is the design card's default; flex is its upstream successor.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -10,18 +12,45 @@ pub enum BackendKind {
     /// `burn-ndarray`, with SIMD and rayon off (they slow tiny tensors down).
     #[default]
     Ndarray,
-    /// `burn-flex`, the pure-Rust CPU backend that replaces NdArray upstream.
+    /// `burn-flex`, the pure-Rust CPU backend that replaces NdArray upstream. Only in builds
+    /// with the `flex` feature.
     Flex,
 }
 
 impl BackendKind {
-    /// The autodiff device on this backend.
-    pub fn autodiff_device(self) -> Device {
-        match self {
+    /// The backends this build has.
+    pub const BUILT: &[BackendKind] = &[
+        BackendKind::Ndarray,
+        #[cfg(feature = "flex")]
+        BackendKind::Flex,
+    ];
+
+    /// `Ok` if this build has the backend; otherwise the error for the `backend` key, saying
+    /// how to get it.
+    pub fn check_built(self) -> Result<(), AgentError> {
+        if Self::BUILT.contains(&self) {
+            return Ok(());
+        }
+        Err(AgentError::InvalidConfig {
+            key: "backend".into(),
+            message: format!(
+                "this build has no {self:?} backend; build with `--features flex` \
+                 (e.g. `cargo build --release -p real-cli --features flex`)"
+            ),
+        })
+    }
+
+    /// The autodiff device on this backend (an error if this build lacks it).
+    pub fn autodiff_device(self) -> Result<Device, AgentError> {
+        self.check_built()?;
+        Ok(match self {
             #[allow(deprecated)] // NdArray is deprecated upstream but still the design's default.
             BackendKind::Ndarray => Device::ndarray().autodiff(),
+            #[cfg(feature = "flex")]
             BackendKind::Flex => Device::flex().autodiff(),
-        }
+            #[cfg(not(feature = "flex"))]
+            BackendKind::Flex => unreachable!("check_built rejects a backend this build lacks"),
+        })
     }
 }
 

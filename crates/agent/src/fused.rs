@@ -20,13 +20,16 @@ use burn::tensor::{Tensor, TensorData};
 
 #[allow(deprecated)] // NdArray is deprecated upstream but still the design's default backend.
 mod extension {
+    #[cfg(feature = "flex")]
+    use burn::backend::Flex;
     use burn::backend::tensor::FloatTensor;
-    use burn::backend::{Backend, Flex, NdArray, backend_extension};
+    use burn::backend::{Backend, NdArray, backend_extension};
 
     /// The two fused ops and their element-wise steps, each step defaulting to the
     /// backend's own ops; NdArray replaces the steps with single passes
     /// ([`super::ndarray_kernels`]). Autodiff overrides the two ops (one node each).
-    #[backend_extension(NdArray, Flex, Autodiff)]
+    #[cfg_attr(feature = "flex", backend_extension(NdArray, Flex, Autodiff))]
+    #[cfg_attr(not(feature = "flex"), backend_extension(NdArray, Autodiff))]
     pub trait FusedBackend: Backend {
         /// `x [lanes, rows, in] W [lanes, in, out] + b [lanes, 1, out]`, then ReLU if `relu`.
         fn lane_linear(
@@ -92,6 +95,7 @@ mod extension {
         }
     }
 
+    #[cfg(feature = "flex")]
     impl FusedBackend for Flex {}
 
     impl FusedBackend for NdArray {
@@ -564,18 +568,18 @@ mod tests {
         }
     }
 
-    /// `check` on both backends' autodiff devices, with its flag off and on.
-    fn on_both_backends(check: fn(Device, bool)) {
-        for backend in [BackendKind::Ndarray, BackendKind::Flex] {
+    /// `check` on every built backend's autodiff device, with its flag off and on.
+    fn on_every_backend(check: fn(Device, bool)) {
+        for &backend in BackendKind::BUILT {
             for flag in [false, true] {
-                check(backend.autodiff_device(), flag);
+                check(backend.autodiff_device().unwrap(), flag);
             }
         }
     }
 
     #[test]
     fn fused_layers_equal_composed_layers_bit_for_bit() {
-        on_both_backends(matches_composed);
+        on_every_backend(matches_composed);
     }
 
     /// The fused TD loss against `(q.gather(2, a) - y).square().sum() / batch`: the loss
@@ -617,7 +621,7 @@ mod tests {
 
     #[test]
     fn fused_td_loss_equals_composed_loss_bit_for_bit() {
-        on_both_backends(loss_matches_composed);
+        on_every_backend(loss_matches_composed);
     }
 
     #[test]

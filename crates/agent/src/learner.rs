@@ -15,7 +15,7 @@ use crate::error::AgentError;
 use crate::qnet::{HostParams, NetShape, NoiseSampler, QNetwork};
 use crate::replay::{ReplayBuffer, Transition};
 use crate::rng::{StreamRng, stream};
-use crate::td::{BatchShape, Ensemble, OnlineBatch, TargetBatch, td_loss, td_targets};
+use crate::td::{BatchShape, Bootstrap, Ensemble, OnlineBatch, TargetBatch, td_loss, td_targets};
 
 /// Env and gradient step counts of an agent.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -59,6 +59,41 @@ impl AgentSnapshot {
             )));
         }
         Ok(streams)
+    }
+
+    /// Copies seed lane `lane`'s networks (online and target parameters) from `other`, a
+    /// snapshot of the same agent: restored, this lane then acts as it did in `other`. The
+    /// replays, streams and optimizer state stay this snapshot's.
+    pub fn copy_lane_networks(
+        &mut self,
+        lane: usize,
+        other: &AgentSnapshot,
+    ) -> Result<(), AgentError> {
+        if other.lanes != self.lanes || other.algo != self.algo || lane >= self.lanes {
+            return Err(AgentError::Checkpoint(format!(
+                "cannot copy lane {lane} of a {}-lane {} snapshot into a {}-lane {} one",
+                other.lanes, other.algo, self.lanes, self.algo
+            )));
+        }
+        let pairs = [
+            (&mut self.online, &other.online),
+            (&mut self.target, &other.target),
+        ];
+        for (mine, theirs) in pairs {
+            if mine.len() != theirs.len() {
+                return Err(AgentError::Checkpoint("networks differ in shape".into()));
+            }
+            for (tensor, source) in mine.iter_mut().zip(theirs) {
+                if tensor.len() != source.len() {
+                    return Err(AgentError::Checkpoint("networks differ in shape".into()));
+                }
+                // Tensors are lane-major, and a seed's copies are adjacent network lanes.
+                let per_lane = tensor.len() / self.lanes;
+                let block = lane * per_lane..(lane + 1) * per_lane;
+                tensor[block.clone()].copy_from_slice(&source[block]);
+            }
+        }
+        Ok(())
     }
 
     /// Takes the per-lane values saved under `name`, checking there is one per lane.
@@ -132,6 +167,9 @@ pub struct QLearner {
     noise: Option<NoiseSampler>,
     counters: Counters,
     slots: Vec<usize>,
+    /// The TD target's value of the next state (set by the loop, not saved: it is part of
+    /// how the loop runs the agent, not of the agent's state).
+    bootstrap: Bootstrap,
 }
 
 impl QLearner {
@@ -150,7 +188,7 @@ impl QLearner {
             ensemble,
             noisy_sigma0,
         } = spec;
-        let device = backend.autodiff_device();
+        let device = backend.autodiff_device()?;
         let mut sizes = vec![obs_dim];
         sizes.extend(&config.hidden);
         sizes.push(ensemble.heads() * n_actions);
@@ -200,6 +238,7 @@ impl QLearner {
             noise,
             counters: Counters::default(),
             slots: Vec::new(),
+            bootstrap: Bootstrap::Max,
         })
     }
 
@@ -275,6 +314,11 @@ impl QLearner {
         Ok(())
     }
 
+    /// Which value of the next state the TD targets bootstrap from from now on.
+    pub fn set_bootstrap(&mut self, bootstrap: Bootstrap) {
+        self.bootstrap = bootstrap;
+    }
+
     /// Stores one transition of `lane` (of a strategy without replay extras).
     pub fn remember(&mut self, lane: usize, t: &Transition) {
         self.replays[lane].push(t, &[]);
@@ -348,6 +392,7 @@ impl QLearner {
             shape,
             steps,
             self.config.gamma,
+            self.bootstrap,
             &inner,
         );
         let heads = self.ensemble.heads();

@@ -23,3 +23,4 @@ pub use error::AgentError;
 pub use learner::{AgentSnapshot, Counters};
 pub use replay::Transition;
 pub use strategy::{Agent, build_agent};
+pub use td::Bootstrap;

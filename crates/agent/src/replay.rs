@@ -8,6 +8,8 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::rng::StreamRng;
+#[cfg(doc)]
+use crate::td::Bootstrap;
 use crate::td::{OnlineBatch, TargetBatch};
 
 /// One transition, as the training loop hands it to an agent.
@@ -20,6 +22,9 @@ pub struct Transition<'a> {
     /// No bootstrap from `next_obs`: a true terminal state, or a time limit that the loop
     /// treats as terminal (the reference code's choice for N-Chain).
     pub terminal: bool,
+    /// The action another policy would take at `next_obs`, for a [`Bootstrap::Mixed`] target
+    /// (`None` where nobody else acts; the [`Bootstrap::Max`] target ignores it).
+    pub next_action: Option<usize>,
 }
 
 /// A fixed-capacity ring buffer of transitions, stored as flat arrays.
@@ -35,6 +40,8 @@ pub struct ReplayBuffer {
     obs: Vec<f32>,
     next_obs: Vec<f32>,
     actions: Vec<u32>,
+    /// [`Transition::next_action`], 0 where it is `None`.
+    next_actions: Vec<u32>,
     rewards: Vec<f32>,
     /// 0 where the transition is terminal, else 1: multiplies the bootstrapped value.
     continues: Vec<f32>,
@@ -53,6 +60,7 @@ impl ReplayBuffer {
             obs: vec![0.0; capacity * obs_dim],
             next_obs: vec![0.0; capacity * obs_dim],
             actions: vec![0; capacity],
+            next_actions: vec![0; capacity],
             rewards: vec![0.0; capacity],
             continues: vec![0.0; capacity],
             extras: vec![0.0; capacity * extras_dim],
@@ -77,6 +85,7 @@ impl ReplayBuffer {
             && self.obs.len() == c * d
             && self.next_obs.len() == c * d
             && self.actions.len() == c
+            && self.next_actions.len() == c
             && self.rewards.len() == c
             && self.continues.len() == c
             && self.extras.len() == c * e
@@ -96,6 +105,7 @@ impl ReplayBuffer {
         self.obs[slot * d..(slot + 1) * d].copy_from_slice(t.obs);
         self.next_obs[slot * d..(slot + 1) * d].copy_from_slice(t.next_obs);
         self.actions[slot] = t.action as u32;
+        self.next_actions[slot] = t.next_action.unwrap_or(0) as u32;
         self.rewards[slot] = t.reward;
         self.continues[slot] = if t.terminal { 0.0 } else { 1.0 };
         self.cursor = (self.cursor + 1) % self.capacity;
@@ -123,6 +133,7 @@ impl ReplayBuffer {
             target
                 .next_obs
                 .extend_from_slice(&self.next_obs[slot * d..(slot + 1) * d]);
+            target.next_actions.push(self.next_actions[slot] as i64);
             target.rewards.push(self.rewards[slot]);
             target.continues.push(self.continues[slot]);
         }
@@ -140,6 +151,7 @@ mod tests {
             reward: action as f32,
             next_obs: obs,
             terminal: action == 2,
+            next_action: Some(4 - action),
         }
     }
 
@@ -157,6 +169,7 @@ mod tests {
         assert_eq!(online.actions, vec![3, 4, 2]);
         assert_eq!(online.extras, vec![3.0, -3.0, 4.0, -4.0, 2.0, -2.0]);
         assert_eq!(target.next_obs, vec![3.0, 4.0, 2.0]);
+        assert_eq!(target.next_actions, vec![1, 0, 2]);
         assert_eq!(target.continues, vec![1.0, 1.0, 0.0]);
     }
 

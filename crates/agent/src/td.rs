@@ -14,6 +14,31 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use crate::fused::squared_td_loss;
 use crate::qnet::{QNetwork, WeightNoise};
 
+/// Which value of the next state a TD target bootstraps from.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Bootstrap {
+    /// `max_a Q(s', a)`: the learner itself acts at the next step (Q-learning).
+    #[default]
+    Max,
+    /// `q * max_a Q(s', a) + (1 - q) * Q(s', a')`, with `a'` the transition's stored
+    /// [`Transition::next_action`](crate::Transition::next_action): at the next step the
+    /// learner acts with probability `q`, and otherwise a fixed policy whose choice at `s'`
+    /// is `a'`. Build it with [`Bootstrap::mixed`].
+    Mixed { q: f64 },
+}
+
+impl Bootstrap {
+    /// The mixed target with weight `q` on the max; `q = 1` is [`Bootstrap::Max`], so that a
+    /// learner nobody else interrupts trains exactly as plain Q-learning does.
+    pub fn mixed(q: f64) -> Self {
+        if q >= 1.0 {
+            Bootstrap::Max
+        } else {
+            Bootstrap::Mixed { q }
+        }
+    }
+}
+
 /// How the Q-functions of one seed are arranged, and so how their TD loss is formed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Ensemble {
@@ -71,6 +96,30 @@ impl Ensemble {
         }
     }
 
+    /// `Q(s, a)` per seed and head for one action per row (`actions`: `[seeds, rows, 1]`):
+    /// `[seeds * copies, rows, heads * n_actions]` to `[seeds, rows, heads]` (copies pooled by
+    /// their max, as [`Ensemble::state_values`] pools them).
+    fn action_values(self, q: Tensor<3>, actions: Tensor<3, Int>) -> Tensor<3> {
+        match self {
+            Ensemble::Single => q.gather(2, actions),
+            Ensemble::MaskedHeads { n_heads } => {
+                let [lanes, rows, outputs] = q.dims();
+                let actions = actions.unsqueeze_dim::<4>(2).repeat_dim(2, n_heads);
+                q.reshape([lanes, rows, n_heads, outputs / n_heads])
+                    .gather(3, actions)
+                    .reshape([lanes, rows, n_heads])
+            }
+            Ensemble::PerturbedCopies { n_copies } => {
+                let [lanes, rows, _] = q.dims();
+                let seeds = lanes / n_copies;
+                q.gather(2, self.spread(actions))
+                    .reshape([seeds, n_copies, rows])
+                    .max_dim(1)
+                    .reshape([seeds, rows, 1])
+            }
+        }
+    }
+
     /// `max_a Q(s, a)` per seed and head: `[seeds * copies, rows, heads * n_actions]` to
     /// `[seeds, rows, heads]` (copies pooled by their max).
     fn state_values(self, q: Tensor<3>) -> Tensor<3> {
@@ -111,6 +160,8 @@ pub struct OnlineBatch {
 pub struct TargetBatch {
     /// `[lanes, rows, obs_dim]`.
     pub next_obs: Vec<f32>,
+    /// `[lanes, rows]`: the stored next actions (used by [`Bootstrap::Mixed`]).
+    pub next_actions: Vec<i64>,
     /// `[lanes, rows]`.
     pub rewards: Vec<f32>,
     /// `[lanes, rows]`: 0 where the transition is terminal, else 1.
@@ -126,9 +177,11 @@ pub struct BatchShape {
     pub ensemble: Ensemble,
 }
 
-/// `y = r + gamma * continues * max_a' Q_target(s', a')` for `rounds` minibatches per lane:
-/// `[lanes, rounds * batch, heads]`, on the target network's (inner, non-autodiff) device.
-/// `noise` is the target's noise sample in a noisy network.
+/// `y = r + gamma * continues * V(s')` for `rounds` minibatches per lane, with `V(s')` the
+/// target network's value of the next state under `bootstrap` (`max_a' Q_target(s', a')` for
+/// [`Bootstrap::Max`]): `[lanes, rounds * batch, heads]`, on the target network's (inner,
+/// non-autodiff) device. `noise` is the target's noise sample in a noisy network.
+#[allow(clippy::too_many_arguments)]
 pub fn td_targets(
     target: &QNetwork,
     noise: Option<&WeightNoise>,
@@ -136,6 +189,7 @@ pub fn td_targets(
     shape: BatchShape,
     rounds: usize,
     gamma: f64,
+    bootstrap: Bootstrap,
     device: &Device,
 ) -> Tensor<3> {
     let BatchShape {
@@ -153,7 +207,17 @@ pub fn td_targets(
     let continues =
         Tensor::<3>::from_data(TensorData::new(batch.continues, [lanes, rows, 1]), device);
     let next_q = target.forward(ensemble.spread(next_obs), noise);
-    let next_value = ensemble.state_values(next_q);
+    let next_value = match bootstrap {
+        Bootstrap::Max => ensemble.state_values(next_q),
+        Bootstrap::Mixed { q } => {
+            let next_actions = Tensor::<3, Int>::from_data(
+                TensorData::new(batch.next_actions, [lanes, rows, 1]),
+                device,
+            );
+            let others = ensemble.action_values(next_q.clone(), next_actions);
+            ensemble.state_values(next_q).mul_scalar(q) + others.mul_scalar(1.0 - q)
+        }
+    };
     rewards + next_value * continues.mul_scalar(gamma)
 }
 
@@ -314,17 +378,85 @@ mod tests {
         };
         let batch = TargetBatch {
             next_obs: next_obs.to_vec(),
+            next_actions: vec![1],
             rewards: vec![0.25],
             continues: vec![1.0],
         };
-        let y = td_targets(&net, None, batch, shape, 1, 0.5, &device())
+        let targets = |bootstrap| {
+            td_targets(
+                &net,
+                None,
+                batch.clone(),
+                shape,
+                1,
+                0.5,
+                bootstrap,
+                &device(),
+            )
             .try_into_vec_as::<f32>()
-            .unwrap();
+            .unwrap()
+        };
+        let (y, mixed) = (targets(Bootstrap::Max), targets(Bootstrap::mixed(0.25)));
         assert_eq!(y.len(), 2);
         for head in 0..2 {
-            let expected = 0.25 + 0.5 * q[2 * head].max(q[2 * head + 1]);
-            assert!((y[head] - expected).abs() < 1e-6);
+            let max = q[2 * head].max(q[2 * head + 1]);
+            assert!((y[head] - (0.25 + 0.5 * max)).abs() < 1e-6);
+            // The stored next action is 1: each head's own Q(s', 1).
+            let expected = 0.25 + 0.5 * (0.25 * max + 0.75 * q[2 * head + 1]);
+            assert!((mixed[head] - expected).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn a_mixed_target_weighs_the_max_against_the_stored_next_action() {
+        // Two seeds, one Q-function each, one row each; seed 1's transition is terminal.
+        let next_obs = [1.0, 0.0, 1.0, 0.0, 1.0, 1.0];
+        let (net, q) = network(2, 2, &next_obs, 1);
+        let shape = BatchShape {
+            lanes: 2,
+            batch: 1,
+            obs_dim: 3,
+            ensemble: Ensemble::Single,
+        };
+        let batch = TargetBatch {
+            next_obs: next_obs.to_vec(),
+            next_actions: vec![0, 1],
+            rewards: vec![1.0, -1.0],
+            continues: vec![1.0, 0.0],
+        };
+        let targets = |bootstrap| {
+            td_targets(
+                &net,
+                None,
+                batch.clone(),
+                shape,
+                1,
+                0.9,
+                bootstrap,
+                &device(),
+            )
+            .try_into_vec_as::<f32>()
+            .unwrap()
+        };
+        let mixed = targets(Bootstrap::mixed(0.01));
+        let expected = 1.0 + 0.9 * (0.01 * q[0].max(q[1]) + 0.99 * q[0]);
+        assert!(
+            (mixed[0] - expected).abs() < 1e-6,
+            "{} vs {expected}",
+            mixed[0]
+        );
+        assert_eq!(mixed[1], -1.0, "terminal: no bootstrap");
+        // q = 1 is the max target itself, bit for bit.
+        assert_eq!(Bootstrap::mixed(1.0), Bootstrap::Max);
+        let max: Vec<u32> = targets(Bootstrap::Max)
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
+        let one: Vec<u32> = targets(Bootstrap::mixed(1.0))
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
+        assert_eq!(max, one);
     }
 
     #[test]
@@ -346,14 +478,35 @@ mod tests {
         };
         let batch = TargetBatch {
             next_obs: next_obs.to_vec(),
+            next_actions: vec![0, 1],
             rewards: vec![1.0, 0.0],
             continues: vec![1.0, 0.0],
         };
-        let y = td_targets(&net, None, batch, shape, 1, 0.9, &device());
+        let mixed = td_targets(
+            &net,
+            None,
+            batch.clone(),
+            shape,
+            1,
+            0.9,
+            Bootstrap::mixed(0.5),
+            &device(),
+        )
+        .try_into_vec_as::<f32>()
+        .unwrap();
+        let y = td_targets(&net, None, batch, shape, 1, 0.9, Bootstrap::Max, &device());
         let y_host = y.clone().try_into_vec_as::<f32>().unwrap();
         let seed0_max = q[..6].iter().cloned().fold(f32::MIN, f32::max);
         assert!((y_host[0] - (1.0 + 0.9 * seed0_max)).abs() < 1e-6);
         assert_eq!(y_host[1], 0.0, "terminal: no bootstrap");
+        // The seed's Q(s', 0) is the max over its copies of their Q_m(s', 0).
+        let seed0_left = (0..3).map(|m| q[m * 2]).fold(f32::MIN, f32::max);
+        let expected = 1.0 + 0.9 * (0.5 * seed0_max + 0.5 * seed0_left);
+        assert!(
+            (mixed[0] - expected).abs() < 1e-6,
+            "{} vs {expected}",
+            mixed[0]
+        );
 
         // The loss of copy m regresses Q_m(s, a) on y + xi_m.
         let xi = [0.1f32, -0.2, 0.3, 0.0, 0.5, -0.5]; // [seed, copy]

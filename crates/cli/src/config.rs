@@ -19,7 +19,7 @@ pub struct RunConfig {
     /// Seed of every random stream of the run (`--seed` overrides it).
     #[serde(default = "default_seed")]
     pub seed: u64,
-    /// Burn backend: "ndarray" (default) or "flex".
+    /// Burn backend: "ndarray" (default) or "flex" (builds with the `flex` feature only).
     #[serde(default)]
     pub backend: BackendKind,
     pub env: EnvConfig,
@@ -105,6 +105,7 @@ impl RunConfig {
         if self.name.is_empty() || self.name.contains(['/', '\\']) {
             bail!("`name`: must be a non-empty file name, got {:?}", self.name);
         }
+        self.backend.check_built()?;
         match &self.env {
             EnvConfig::Nchain(c) => c.validate().map_err(|e| keyed("env", env_key(&e), e))?,
             EnvConfig::Dbs(c) => c.validate().map_err(|e| keyed("env", env_key(&e), e))?,
@@ -302,7 +303,7 @@ algo = "lmcdqn"
             "env.n=50".to_string(),
             "agent.lr=3e-4".into(),
             "agent.lmcdqn.a=1".into(),
-            "backend=flex".into(),
+            "backend=ndarray".into(),
         ];
         let c = RunConfig::parse(BASE, &overrides).unwrap();
         assert_eq!(
@@ -314,7 +315,22 @@ algo = "lmcdqn"
         );
         assert_eq!(c.agent.lr, 3e-4);
         assert_eq!(c.agent.lmcdqn.a, 1.0);
-        assert_eq!(c.backend, BackendKind::Flex);
+        assert_eq!(c.backend, BackendKind::Ndarray);
+    }
+
+    #[test]
+    fn the_flex_backend_needs_its_feature() {
+        let overrides = ["backend=flex".to_string()];
+        let parsed = RunConfig::parse(BASE, &overrides);
+        if cfg!(feature = "flex") {
+            assert_eq!(parsed.unwrap().backend, BackendKind::Flex);
+        } else {
+            let message = format!("{:#}", parsed.unwrap_err());
+            assert!(
+                message.contains("`backend`") && message.contains("--features flex"),
+                "{message}"
+            );
+        }
     }
 
     #[test]

@@ -9,7 +9,7 @@ use real_env::bgm::Condition;
 use real_env::{DbsConfig, DbsEnv, Env, NChain};
 use real_results::layout::{ATTACKER, CONFIG};
 use real_robust::{
-    Attacker, FinalTestSetup, Stimulation, TestOutcome, TimelineReport, TimelineSpec,
+    Attacker, FinalTestSetup, RobustConfig, Stimulation, TestOutcome, TimelineReport, TimelineSpec,
     dbs_timelines, test_protagonist, train_fresh_attacker,
 };
 use serde::Serialize;
@@ -134,15 +134,17 @@ fn attacker_of<E: Env + Clone>(
                 bootstrap_on_truncation: config.train.bootstrap_on_truncation,
                 timeline: config.timeline_spec(),
             };
+            // The attacker trains for (and is evaluated at) the p of this test.
+            let robust = RobustConfig { p, ..robust };
             let trained = train_fresh_attacker(
                 &setup,
+                &robust,
                 protagonist,
                 env,
                 seeds,
-                robust.attack_train_p.unwrap_or(p),
-                robust.attack_env_steps,
                 &mut attack_progress(config),
             )?;
+            let trained = trained.map(|t| t.agent);
             (Attacker::Trained, trained, "trained".to_string())
         }
         dir => {

@@ -7,8 +7,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use real_env::Actor;
-use real_results::layout::SUMMARY;
-use real_robust::{DelayRecord, EvalRecord, LaneReport, TestOutcome, TimelineReport, TimelineStep};
+use real_results::layout::{SUMMARY, attack_columns};
+use real_robust::{
+    Attacker, AttackerTraining, DelayRecord, EvalRecord, ExactAttack, LaneReport, TestOutcome,
+    TimelineReport, TimelineStep,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;
@@ -108,10 +111,51 @@ pub struct Summary {
     /// The attack test (runs with a `[robust]` section): one entry per attacker.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub attack: Vec<AttackSummary>,
+    /// How the attack test's attacker trained (runs with an attack budget).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub attacker: Option<AttackerReport>,
+    /// The attack test's exact values, where the env has an oracle (N-Chain).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub exact: Option<ExactAttack>,
     /// DBS runs: the Fig. 3 time lines of the final controller, unattacked and (with an
     /// attack test) under the trained attacker.
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub timeline: Vec<TimelineReport>,
+}
+
+/// How one seed's attacker trained (its curve is attacker-evals.csv).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AttackerReport {
+    /// Env steps it trained.
+    pub env_steps: u64,
+    /// The env step of its best evaluation, whose networks the attack test used.
+    pub best_env_step: u64,
+    /// Stopped because its damage stopped growing (`false`: it reached the cap).
+    pub converged: bool,
+}
+
+impl From<&AttackerTraining> for AttackerReport {
+    fn from(t: &AttackerTraining) -> Self {
+        Self {
+            env_steps: t.env_steps,
+            best_env_step: t.best_env_step,
+            converged: t.converged,
+        }
+    }
+}
+
+/// attacker-evals.csv: `env_step,mean_return,std_err,improved`, one row per evaluation of
+/// one seed's attacker while it trained.
+pub fn attacker_evals_csv(training: &AttackerTraining) -> String {
+    let mut out = String::from("env_step,mean_return,std_err,improved\n");
+    for e in &training.evals {
+        let _ = writeln!(
+            out,
+            "{},{},{},{}",
+            e.env_step, e.mean_return, e.std_err, e.improved
+        );
+    }
+    out
 }
 
 /// Why a run stopped before its end.
@@ -190,6 +234,60 @@ pub fn outcomes_csv(seeds: &[u64], per_lane: &[Vec<TestOutcome>]) -> String {
                 s.attacker, s.p, s.episodes, s.mean_return, s.std_err
             );
         }
+    }
+    out
+}
+
+/// attack.csv: one row per seed, `seed,p,episodes`, then each attacker's mean test return
+/// and its standard error, then (where the env has an oracle) the exact values and the
+/// trained attacker's share of the best response's damage (empty where undefined).
+pub fn attack_csv(
+    seeds: &[u64],
+    per_lane: &[Vec<TestOutcome>],
+    exact: Option<&[ExactAttack]>,
+) -> String {
+    let attackers: Vec<Attacker> = per_lane
+        .first()
+        .map(|outcomes| outcomes.iter().map(|o| o.attacker).collect())
+        .unwrap_or_default();
+    let mut out = String::from("seed,p,episodes");
+    for a in &attackers {
+        let name = a.name();
+        let _ = write!(
+            out,
+            ",{},{}",
+            attack_columns::mean_return(name),
+            attack_columns::std_err(name)
+        );
+    }
+    if exact.is_some() {
+        for name in attack_columns::EXACT {
+            let _ = write!(out, ",{name}");
+        }
+        let _ = write!(out, ",{}", attack_columns::DAMAGE_RATIO);
+    }
+    out.push('\n');
+    let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+    for (lane, (seed, outcomes)) in seeds.iter().zip(per_lane).enumerate() {
+        let attacked = outcomes.iter().find(|o| o.attacker != Attacker::None);
+        let p = attacked.map_or(0.0, |o| o.p);
+        let episodes = outcomes.first().map_or(0, |o| o.returns.len());
+        let _ = write!(out, "{seed},{p},{episodes}");
+        for o in outcomes {
+            let _ = write!(out, ",{},{}", o.mean_return(), o.std_err());
+        }
+        if let Some(e) = exact.and_then(|e| e.get(lane)) {
+            let _ = write!(
+                out,
+                ",{},{},{},{},{}",
+                e.unattacked_return,
+                e.best_response_return,
+                cell(e.trained_attacker_return),
+                e.robust_optimum_return,
+                cell(e.damage_ratio())
+            );
+        }
+        out.push('\n');
     }
     out
 }

@@ -18,10 +18,11 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use real_results::layout::{
-    self, CHECKPOINT, CONFIG, RUNS, SUMMARY, SWEEP, TABLE, columns, group_dir_name, seed_dir_name,
+    self, CHECKPOINT, CONFIG, RUNS, SUMMARY, SWEEP, TABLE, attack_columns, columns, group_dir_name,
+    seed_dir_name,
 };
 use real_results::stats::{MeanSe, SeedStats};
-use real_robust::TimelineReport;
+use real_robust::{ExactAttack, TimelineReport};
 use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;
@@ -690,6 +691,26 @@ fn table_csv(
             let _ = write!(out, ",{}", columns::attack(name, stat));
         }
     }
+    // N-Chain runs: the oracle's exact values of the attack test.
+    let exact = all
+        .iter()
+        .flatten()
+        .flatten()
+        .any(|summary| summary.exact.is_some());
+    if exact {
+        for (name, _) in EXACT_VALUES {
+            for stat in [columns::MEAN, columns::SE] {
+                let _ = write!(out, ",{}", columns::exact(name, stat));
+            }
+        }
+        for stat in [columns::MEAN, columns::MIN] {
+            let _ = write!(
+                out,
+                ",{}",
+                columns::exact(attack_columns::DAMAGE_RATIO, stat)
+            );
+        }
+    }
     for name in &timelines {
         for (metric, _) in TIMELINE_METRICS {
             for stat in [columns::MEAN, columns::SE] {
@@ -752,6 +773,31 @@ fn table_csv(
                 None => out.push_str(",,,,"),
             }
         }
+        if exact {
+            let values: Vec<&ExactAttack> = sums
+                .iter()
+                .flatten()
+                .filter_map(|s| s.exact.as_ref())
+                .collect();
+            for (_, value) in EXACT_VALUES {
+                let xs: Vec<f64> = values.iter().filter_map(|e| value(e)).collect();
+                match xs.is_empty() {
+                    true => out.push_str(",,"),
+                    false => {
+                        let m = MeanSe::of(&xs);
+                        let _ = write!(out, ",{},{}", m.mean, m.se);
+                    }
+                }
+            }
+            let ratios: Vec<f64> = values.iter().filter_map(|e| e.damage_ratio()).collect();
+            match ratios.is_empty() {
+                true => out.push_str(",,"),
+                false => {
+                    let min = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+                    let _ = write!(out, ",{},{min}", real_results::stats::mean(&ratios));
+                }
+            }
+        }
         for name in &timelines {
             let reports: Vec<&TimelineReport> = sums
                 .iter()
@@ -784,6 +830,23 @@ fn table_csv(
     }
     out
 }
+
+/// The exact values of the attack test in the table: column name, value.
+type ExactValue = (&'static str, fn(&ExactAttack) -> Option<f64>);
+const EXACT_VALUES: [ExactValue; 4] = [
+    (attack_columns::EXACT_UNATTACKED, |e| {
+        Some(e.unattacked_return)
+    }),
+    (attack_columns::EXACT_BEST_RESPONSE, |e| {
+        Some(e.best_response_return)
+    }),
+    (attack_columns::EXACT_TRAINED_ATTACKER, |e| {
+        e.trained_attacker_return
+    }),
+    (attack_columns::ROBUST_OPTIMUM, |e| {
+        Some(e.robust_optimum_return)
+    }),
+];
 
 /// The time-line metrics of the table: column name, value.
 type TimelineMetric = (&'static str, fn(&TimelineReport) -> Option<MeanSe>);

@@ -8,7 +8,9 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use real_agent::{BackendKind, build_agent, flush_denormals};
 use real_env::{DbsEnv, NChain};
-use real_results::layout::{ATTACK, ATTACKER, CHECKPOINT, CONFIG, DELAYS, EVALS, SUMMARY};
+use real_results::layout::{
+    ATTACK, ATTACKER, ATTACKER_EVALS, CHECKPOINT, CONFIG, DELAYS, EVALS, SUMMARY,
+};
 use real_robust::{
     AdversarySetup, Event, FinalTestSetup, RobustError, RunEnv, Trainer, TrainerState, agent_seeds,
     final_tests,
@@ -17,8 +19,8 @@ use real_robust::{
 use crate::checkpoint::{Checkpoint, RunLayout};
 use crate::config::{EnvConfig, RunConfig};
 use crate::output::{
-    FailedSummary, RunFailure, RunIdentity, Summary, delays_csv, evals_csv, final_return,
-    outcomes_csv, process_usage, write_atomic, write_timelines,
+    FailedSummary, RunFailure, RunIdentity, Summary, attack_csv, attacker_evals_csv, delays_csv,
+    evals_csv, final_return, process_usage, write_atomic, write_timelines,
 };
 
 #[derive(clap::Args)]
@@ -310,7 +312,7 @@ fn train_and_test<E: RunEnv>(
     if config.robust.is_some() {
         write_atomic(
             &layout.checkpoint_dir.join(ATTACK),
-            outcomes_csv(&layout.seeds, &tests.attack).as_bytes(),
+            attack_csv(&layout.seeds, &tests.attack, tests.exact.as_deref()).as_bytes(),
         )?;
     }
     let (_, peak_rss_mb) = process_usage();
@@ -323,10 +325,20 @@ fn train_and_test<E: RunEnv>(
         .enumerate()
     {
         let lane_attack = tests.attack.get(lane).cloned().unwrap_or_default();
+        let lane_exact = tests.exact.as_ref().map(|e| e[lane]);
         if !lane_attack.is_empty() {
+            let csv = attack_csv(
+                &[seed],
+                std::slice::from_ref(&lane_attack),
+                lane_exact.as_ref().map(std::slice::from_ref),
+            );
+            write_atomic(&dir.join(ATTACK), csv.as_bytes())?;
+        }
+        let attacker_training = tests.attacker_training.get(lane);
+        if let Some(training) = attacker_training {
             write_atomic(
-                &dir.join(ATTACK),
-                outcomes_csv(&[seed], std::slice::from_ref(&lane_attack)).as_bytes(),
+                &dir.join(ATTACKER_EVALS),
+                attacker_evals_csv(training).as_bytes(),
             )?;
         }
         let mut timeline = Vec::new();
@@ -358,6 +370,8 @@ fn train_and_test<E: RunEnv>(
             peak_rss_mb,
             training: trainer.lane_report(lane),
             attack: lane_attack.iter().map(Into::into).collect(),
+            attacker: attacker_training.map(Into::into),
+            exact: lane_exact,
             timeline,
         };
         let json = serde_json::to_string_pretty(&summary)? + "\n";

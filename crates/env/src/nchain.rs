@@ -110,10 +110,31 @@ impl NChain {
         Ok(env)
     }
 
-    fn encode(&mut self) {
-        for (i, x) in self.obs.iter_mut().enumerate() {
-            *x = if i <= self.state { 1.0 } else { 0.0 };
+    /// The chain this env plays, as a config (the input of [`crate::nchain_oracle`]).
+    pub fn config(&self) -> NChainConfig {
+        NChainConfig {
+            n: self.n,
+            horizon: Some(self.horizon),
         }
+    }
+
+    /// The observation the env shows in `state` (whatever the time step: it is not part of
+    /// the observation), for reading a policy off an agent state by state.
+    pub fn observation_of(&self, state: usize) -> Vec<f32> {
+        let mut obs = vec![0.0; self.n];
+        thermometer(state, &mut obs);
+        obs
+    }
+
+    fn encode(&mut self) {
+        thermometer(self.state, &mut self.obs);
+    }
+}
+
+/// Writes the thermometer code of `state` into `obs`: `obs[i] = 1` for `i <= state`.
+fn thermometer(state: usize, obs: &mut [f32]) {
+    for (i, x) in obs.iter_mut().enumerate() {
+        *x = if i <= state { 1.0 } else { 0.0 };
     }
 }
 

@@ -19,8 +19,10 @@ pub const ATTACKER: &str = "attacker.bin";
 pub const EVALS: &str = "evals.csv";
 /// What a finished (or failed) run reports.
 pub const SUMMARY: &str = "summary.json";
-/// The attack test's returns.
+/// The attack test's returns: one row per seed ([`attack_columns`]).
 pub const ATTACK: &str = "attack.csv";
+/// The fresh attacker's learning curve: one row per evaluation of its damage.
+pub const ATTACKER_EVALS: &str = "attacker-evals.csv";
 /// The realised episode delays.
 pub const DELAYS: &str = "delays.csv";
 /// A sweep's table: one row per combination.
@@ -78,6 +80,37 @@ pub fn timeline_stem(stimulation: &str, adversary: &str, p: f64) -> String {
     }
 }
 
+/// [`ATTACK`] columns (after `seed`, `p`, `episodes`).
+pub mod attack_columns {
+    /// A seed's mean test return under `attacker` (`none`, `random`, `trained`).
+    pub fn mean_return(attacker: &str) -> String {
+        format!("{attacker}_return")
+    }
+
+    /// Its standard error over the test episodes.
+    pub fn std_err(attacker: &str) -> String {
+        format!("{attacker}_se")
+    }
+
+    /// The exact values of an env with an oracle (N-Chain), no sampling noise: the
+    /// protagonist's greedy policy alone; against the exact best-response attack; against
+    /// the trained attacker's greedy policy; the PR-MDP's max-min value.
+    pub const EXACT_UNATTACKED: &str = "exact_unattacked_return";
+    pub const EXACT_BEST_RESPONSE: &str = "exact_best_response_return";
+    pub const EXACT_TRAINED_ATTACKER: &str = "exact_trained_attacker_return";
+    pub const ROBUST_OPTIMUM: &str = "robust_optimum_return";
+    /// The four, in column order.
+    pub const EXACT: [&str; 4] = [
+        EXACT_UNATTACKED,
+        EXACT_BEST_RESPONSE,
+        EXACT_TRAINED_ATTACKER,
+        ROBUST_OPTIMUM,
+    ];
+    /// The trained attacker's damage (exact unattacked minus attacked return) as a share of
+    /// the best response's.
+    pub const DAMAGE_RATIO: &str = "exact_damage_ratio";
+}
+
 /// `table.csv` columns.
 pub mod columns {
     /// `ok`, `failed: ...`, `invalid: ...` or `incomplete: ...`.
@@ -109,6 +142,13 @@ pub mod columns {
     pub fn timeline(adversary: &str, metric: &str, stat: &str) -> String {
         format!("timeline_{adversary}_{metric}_{stat}")
     }
+
+    /// The statistics over seeds of an [`super::attack_columns`] exact value (`stat`: [`MEAN`],
+    /// [`SE`], or `"min"` for the damage ratio).
+    pub fn exact(name: &str, stat: &str) -> String {
+        format!("{name}_{stat}")
+    }
+    pub const MIN: &str = "min";
 
     /// One seed's final return.
     pub fn seed(seed: u64) -> String {

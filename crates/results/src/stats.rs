@@ -159,6 +159,87 @@ pub fn bootstrap_ci(values: &[f64], level: f64, resamples: usize) -> (f64, f64) 
     (quantile(&means, tail), quantile(&means, 1.0 - tail))
 }
 
+/// A difference of means between two settings, with its 95% percentile-bootstrap interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Difference {
+    pub mean: f64,
+    pub ci95: (f64, f64),
+}
+
+impl Difference {
+    /// The whole interval is above zero: a clear increase.
+    pub fn clearly_positive(&self) -> bool {
+        self.ci95.0 > 0.0
+    }
+
+    /// The whole interval is below zero: a clear decrease.
+    pub fn clearly_negative(&self) -> bool {
+        self.ci95.1 < 0.0
+    }
+}
+
+/// `after - before` on paired samples (the same seeds tested two ways): the mean of the
+/// per-seed differences and the bootstrap interval from resampling seeds. `None` if the
+/// lengths differ, a value is not finite, or there are none.
+pub fn paired_difference(before: &[f64], after: &[f64]) -> Option<Difference> {
+    if before.len() != after.len() {
+        return None;
+    }
+    let differences: Vec<f64> = before.iter().zip(after).map(|(b, a)| a - b).collect();
+    let stats = SeedStats::of(&differences)?;
+    Some(Difference {
+        mean: stats.mean,
+        ci95: if differences.len() == 1 {
+            (stats.mean, stats.mean)
+        } else {
+            stats.ci95
+        },
+    })
+}
+
+/// `mean(y) - mean(x)` of independent samples (seeds trained two ways), with the bootstrap
+/// interval from resampling each sample on its own. `None` if either is empty or holds a
+/// value that is not finite.
+pub fn unpaired_difference(x: &[f64], y: &[f64]) -> Option<Difference> {
+    let finite = |v: &[f64]| !v.is_empty() && v.iter().all(|v| v.is_finite());
+    if !finite(x) || !finite(y) {
+        return None;
+    }
+    let mut rng = bootstrap_rng();
+    let mut resample = |v: &[f64]| {
+        let n = v.len();
+        (0..n).map(|_| v[rng.random_range(0..n)]).sum::<f64>() / n as f64
+    };
+    let mut differences: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            let mx = resample(x);
+            resample(y) - mx
+        })
+        .collect();
+    differences.sort_by(f64::total_cmp);
+    Some(Difference {
+        mean: mean(y) - mean(x),
+        ci95: (quantile(&differences, 0.025), quantile(&differences, 0.975)),
+    })
+}
+
+/// The probability of improvement `P(Y > X)` of a random seed of `y` over a random seed of
+/// `x`, ties counting half (the Mann-Whitney statistic over all pairs, as rliable defines
+/// it; Agarwal et al. 2021). 0.5 is no difference.
+pub fn probability_of_improvement(x: &[f64], y: &[f64]) -> f64 {
+    let mut score = 0.0;
+    for a in x {
+        for b in y {
+            score += match b.total_cmp(a) {
+                std::cmp::Ordering::Greater => 1.0,
+                std::cmp::Ordering::Equal => 0.5,
+                std::cmp::Ordering::Less => 0.0,
+            };
+        }
+    }
+    score / (x.len() * y.len()) as f64
+}
+
 /// Linear-interpolated quantile `q` of sorted values (numpy's default).
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     let pos = q * (sorted.len() - 1) as f64;
@@ -186,6 +267,39 @@ mod tests {
         // n = 10: floor(10 / 4) = 2 dropped per side, mean of the middle six.
         let v = [-100.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 1e6];
         assert_eq!(interquartile_mean(&v), 3.5);
+    }
+
+    #[test]
+    fn a_paired_difference_sees_a_small_shift_that_an_unpaired_one_cannot() {
+        // Seeds differ a lot; each drops by about 0.1 when attacked.
+        let before = [1.0, 5.0, 9.0, 3.0, 7.0, 2.0, 8.0, 4.0, 6.0, 10.0];
+        let after: Vec<f64> = before
+            .iter()
+            .enumerate()
+            .map(|(i, b)| b - 0.1 - 0.01 * (i % 3) as f64)
+            .collect();
+        let paired = paired_difference(&before, &after).unwrap();
+        assert!((paired.mean + 0.11).abs() < 0.01, "{paired:?}");
+        assert!(paired.clearly_negative(), "{paired:?}");
+        let unpaired = unpaired_difference(&before, &after).unwrap();
+        assert!(!unpaired.clearly_negative() && !unpaired.clearly_positive());
+        assert!((unpaired.mean - paired.mean).abs() < 1e-12);
+        assert!(paired_difference(&before, &after[1..]).is_none());
+    }
+
+    #[test]
+    fn unpaired_differences_and_probability_of_improvement() {
+        let x = [0.0, 0.1, 0.2, 0.0, 0.1];
+        let y = [10.0, 9.9, 10.0, 9.8, 10.0];
+        let gain = unpaired_difference(&x, &y).unwrap();
+        assert!(gain.clearly_positive() && (gain.mean - 9.86).abs() < 1e-9, "{gain:?}");
+        assert_eq!(probability_of_improvement(&x, &y), 1.0);
+        assert_eq!(probability_of_improvement(&y, &x), 0.0);
+        // Identical samples: a tie, and an interval around zero.
+        let tie = unpaired_difference(&x, &x).unwrap();
+        assert!(!tie.clearly_positive() && !tie.clearly_negative());
+        assert_eq!(probability_of_improvement(&x, &x), 0.5);
+        assert!(unpaired_difference(&[], &y).is_none());
     }
 
     #[test]

@@ -1,15 +1,19 @@
 //! The attack test of paper Fig. 1 (b, c): a fresh adversary is trained against the final,
-//! frozen protagonist (the adversary phase of Algorithm 1, run for a fixed budget "to
-//! convergence"), then the protagonist's greedy return is measured without adversary, under
-//! a uniformly random adversary and under the trained one, all on the PR-MDP with the same p.
+//! frozen protagonist (the adversary phase of Algorithm 1) until its damage stops growing
+//! ("to convergence", paper section 3; [`AttackSchedule`] states the rule), then the
+//! protagonist's greedy return is measured without adversary, under a uniformly random
+//! adversary and under the trained one, all on the PR-MDP with the same p.
 
 use rand::RngExt;
-use real_agent::Agent;
 use real_agent::rng::{StreamRng, stream};
+use real_agent::{Agent, AgentSnapshot};
 use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
-use crate::rollout::{Opponent, Scratch, Side, SideStreams, learning_step, play_episodes};
+use crate::rollout::{
+    Opponent, Scratch, Side, SideStreams, StepOptions, acting_probability, learning_step,
+    play_episodes,
+};
 use crate::{DelayConfig, RobustError};
 
 const ATTACK_STREAMS: SideStreams = SideStreams {
@@ -17,6 +21,73 @@ const ATTACK_STREAMS: SideStreams = SideStreams {
     coin: "attack/train-coin",
     delay: "attack/delay",
 };
+
+/// The streams of the test episodes: reset seeds and the PR-MDP coin.
+struct TestStreams {
+    env: &'static str,
+    coin: &'static str,
+}
+
+/// The attack test itself.
+const TEST_STREAMS: TestStreams = TestStreams {
+    env: "attack/test-env",
+    coin: "attack/test-coin",
+};
+
+/// The attacker's evaluations while it trains: other episodes than the test's, so the
+/// attacker kept for its best evaluation is not also scored on them.
+const EVAL_STREAMS: TestStreams = TestStreams {
+    env: "attack/eval-env",
+    coin: "attack/eval-coin",
+};
+
+/// How long the attacker trains (the `attack_*` keys of `[robust]`). Every `eval_every` env
+/// steps each lane's attacker plays `eval_episodes` greedy episodes against the protagonist
+/// at the test's p, on the same episodes and coins every time. An evaluation *improves* on
+/// the lane's best so far when the protagonist's return is lower by more than the standard
+/// error of the episode-paired differences; the lane keeps its attacker networks from its
+/// best evaluation and stops after `patience` evaluations in a row without improvement
+/// (converged), or at `max_env_steps` (the cap). Training ends when every lane has stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttackSchedule {
+    pub max_env_steps: u64,
+    pub eval_every: u64,
+    pub eval_episodes: usize,
+    pub patience: usize,
+    /// p of the evaluations: the test's.
+    pub eval_p: f64,
+}
+
+/// One evaluation of one lane's attacker while it trains.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AttackerEval {
+    pub env_step: u64,
+    /// The protagonist's mean return under the attacker (lower: more damage).
+    pub mean_return: f64,
+    pub std_err: f64,
+    /// It improved on the lane's best earlier evaluation (see [`AttackSchedule`]).
+    pub improved: bool,
+}
+
+/// How one lane's attacker trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AttackerTraining {
+    pub evals: Vec<AttackerEval>,
+    /// The env step of the best evaluation, whose networks the lane keeps.
+    pub best_env_step: u64,
+    /// Env steps trained until the lane stopped.
+    pub env_steps: u64,
+    /// Stopped by the plateau rule (`false`: by the cap).
+    pub converged: bool,
+}
+
+/// Whether `current` (one return per episode) improves on `best` (the same episodes): the
+/// mean paired drop exceeds its standard error.
+fn improves(best: &[f64], current: &[f64]) -> bool {
+    let drops: Vec<f64> = best.iter().zip(current).map(|(b, c)| b - c).collect();
+    let mean = real_results::stats::mean(&drops);
+    mean > 0.0 && mean > real_results::stats::standard_error(&drops)
+}
 
 /// Who attacks in a test.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -56,9 +127,10 @@ impl TestOutcome {
     }
 }
 
-/// Trains `attacker` for `env_steps` steps per lane on the PR-MDP with probability `p`
-/// against `protagonist`, which stays frozen and acts greedily. `on_progress` gets the step
-/// count every 100 steps.
+/// Trains `attacker` on the PR-MDP with probability `p` against `protagonist`, which stays
+/// frozen and acts greedily, until every lane has stopped by `schedule`; the attacker ends
+/// with each lane's networks from its best evaluation. `on_progress` gets the step count
+/// every 100 steps. Returns how each lane trained.
 #[allow(clippy::too_many_arguments)]
 pub fn train_attacker<E: Env + Clone>(
     protagonist: &mut dyn Agent,
@@ -66,26 +138,101 @@ pub fn train_attacker<E: Env + Clone>(
     env: &E,
     seeds: &[u64],
     p: f64,
-    env_steps: u64,
-    bootstrap_on_truncation: bool,
+    schedule: AttackSchedule,
+    options: StepOptions,
     on_progress: &mut dyn FnMut(u64),
-) -> Result<(), RobustError> {
+) -> Result<Vec<AttackerTraining>, RobustError> {
+    attacker.set_bootstrap(
+        options
+            .rule
+            .bootstrap(acting_probability(Actor::Adversary, p)),
+    );
     let mut side = Side::new(env, seeds, p, DelayConfig::None, ATTACK_STREAMS, attacker)?;
     let mut scratch = Scratch::new(seeds.len(), env.observation_dim());
-    while side.env_steps < env_steps {
+    let mut training = vec![
+        AttackerTraining {
+            evals: Vec::new(),
+            best_env_step: 0,
+            env_steps: 0,
+            converged: false,
+        };
+        seeds.len()
+    ];
+    let mut best_returns: Vec<Option<Vec<f64>>> = vec![None; seeds.len()];
+    let mut stopped = vec![false; seeds.len()];
+    let mut since_best = vec![0; seeds.len()];
+    // Each lane's networks from its best evaluation so far.
+    let mut kept: Option<AgentSnapshot> = None;
+    while side.env_steps < schedule.max_env_steps && !stopped.iter().all(|&s| s) {
         learning_step(
             &mut side,
             Actor::Adversary,
             attacker,
             Some(protagonist),
             &mut scratch,
-            bootstrap_on_truncation,
+            options,
         )?;
         if side.env_steps.is_multiple_of(100) {
             on_progress(side.env_steps);
         }
+        let step = side.env_steps;
+        if !(step.is_multiple_of(schedule.eval_every) || step == schedule.max_env_steps) {
+            continue;
+        }
+        let returns = attacked_returns(
+            protagonist,
+            Opponent::Greedy(&mut *attacker),
+            env,
+            seeds,
+            schedule.eval_p,
+            schedule.eval_episodes,
+            &EVAL_STREAMS,
+        )?;
+        let mut updated = Vec::new();
+        for (lane, returns) in returns.into_iter().enumerate() {
+            if stopped[lane] {
+                continue;
+            }
+            let improved = best_returns[lane]
+                .as_ref()
+                .is_none_or(|best| improves(best, &returns));
+            let lane_training = &mut training[lane];
+            lane_training.evals.push(AttackerEval {
+                env_step: step,
+                mean_return: real_results::stats::mean(&returns),
+                std_err: real_results::stats::standard_error(&returns),
+                improved,
+            });
+            lane_training.env_steps = step;
+            if improved {
+                best_returns[lane] = Some(returns);
+                lane_training.best_env_step = step;
+                since_best[lane] = 0;
+                updated.push(lane);
+            } else {
+                since_best[lane] += 1;
+                if since_best[lane] >= schedule.patience {
+                    stopped[lane] = true;
+                    lane_training.converged = true;
+                }
+            }
+        }
+        if !updated.is_empty() {
+            let snapshot = attacker.snapshot()?;
+            match &mut kept {
+                None => kept = Some(snapshot),
+                Some(kept) => {
+                    for lane in updated {
+                        kept.copy_lane_networks(lane, &snapshot)?;
+                    }
+                }
+            }
+        }
     }
-    Ok(())
+    if let Some(kept) = kept {
+        attacker.restore(kept)?;
+    }
+    Ok(training)
 }
 
 /// `episodes` greedy test episodes of `protagonist` per lane under `attacker` (`trained`
@@ -101,23 +248,20 @@ pub fn test_protagonist<E: Env + Clone>(
     episodes: usize,
 ) -> Result<Vec<TestOutcome>, RobustError> {
     let p = if attacker == Attacker::None { 0.0 } else { p };
-    let mut envs = seeds
-        .iter()
-        .map(|&seed| PrMdp::new(env.clone(), p, stream(seed, "attack/test-coin")))
-        .collect::<Result<Vec<_>, _>>()?;
-    let test_seeds: Vec<Vec<u64>> = seeds
-        .iter()
-        .map(|&seed| {
-            let mut rng = stream(seed, "attack/test-env");
-            (0..episodes).map(|_| rng.random::<u64>()).collect()
-        })
-        .collect();
     let mut random: Vec<_> = seeds
         .iter()
         .map(|&seed| stream(seed, "attack/random-adversary"))
         .collect();
-    let mut opponent = opponent(attacker, trained, &mut random)?;
-    let returns = play_episodes(protagonist, &mut opponent, &mut envs, &test_seeds, episodes)?;
+    let opponent = opponent(attacker, trained, &mut random)?;
+    let returns = attacked_returns(
+        protagonist,
+        opponent,
+        env,
+        seeds,
+        p,
+        episodes,
+        &TEST_STREAMS,
+    )?;
     Ok(returns
         .into_iter()
         .map(|returns| TestOutcome {
@@ -126,6 +270,31 @@ pub fn test_protagonist<E: Env + Clone>(
             returns,
         })
         .collect())
+}
+
+/// Per lane, the returns of `episodes` greedy episodes of `protagonist` against `opponent` at
+/// probability `p`, on the episodes and coins of `streams`.
+fn attacked_returns<E: Env + Clone>(
+    protagonist: &mut dyn Agent,
+    mut opponent: Opponent,
+    env: &E,
+    seeds: &[u64],
+    p: f64,
+    episodes: usize,
+    streams: &TestStreams,
+) -> Result<Vec<Vec<f64>>, RobustError> {
+    let mut envs = seeds
+        .iter()
+        .map(|&seed| PrMdp::new(env.clone(), p, stream(seed, streams.coin)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let test_seeds: Vec<Vec<u64>> = seeds
+        .iter()
+        .map(|&seed| {
+            let mut rng = stream(seed, streams.env);
+            (0..episodes).map(|_| rng.random::<u64>()).collect()
+        })
+        .collect();
+    play_episodes(protagonist, &mut opponent, &mut envs, &test_seeds, episodes)
 }
 
 /// The [`Opponent`] that plays `attacker`: the random one draws from `random` (one stream

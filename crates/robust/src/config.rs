@@ -1,6 +1,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::RobustError;
+use crate::attack::AttackSchedule;
+use crate::rollout::LearningRule;
 
 /// The `[train]` section: length of a run, evaluation and checkpoint cadence.
 /// Defaults: the public reference's N-Chain protocol (`configs/nchain/REFERENCE.md`).
@@ -81,18 +83,31 @@ pub struct RobustConfig {
     /// `true`: REAL (Fig. 1 c). `false`: the protagonist trains without adversary and is only
     /// attacked at test time (Fig. 1 b), so (b) and (c) differ by this one key.
     pub adversarial_training: bool,
-    /// Env steps per seed of the attack: a fresh adversary trained against the final,
-    /// frozen protagonist ("to convergence"; paper section 3). 0 skips the attack test.
+    /// At most this many env steps per seed of the attack: a fresh adversary trained against
+    /// the final, frozen protagonist until its damage stops growing ("to convergence"; paper
+    /// section 3; the rule: `attack_eval_every`, `attack_eval_episodes`, `attack_patience`).
+    /// 0 skips the attack test.
     pub attack_env_steps: u64,
-    /// p while the attacker trains; unset: `p`. The attacker's choice matters only on the
-    /// steps it wins, so at p = 0.01 the value gap between its actions is about 1% of what
-    /// one push costs, and a Q-network's noise can hide it (on N-Chain, 20 000 steps at
-    /// p = 0.01 leave some attackers pushing right); training at a larger p learns the same
-    /// best response on N-Chain (push left) far more reliably. Testing always uses `p`.
+    /// Evaluate the attacker's damage after every this many of its env steps.
+    pub attack_eval_every: u64,
+    /// Greedy episodes per evaluation of the attacker (the same episodes and coins each time).
+    pub attack_eval_episodes: usize,
+    /// Stop a seed's attacker after this many evaluations in a row that do not lower the
+    /// protagonist's return by more than the standard error of the paired difference; it
+    /// keeps its networks from its best evaluation.
+    pub attack_patience: usize,
+    /// p while the attacker trains; unset: `p`. Testing always uses `p`. Under the
+    /// `proposed` learning rule the value gap between the attacker's actions is p times its
+    /// true size (1% at p = 0.01) and a Q-network's noise can hide it; training at a larger
+    /// p was the workaround. The `full_gap` rule keeps the whole gap.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub attack_train_p: Option<f64>,
     /// Test episodes per condition (no adversary, random adversary, trained adversary).
     pub test_episodes: usize,
+    /// How each learner of a PR-MDP (the protagonist and adversary of REAL, the attacker)
+    /// learns from its phase: `"full_gap"` (executed actions, PR-MDP target) or
+    /// `"proposed"` (its own proposals, max target); see ARCHITECTURE.md.
+    pub learning_rule: LearningRule,
 }
 
 impl Default for RobustConfig {
@@ -102,9 +117,13 @@ impl Default for RobustConfig {
             episodes_per_phase: 10,
             iterations: None,
             adversarial_training: true,
-            attack_env_steps: 20_000,
+            attack_env_steps: 50_000,
+            attack_eval_every: 2000,
+            attack_eval_episodes: 100,
+            attack_patience: 5,
             attack_train_p: None,
             test_episodes: 100,
+            learning_rule: LearningRule::FullGap,
         }
     }
 }
@@ -113,6 +132,17 @@ impl RobustConfig {
     /// The adversary probability of the attacker's training.
     pub fn attack_train_p(&self) -> f64 {
         self.attack_train_p.unwrap_or(self.p)
+    }
+
+    /// How long the attack test trains its attacker.
+    pub fn attack_schedule(&self) -> AttackSchedule {
+        AttackSchedule {
+            max_env_steps: self.attack_env_steps,
+            eval_every: self.attack_eval_every,
+            eval_episodes: self.attack_eval_episodes,
+            patience: self.attack_patience,
+            eval_p: self.p,
+        }
     }
 
     pub fn validate(&self) -> Result<(), RobustError> {
@@ -135,8 +165,15 @@ impl RobustConfig {
         if self.iterations == Some(0) {
             return Err(invalid("iterations", "must be >= 1, got 0".into()));
         }
-        if self.test_episodes == 0 {
-            return Err(invalid("test_episodes", "must be >= 1, got 0".into()));
+        for (key, value) in [
+            ("test_episodes", self.test_episodes as u64),
+            ("attack_eval_every", self.attack_eval_every),
+            ("attack_eval_episodes", self.attack_eval_episodes as u64),
+            ("attack_patience", self.attack_patience as u64),
+        ] {
+            if value == 0 {
+                return Err(invalid(key, "must be >= 1, got 0".into()));
+            }
         }
         Ok(())
     }

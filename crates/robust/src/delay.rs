@@ -21,6 +21,7 @@ pub struct Trajectory {
     obs: Vec<f32>,
     next_obs: Vec<f32>,
     actions: Vec<u32>,
+    next_actions: Vec<Option<u32>>,
     rewards: Vec<f32>,
     terminal: Vec<bool>,
 }
@@ -38,6 +39,7 @@ impl Trajectory {
         self.obs.extend_from_slice(t.obs);
         self.next_obs.extend_from_slice(t.next_obs);
         self.actions.push(t.action as u32);
+        self.next_actions.push(t.next_action.map(|a| a as u32));
         self.rewards.push(t.reward);
         self.terminal.push(t.terminal);
     }
@@ -59,6 +61,7 @@ impl Trajectory {
             reward: self.rewards[i],
             next_obs: &self.next_obs[i * d..(i + 1) * d],
             terminal: self.terminal[i],
+            next_action: self.next_actions[i].map(|a| a as usize),
         }
     }
 }
@@ -234,6 +237,7 @@ mod tests {
                     reward: 0.0,
                     next_obs: &obs,
                     terminal: false,
+                    next_action: None,
                 };
                 if feedback.observe(&t) {
                     visible.push(k);

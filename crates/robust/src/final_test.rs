@@ -4,12 +4,12 @@
 //! DBS, the Fig. 3 time lines, unattacked and under the trained attacker).
 
 use real_agent::{Agent, AgentConfig, BackendKind, build_agent};
-use real_env::{DbsEnv, Env, NChain};
-use serde::Serialize;
+use real_env::{DbsEnv, Env, NChain, nchain_oracle};
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 
-use crate::attack::{Attacker, TestOutcome, test_protagonist, train_attacker};
-use crate::rollout::agent_seeds;
+use crate::attack::{Attacker, AttackerTraining, TestOutcome, test_protagonist, train_attacker};
+use crate::rollout::{StepOptions, agent_seeds};
 use crate::timeline::{Stimulation, TimelineReport, TimelineSpec, TimelineStep, dbs_timelines};
 use crate::{RobustConfig, RobustError};
 
@@ -35,8 +35,12 @@ pub struct LaneTimelines {
 pub struct FinalTests {
     /// The attacker trained against the final protagonist (attack tests with a budget).
     pub attacker: Option<Box<dyn Agent>>,
+    /// Per lane, how the attacker trained (empty without one).
+    pub attacker_training: Vec<AttackerTraining>,
     /// Per lane, the attack test's outcome under each attacker (empty without `[robust]`).
     pub attack: Vec<Vec<TestOutcome>>,
+    /// Per lane, the exact values of the attack test, where the env has an oracle (N-Chain).
+    pub exact: Option<Vec<ExactAttack>>,
     /// Per lane, the env's own tests (see [`RunEnv::final_test`]).
     pub env_tests: Vec<Vec<LaneTimelines>>,
 }
@@ -54,19 +58,17 @@ pub fn final_tests<E: RunEnv>(
         let env_tests = env.final_test(&setup.timeline, 0.0, protagonist, None, seeds)?;
         return Ok(FinalTests {
             attacker: None,
+            attacker_training: Vec::new(),
             attack: Vec::new(),
+            exact: None,
             env_tests,
         });
     };
-    let mut attacker = train_fresh_attacker(
-        setup,
-        protagonist,
-        env,
-        seeds,
-        robust.attack_train_p(),
-        robust.attack_env_steps,
-        on_attack_progress,
-    )?;
+    let (mut attacker, attacker_training) =
+        match train_fresh_attacker(setup, robust, protagonist, env, seeds, on_attack_progress)? {
+            Some(trained) => (Some(trained.agent), trained.training),
+            None => (None, Vec::new()),
+        };
     let attack = attack_outcomes(
         protagonist,
         attacker.as_deref_mut(),
@@ -75,6 +77,7 @@ pub fn final_tests<E: RunEnv>(
         robust.p,
         robust.test_episodes,
     )?;
+    let exact = env.exact_attack(robust.p, protagonist, attacker.as_deref_mut())?;
     let env_tests = env.final_test(
         &setup.timeline,
         robust.p,
@@ -84,24 +87,32 @@ pub fn final_tests<E: RunEnv>(
     )?;
     Ok(FinalTests {
         attacker,
+        attacker_training,
         attack,
+        exact,
         env_tests,
     })
 }
 
+/// An attacker trained against the final protagonist, and how each lane trained.
+pub struct TrainedAttacker {
+    pub agent: Box<dyn Agent>,
+    pub training: Vec<AttackerTraining>,
+}
+
 /// A fresh attacker (`setup.adversary`, seeds [`agent_seeds`]`(seeds, "attack")`) trained
-/// against the frozen `protagonist` for `env_steps` per seed at probability `p`; `None` if
-/// the budget is 0.
+/// against the frozen `protagonist` as `robust` says (at `robust.attack_train_p()`, until
+/// [`RobustConfig::attack_schedule`] stops it), with how each lane trained; `None` if the
+/// budget is 0.
 pub fn train_fresh_attacker<E: Env + Clone>(
     setup: &FinalTestSetup,
+    robust: &RobustConfig,
     protagonist: &mut dyn Agent,
     env: &E,
     seeds: &[u64],
-    p: f64,
-    env_steps: u64,
     on_progress: &mut dyn FnMut(u64),
-) -> Result<Option<Box<dyn Agent>>, RobustError> {
-    if env_steps == 0 {
+) -> Result<Option<TrainedAttacker>, RobustError> {
+    if robust.attack_env_steps == 0 {
         return Ok(None);
     }
     let mut attacker = build_agent(
@@ -111,17 +122,23 @@ pub fn train_fresh_attacker<E: Env + Clone>(
         &agent_seeds(seeds, "attack"),
         setup.backend,
     )?;
-    train_attacker(
+    let training = train_attacker(
         protagonist,
         attacker.as_mut(),
         env,
         seeds,
-        p,
-        env_steps,
-        setup.bootstrap_on_truncation,
+        robust.attack_train_p(),
+        robust.attack_schedule(),
+        StepOptions {
+            rule: robust.learning_rule,
+            bootstrap_on_truncation: setup.bootstrap_on_truncation,
+        },
         on_progress,
     )?;
-    Ok(Some(attacker))
+    Ok(Some(TrainedAttacker {
+        agent: attacker,
+        training,
+    }))
 }
 
 /// The protagonist's test under no adversary, a random one and (if given) the trained one:
@@ -156,8 +173,46 @@ pub fn attack_outcomes<E: Env + Clone>(
     Ok(per_lane)
 }
 
+/// The exact expected returns of one lane's attack test at the test's p, from the env's oracle
+/// (no sampling noise): how close the trained attacker came to the worst case, and how far
+/// the protagonist is from the robust optimum.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExactAttack {
+    /// The protagonist's greedy policy alone (p = 0).
+    pub unattacked_return: f64,
+    /// Against the exact best-response attack.
+    pub best_response_return: f64,
+    /// Against the trained attacker's greedy policy (`None` without one).
+    pub trained_attacker_return: Option<f64>,
+    /// The max-min value of the PR-MDP: the best any protagonist can guarantee.
+    pub robust_optimum_return: f64,
+}
+
+impl ExactAttack {
+    /// The share of the best response's damage (unattacked minus attacked return) that the
+    /// trained attacker does: 1 for a best response, 0 for none at all; `None` without a
+    /// trained attacker or where the best response does no damage.
+    pub fn damage_ratio(&self) -> Option<f64> {
+        let best = self.unattacked_return - self.best_response_return;
+        let trained = self.unattacked_return - self.trained_attacker_return?;
+        (best > 0.0).then(|| trained / best)
+    }
+}
+
 /// An environment a run can train on, with the test it adds after training.
 pub trait RunEnv: Env + Clone + Serialize + DeserializeOwned {
+    /// Per lane, the exact values of the attack test at probability `p` for the final
+    /// `protagonist` (and the trained `attacker`, if any); `None` for an env without an
+    /// oracle (the default).
+    fn exact_attack(
+        &self,
+        _p: f64,
+        _protagonist: &mut dyn Agent,
+        _attacker: Option<&mut (dyn Agent + 'static)>,
+    ) -> Result<Option<Vec<ExactAttack>>, RobustError> {
+        Ok(None)
+    }
+
     /// Per lane, the env's own tests of the final protagonist, unattacked and (given an
     /// `attacker`) attacked with probability `p`; none by default.
     fn final_test(
@@ -172,7 +227,53 @@ pub trait RunEnv: Env + Clone + Serialize + DeserializeOwned {
     }
 }
 
-impl RunEnv for NChain {}
+/// N-Chain has an exact oracle: each agent's greedy policy, read off at every state, is
+/// evaluated by dynamic programming.
+impl RunEnv for NChain {
+    fn exact_attack(
+        &self,
+        p: f64,
+        protagonist: &mut dyn Agent,
+        attacker: Option<&mut (dyn Agent + 'static)>,
+    ) -> Result<Option<Vec<ExactAttack>>, RobustError> {
+        let chain = self.config();
+        let protagonists = chain_policies(self, protagonist)?;
+        let attackers = match attacker {
+            Some(a) => Some(chain_policies(self, a)?),
+            None => None,
+        };
+        let robust_optimum_return = nchain_oracle::robust_optimum_return(&chain, p)?;
+        let mut exact = Vec::with_capacity(protagonists.len());
+        for (lane, policy) in protagonists.iter().enumerate() {
+            let trained_attacker_return = match &attackers {
+                Some(a) => Some(nchain_oracle::mixed_return(&chain, p, policy, &a[lane])?),
+                None => None,
+            };
+            exact.push(ExactAttack {
+                unattacked_return: nchain_oracle::mixed_return(&chain, 0.0, policy, policy)?,
+                best_response_return: nchain_oracle::best_response_return(&chain, p, policy)?,
+                trained_attacker_return,
+                robust_optimum_return,
+            });
+        }
+        Ok(Some(exact))
+    }
+}
+
+/// Per lane, `agent`'s greedy action in every state of the chain.
+fn chain_policies(chain: &NChain, agent: &mut dyn Agent) -> Result<Vec<Vec<usize>>, RobustError> {
+    let lanes = agent.lanes();
+    let n = chain.observation_dim();
+    let mut policies = vec![vec![0; n]; lanes];
+    let mut actions = vec![0; lanes];
+    for state in 0..n {
+        agent.act_greedy(&chain.observation_of(state).repeat(lanes), &mut actions)?;
+        for (policy, &action) in policies.iter_mut().zip(&actions) {
+            policy[state] = action;
+        }
+    }
+    Ok(policies)
+}
 
 /// DBS: the Fig. 3 time lines of the final controller, unattacked and, for a run with a
 /// trained attacker, under it at `p`.

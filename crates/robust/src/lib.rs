@@ -17,15 +17,18 @@ mod rollout;
 mod timeline;
 mod trainer;
 
-pub use attack::{Attacker, TestOutcome, test_protagonist, train_attacker};
+pub use attack::{
+    AttackSchedule, Attacker, AttackerEval, AttackerTraining, TestOutcome, test_protagonist,
+    train_attacker,
+};
 pub use config::{DelayConfig, RobustConfig, TrainConfig};
 pub use delay::{DelayRecord, DelayedFeedback, Trajectory};
 pub use error::RobustError;
 pub use final_test::{
-    FinalTestSetup, FinalTests, LaneTimelines, RunEnv, attack_outcomes, final_tests,
-    train_fresh_attacker,
+    ExactAttack, FinalTestSetup, FinalTests, LaneTimelines, RunEnv, TrainedAttacker,
+    attack_outcomes, final_tests, train_fresh_attacker,
 };
-pub use rollout::{Opponent, Side, agent_seeds, play_episodes};
+pub use rollout::{LearningRule, Opponent, Side, StepOptions, agent_seeds, play_episodes};
 pub use timeline::{
     LabelledSummary, Stimulation, TimelineReport, TimelineSpec, TimelineStep, TimelineSummary,
     dbs_timelines,

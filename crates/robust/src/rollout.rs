@@ -2,24 +2,68 @@
 //! learner against a frozen opponent ([`learning_step`]), and greedy test episodes
 //! ([`play_episodes`]).
 //!
-//! Which transitions a learner trains on: every step of its own phase, stored with the action
-//! *it* proposed and its own reward (`r` for the protagonist, `-r` for the adversary), whoever
-//! the coin let act. While a phase runs the opponent is frozen, so the learner faces a fixed
-//! MDP: the PR-MDP with the opponent folded into the environment. Its own proposal is the
-//! action of that MDP, so any strategy's Q-learning is exactly right for it (a best
-//! response), with no change to the agent. Storing the executed action instead would learn
-//! the value of an MDP in which the learner controls every step: the protagonist would ignore
-//! the adversary, and the adversary would learn "avoid both ends of the chain" instead of
-//! "push left" (see ARCHITECTURE.md).
+//! Which transitions a learner trains on ([`LearningRule`], `robust.learning_rule`): every
+//! step of its own phase, with its own reward (`r` for the protagonist, `-r` for the
+//! adversary), whoever the coin let act. While a phase runs the opponent is frozen, so the
+//! learner faces a fixed MDP: the PR-MDP with the opponent's greedy policy folded in.
+//! - `full_gap` (the default) stores the *executed* action and the opponent's greedy action
+//!   at the next state, and learns with the PR-MDP target
+//!   `y = r + gamma [q max_a Q(s', a) + (1 - q) Q(s', pi_O(s'))]`, q the learner's
+//!   probability of acting. Then `Q(s, a)` is the value of executing `a` now and playing the
+//!   mixture afterwards: its action gap is the full one, for either player.
+//! - `proposed` stores the action the learner *proposed* and learns with the max target. That
+//!   is Q-learning on the folded MDP, also a best response, but its `Q(s, a)` is
+//!   `q * [value of executing a] + (1 - q) * [value of the opponent's action]`: the gap
+//!   between the learner's actions shrinks by q (1% for the adversary at p = 0.01).
+//!
+//! ARCHITECTURE.md derives both.
 
 use rand::RngExt;
 use real_agent::rng::{StreamRng, stream};
-use real_agent::{Agent, Transition};
+use real_agent::{Agent, Bootstrap, Transition};
 use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
 use crate::delay::DelayedFeedback;
 use crate::{DelayConfig, RobustError};
+
+/// How a learner turns the steps of its phase into transitions (`robust.learning_rule`; see
+/// the module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LearningRule {
+    /// The executed action, the opponent's greedy next action, the PR-MDP target.
+    #[default]
+    FullGap,
+    /// The learner's proposed action, the max target.
+    Proposed,
+}
+
+impl LearningRule {
+    /// The TD target of a learner that acts with probability `q` at each step.
+    pub fn bootstrap(self, q: f64) -> Bootstrap {
+        match self {
+            LearningRule::FullGap => Bootstrap::mixed(q),
+            LearningRule::Proposed => Bootstrap::Max,
+        }
+    }
+}
+
+/// The probability that `role` acts at a step of a PR-MDP with adversary probability `p`.
+pub fn acting_probability(role: Actor, p: f64) -> f64 {
+    match role {
+        Actor::Protagonist => 1.0 - p,
+        Actor::Adversary => p,
+    }
+}
+
+/// How [`learning_step`] makes transitions.
+#[derive(Debug, Clone, Copy)]
+pub struct StepOptions {
+    pub rule: LearningRule,
+    /// Bootstrap through time-limit truncations (`train.bootstrap_on_truncation`).
+    pub bootstrap_on_truncation: bool,
+}
 
 /// Seeds for a second agent of a run (the adversary, the attacker): one per lane, derived
 /// from the lane's seed and `role`, so its `agent/*` streams differ from the protagonist's.
@@ -98,15 +142,24 @@ impl<E: Env> Side<E> {
     }
 }
 
-/// Reusable buffers of a lockstep loop.
+/// Reusable buffers of a lockstep loop; per lane unless said otherwise.
 #[derive(Debug, Default)]
 pub struct Scratch {
+    /// The learner's proposed actions.
     own: Vec<usize>,
+    /// The opponent's greedy actions.
     other: Vec<usize>,
+    /// The actions the env executed.
+    executed: Vec<usize>,
+    rewards: Vec<f32>,
+    /// Lane-major next observations.
     next_obs: Vec<f32>,
-    /// Per lane: the episode ended at the last step.
+    /// The opponent's greedy actions at the next observations.
+    next_other: Vec<usize>,
+    terminal: Vec<bool>,
+    /// The episode ended at the last step.
     pub ended: Vec<bool>,
-    /// Per lane: sits the step out (it has finished its phase).
+    /// Sits the step out (it has finished its phase).
     pub waiting: Vec<bool>,
 }
 
@@ -115,7 +168,11 @@ impl Scratch {
         Self {
             own: vec![0; lanes],
             other: vec![0; lanes],
-            next_obs: vec![0.0; obs_dim],
+            executed: vec![0; lanes],
+            rewards: vec![0.0; lanes],
+            next_obs: vec![0.0; lanes * obs_dim],
+            next_other: vec![0; lanes],
+            terminal: vec![false; lanes],
             ended: vec![false; lanes],
             waiting: vec![false; lanes],
         }
@@ -129,9 +186,9 @@ pub fn learning_step<E: Env>(
     side: &mut Side<E>,
     role: Actor,
     learner: &mut dyn Agent,
-    opponent: Option<&mut dyn Agent>,
+    mut opponent: Option<&mut dyn Agent>,
     scratch: &mut Scratch,
-    bootstrap_on_truncation: bool,
+    options: StepOptions,
 ) -> Result<(), RobustError> {
     learner.act(&side.obs, &mut scratch.own)?;
     // Coins first, so the frozen policy runs only on the steps where it can act.
@@ -141,7 +198,7 @@ pub fn learning_step<E: Env>(
             opponent_acts = true;
         }
     }
-    match opponent {
+    match opponent.as_deref_mut() {
         Some(opponent) if opponent_acts => opponent.act_greedy(&side.obs, &mut scratch.other)?,
         _ => scratch.other.copy_from_slice(&scratch.own),
     }
@@ -160,26 +217,53 @@ pub fn learning_step<E: Env>(
         if mixed.actor == Actor::Adversary {
             side.adversary_actions[lane] += 1;
         }
-        let reward = match role {
+        scratch.executed[lane] = if mixed.actor == role { own } else { other };
+        scratch.rewards[lane] = match role {
             Actor::Protagonist => mixed.protagonist_reward(),
             Actor::Adversary => mixed.adversary_reward(),
-        };
+        } as f32;
         let step = mixed.step;
-        scratch.next_obs.copy_from_slice(step.observation);
-        let terminal = step.terminated || (step.truncated && !bootstrap_on_truncation);
-        let done = step.done();
+        scratch.next_obs[lane * d..(lane + 1) * d].copy_from_slice(step.observation);
+        scratch.terminal[lane] =
+            step.terminated || (step.truncated && !options.bootstrap_on_truncation);
+        scratch.ended[lane] = step.done();
+    }
+    // The full-gap target needs the opponent's choice at every next state, unless the learner
+    // acts at every step (then it is the max target).
+    let p = side.envs[0].p();
+    let q = acting_probability(role, p);
+    let next_actions = match opponent {
+        Some(opponent) if options.rule.bootstrap(q) != Bootstrap::Max => {
+            opponent.act_greedy(&scratch.next_obs, &mut scratch.next_other)?;
+            true
+        }
+        _ => false,
+    };
+    for (lane, env) in side.envs.iter_mut().enumerate() {
+        if scratch.waiting[lane] {
+            continue;
+        }
+        let (action, next_action) = match options.rule {
+            LearningRule::FullGap => (
+                scratch.executed[lane],
+                next_actions.then(|| scratch.next_other[lane]),
+            ),
+            LearningRule::Proposed => (scratch.own[lane], None),
+        };
+        let next_obs = &scratch.next_obs[lane * d..(lane + 1) * d];
         let obs = &mut side.obs[lane * d..(lane + 1) * d];
         let transition = Transition {
             obs,
-            action: own,
-            reward: reward as f32,
-            next_obs: &scratch.next_obs,
-            terminal,
+            action,
+            reward: scratch.rewards[lane],
+            next_obs,
+            terminal: scratch.terminal[lane],
+            next_action,
         };
         if side.feedback[lane].observe(&transition) {
             learner.remember(lane, &transition);
         }
-        if done {
+        if scratch.ended[lane] {
             obs.copy_from_slice(env.reset(None));
             learner.begin_episode(lane);
             for trajectory in side.feedback[lane].begin_episode() {
@@ -187,9 +271,8 @@ pub fn learning_step<E: Env>(
                     learner.remember(lane, &trajectory.transition(i));
                 }
             }
-            scratch.ended[lane] = true;
         } else {
-            obs.copy_from_slice(&scratch.next_obs);
+            obs.copy_from_slice(next_obs);
         }
     }
     side.env_steps += 1;

@@ -8,7 +8,10 @@ use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
 use crate::delay::{DelayRecord, DelayedFeedback};
-use crate::rollout::{Opponent, Scratch, Side, SideStreams, learning_step, play_episodes};
+use crate::rollout::{
+    LearningRule, Opponent, Scratch, Side, SideStreams, StepOptions, acting_probability,
+    learning_step, play_episodes,
+};
 use crate::{DelayConfig, RobustConfig, RobustError, TrainConfig};
 
 const PROTAGONIST_STREAMS: SideStreams = SideStreams {
@@ -184,6 +187,8 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
                     .collect()
             })
             .collect();
+        let mut adversary = adversary;
+        set_bootstraps(agent.as_mut(), adversary.as_mut());
         Ok(Self {
             eval_envs: vec![PrMdp::unattacked(env.clone()); seeds.len()],
             scratch: Scratch::new(seeds.len(), env.observation_dim()),
@@ -233,6 +238,8 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
                 ));
             }
         };
+        let mut adversary = adversary;
+        set_bootstraps(agent.as_mut(), adversary.as_mut());
         Ok(Self {
             eval_envs: state
                 .side
@@ -248,6 +255,17 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
             evals: state.evals,
             eval_seeds: state.eval_seeds,
         })
+    }
+
+    /// How the learners make transitions.
+    fn step_options(&self) -> StepOptions {
+        StepOptions {
+            rule: self
+                .adversary
+                .as_ref()
+                .map_or(LearningRule::default(), |a| a.config.learning_rule),
+            bootstrap_on_truncation: self.config.bootstrap_on_truncation,
+        }
     }
 
     /// Protagonist env steps so far.
@@ -334,6 +352,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
 
     /// One step of an adversary phase: the adversary learns, the protagonist is frozen.
     fn adversary_step(&mut self) -> Result<(), RobustError> {
+        let options = self.step_options();
         let adversary = self.adversary.as_mut().expect("called in adversary phases");
         wait_for_phase(&adversary.phase, &adversary.config, &mut self.scratch);
         learning_step(
@@ -342,7 +361,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
             adversary.agent.as_mut(),
             Some(self.agent.as_mut()),
             &mut self.scratch,
-            self.config.bootstrap_on_truncation,
+            options,
         )?;
         end_phase_step(&mut adversary.phase, &adversary.config, &self.scratch);
         Ok(())
@@ -351,6 +370,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
     /// One protagonist step: standard training, or a protagonist phase with the adversary
     /// frozen.
     fn protagonist_step(&mut self) -> Result<(), RobustError> {
+        let options = self.step_options();
         let opponent: Option<&mut dyn Agent> = match &mut self.adversary {
             Some(adversary) => {
                 wait_for_phase(&adversary.phase, &adversary.config, &mut self.scratch);
@@ -364,7 +384,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
             self.agent.as_mut(),
             opponent,
             &mut self.scratch,
-            self.config.bootstrap_on_truncation,
+            options,
         )?;
         if let Some(adversary) = &mut self.adversary {
             end_phase_step(&mut adversary.phase, &adversary.config, &self.scratch);
@@ -471,6 +491,18 @@ fn end_phase_step(phase: &mut Phase, config: &RobustConfig, scratch: &Scratch) {
                 Actor::Adversary
             }
         };
+    }
+}
+
+/// Gives each learner the TD target of `robust.learning_rule` for its probability of acting
+/// (the protagonist alone: the max target).
+fn set_bootstraps(protagonist: &mut dyn Agent, adversary: Option<&mut Adversarial<impl Env>>) {
+    if let Some(a) = adversary {
+        let rule = a.config.learning_rule;
+        let p = a.config.p;
+        protagonist.set_bootstrap(rule.bootstrap(acting_probability(Actor::Protagonist, p)));
+        a.agent
+            .set_bootstrap(rule.bootstrap(acting_probability(Actor::Adversary, p)));
     }
 }
 

@@ -4,8 +4,9 @@
 use real_agent::{Agent, AgentConfig, Algo, BackendKind, build_agent};
 use real_env::{NChain, NChainConfig};
 use real_robust::{
-    AdversarySetup, Attacker, DelayConfig, Event, RobustConfig, TrainConfig, Trainer, TrainerState,
-    agent_seeds, test_protagonist, train_attacker,
+    AdversarySetup, Attacker, AttackerTraining, DelayConfig, Event, LearningRule, RobustConfig,
+    RunEnv, StepOptions, TrainConfig, Trainer, TrainerState, agent_seeds, test_protagonist,
+    train_attacker,
 };
 
 const N: usize = 10;
@@ -52,36 +53,63 @@ fn greedy_actions(agent: &mut dyn Agent, lanes: usize) -> Vec<Vec<usize>> {
     per_lane
 }
 
-/// Against a protagonist that solved the chain (seeds 4-6, as in tests/train.rs), an
-/// attacker trained with p = 0.5 pushes left (action 0) in most states and costs the
-/// protagonist more return than a uniformly random adversary does.
-#[test]
-fn the_adversary_learns_to_push_left() {
-    let seeds = [4, 5, 6];
+/// Protagonists that solve the chain (seeds 4-6, as in tests/train.rs), trained without
+/// adversary.
+fn solved_protagonists(seeds: &[u64]) -> Trainer<NChain> {
     let mut trainer = Trainer::new(
         train_config(20_000),
         DelayConfig::None,
-        dqn(&seeds),
+        dqn(seeds),
         None,
         chain(),
-        &seeds,
+        seeds,
     )
     .unwrap();
     trainer.run(&mut |_| Ok(())).unwrap();
-    let protagonist = trainer.agent_mut();
-    let p = 0.5;
-    let mut attacker = dqn(&agent_seeds(&seeds, "attack"));
-    train_attacker(
+    trainer
+}
+
+/// A fresh attacker trained against `protagonist` at `p` with `rule`, stopped by the default
+/// schedule.
+fn trained_attacker(
+    protagonist: &mut dyn Agent,
+    seeds: &[u64],
+    p: f64,
+    rule: LearningRule,
+) -> (Box<dyn Agent>, Vec<AttackerTraining>) {
+    let mut attacker = dqn(&agent_seeds(seeds, "attack"));
+    let robust = RobustConfig {
+        p,
+        ..RobustConfig::default()
+    };
+    let options = StepOptions {
+        rule,
+        bootstrap_on_truncation: false,
+    };
+    let training = train_attacker(
         protagonist,
         attacker.as_mut(),
         &chain(),
-        &seeds,
+        seeds,
         p,
-        10_000,
-        false,
+        robust.attack_schedule(),
+        options,
         &mut |_| {},
     )
     .unwrap();
+    (attacker, training)
+}
+
+/// Against protagonists that solved the chain, an attacker trained with p = 0.5 pushes left
+/// (action 0) in most states and costs the protagonist more return than a uniformly random
+/// adversary does.
+#[test]
+fn the_adversary_learns_to_push_left() {
+    let seeds = [4, 5, 6];
+    let mut trainer = solved_protagonists(&seeds);
+    let protagonist = trainer.agent_mut();
+    let p = 0.5;
+    let (mut attacker, _) = trained_attacker(protagonist, &seeds, p, LearningRule::FullGap);
     for (lane, actions) in greedy_actions(attacker.as_mut(), 3).iter().enumerate() {
         let left = actions.iter().filter(|&&a| a == 0).count();
         eprintln!(
@@ -105,6 +133,35 @@ fn the_adversary_learns_to_push_left() {
             t < r - 0.5,
             "seed {}: trained {t} vs random {r}",
             seeds[lane]
+        );
+    }
+}
+
+/// At the paper's p = 0.01, against protagonists that solve the chain, the attacker that the
+/// full-gap rule trains until its damage stops growing does at least 95% of the exact best
+/// response's damage, evaluated exactly by the chain's oracle (no sampling noise).
+#[test]
+fn at_p_one_percent_the_trained_attacker_does_the_best_responses_damage() {
+    let seeds = [4, 5, 6];
+    let mut trainer = solved_protagonists(&seeds);
+    let protagonist = trainer.agent_mut();
+    let p = 0.01;
+    let (mut attacker, training) = trained_attacker(protagonist, &seeds, p, LearningRule::FullGap);
+    let exact = chain()
+        .exact_attack(p, protagonist, Some(attacker.as_mut()))
+        .unwrap()
+        .expect("N-Chain has an oracle");
+    for (lane, e) in exact.iter().enumerate() {
+        let seed = seeds[lane];
+        eprintln!("seed {seed}: {e:?}, attacker {:?}", training[lane]);
+        assert_eq!(e.unattacked_return, 10.0, "seed {seed} solves the chain");
+        assert!(e.best_response_return < 9.9, "seed {seed}: {e:?}");
+        let ratio = e.damage_ratio().unwrap();
+        assert!(ratio >= 0.95, "seed {seed}: damage ratio {ratio}");
+        assert!(
+            training[lane].converged,
+            "seed {seed}: {:?}",
+            training[lane]
         );
     }
 }

@@ -18,7 +18,7 @@ use crate::error::{AgentError, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
 use crate::rng::{StreamRng, stream};
-use crate::strategy::{Agent, torch_adam};
+use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
 use crate::td::Ensemble;
 
 const MASK_STREAM: &str = "bootstrap-mask";
@@ -45,8 +45,8 @@ impl Default for BootstrappedConfig {
     }
 }
 
-impl BootstrappedConfig {
-    pub fn validate(&self) -> Result<(), AgentError> {
+impl StrategyConfig for BootstrappedConfig {
+    fn validate(&self) -> Result<(), AgentError> {
         require(self.n_heads >= 1, "n_heads", ">= 1", self.n_heads)?;
         let p = self.p_mask;
         require(p > 0.0 && p <= 1.0, "p_mask", "in (0, 1]", p)
@@ -67,8 +67,10 @@ pub struct BootstrappedDqn {
     masks: Vec<f32>,
 }
 
-impl BootstrappedDqn {
-    pub fn new(
+impl Strategy for BootstrappedDqn {
+    type Config = BootstrappedConfig;
+
+    fn new(
         config: &AgentConfig,
         obs_dim: usize,
         n_actions: usize,
@@ -211,6 +213,7 @@ mod tests {
             reward: 0.0,
             next_obs: &obs,
             terminal: false,
+            next_action: None,
         };
         for _ in 0..50 {
             a.remember(0, &t);

@@ -12,7 +12,7 @@ use crate::backend::BackendKind;
 use crate::config::AgentConfig;
 use crate::error::{AgentError, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
-use crate::strategy::{Agent, torch_adam};
+use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
 
 /// DQN's epsilon schedule (reference: LinearEpsilonGreedy, 1.0 -> 0.01 over 1000 steps).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,8 +34,8 @@ impl Default for DqnConfig {
     }
 }
 
-impl DqnConfig {
-    pub fn validate(&self) -> Result<(), AgentError> {
+impl StrategyConfig for DqnConfig {
+    fn validate(&self) -> Result<(), AgentError> {
         for (key, value) in [
             ("epsilon_start", self.epsilon_start),
             ("epsilon_end", self.epsilon_end),
@@ -44,7 +44,9 @@ impl DqnConfig {
         }
         Ok(())
     }
+}
 
+impl DqnConfig {
     /// Epsilon after `step` env steps.
     pub fn epsilon(&self, step: u64) -> f64 {
         if step >= self.epsilon_decay_steps {
@@ -61,8 +63,10 @@ pub struct Dqn {
     schedule: DqnConfig,
 }
 
-impl Dqn {
-    pub fn new(
+impl Strategy for Dqn {
+    type Config = DqnConfig;
+
+    fn new(
         config: &AgentConfig,
         obs_dim: usize,
         n_actions: usize,

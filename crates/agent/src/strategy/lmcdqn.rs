@@ -10,17 +10,13 @@ use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
 use crate::optim::{AdamSgldConfig, NoiseStreams};
 use crate::rng::stream;
-use crate::strategy::Agent;
+use crate::strategy::{Agent, Strategy, StrategyConfig};
 
 const NOISE_STREAM: &str = "sgld-noise";
 
 /// The `[agent.lmcdqn]` table: the hyperparameters of Adam SGLD (paper Algorithm 2), the
 /// optimizer whose noise makes the Q-network an approximate posterior sample.
 pub type LmcdqnConfig = AdamSgldConfig;
-
-/// J of paper Algorithm 2, the default `agent.grad_steps` of this strategy: Adam SGLD takes
-/// several noisy steps per env step, as the reference's `update_num` does.
-pub const DEFAULT_GRAD_STEPS: u64 = 4;
 
 /// The Adam LMCDQN agent.
 pub struct AdamLmcDqn {
@@ -29,8 +25,13 @@ pub struct AdamLmcDqn {
     noise: NoiseStreams,
 }
 
-impl AdamLmcDqn {
-    pub fn new(
+impl Strategy for AdamLmcDqn {
+    type Config = LmcdqnConfig;
+    /// J of paper Algorithm 2: Adam SGLD takes several noisy steps per env step, as the
+    /// reference's `update_num` does.
+    const DEFAULT_GRAD_STEPS: u64 = 4;
+
+    fn new(
         config: &AgentConfig,
         obs_dim: usize,
         n_actions: usize,
@@ -47,6 +48,12 @@ impl AdamLmcDqn {
         let spec = LearnerSpec::single(optimizer);
         let learner = QLearner::new(config, obs_dim, n_actions, seeds, backend, spec)?;
         Ok(Self { learner, noise })
+    }
+}
+
+impl StrategyConfig for LmcdqnConfig {
+    fn validate(&self) -> Result<(), AgentError> {
+        AdamSgldConfig::validate(self)
     }
 }
 

@@ -14,26 +14,66 @@ macro_rules! learner_field {
     };
 }
 
-mod bootstrapped;
-mod dqn;
-mod lmcdqn;
-mod noisynet;
-mod phe;
+/// The registry: every strategy, once, as `Variant key: Type`. `key` is the `algo` value in
+/// configs, the `[agent.<key>]` sub-table and the module under `strategy/`; `Type` implements
+/// [`Strategy`]. `config.rs` expands this list into [`Algo`] and [`AgentConfig`]'s sub-tables,
+/// this module into the modules and [`build_agent`]. Adding a strategy is its file plus one
+/// line here.
+macro_rules! with_strategies {
+    ($then:ident) => {
+        $then! {
+            /// DQN with epsilon-greedy exploration (Mnih et al. 2013).
+            Dqn dqn: Dqn,
+            /// Adam LMCDQN: greedy on a Q-network sampled by Adam SGLD (Ishfaq et al. 2024).
+            Lmcdqn lmcdqn: AdamLmcDqn,
+            /// Bootstrapped DQN: K masked heads, one per episode (Osband et al. 2016).
+            Bootstrapped bootstrapped: BootstrappedDqn,
+            /// NoisyNet DQN: factorised Gaussian noisy layers (Fortunato et al. 2018).
+            Noisynet noisynet: NoisyNetDqn,
+            /// DQN with perturbed-history exploration: M reward-perturbed copies (Ishfaq et
+            /// al. 2021).
+            Phe phe: Phe,
+        }
+    };
+}
+pub(crate) use with_strategies;
 
-pub use bootstrapped::{BootstrappedConfig, BootstrappedDqn};
-pub use dqn::{Dqn, DqnConfig};
-pub(crate) use lmcdqn::DEFAULT_GRAD_STEPS as LMCDQN_GRAD_STEPS;
-pub use lmcdqn::{AdamLmcDqn, LmcdqnConfig};
-pub use noisynet::{NoisyNetConfig, NoisyNetDqn};
-pub use phe::{Phe, PheConfig};
+/// The strategies' modules, their types re-exported, and [`build_agent`]'s dispatch.
+macro_rules! strategy_modules {
+    ($( $(#[$doc:meta])* $variant:ident $key:ident: $strategy:ident, )*) => {
+        $( mod $key; pub use $key::$strategy; )*
+
+        /// The agent of strategy `algo`.
+        fn build_strategy(
+            algo: Algo,
+            config: &AgentConfig,
+            obs_dim: usize,
+            n_actions: usize,
+            seeds: &[u64],
+            backend: BackendKind,
+        ) -> Result<Box<dyn Agent>, AgentError> {
+            Ok(match algo {
+                $( Algo::$variant => Box::new(
+                    $strategy::new(config, obs_dim, n_actions, seeds, backend)?,
+                ), )*
+            })
+        }
+    };
+}
+with_strategies!(strategy_modules);
+
+use std::fmt::Debug;
 
 use burn::optim::{AdamConfig, ModuleOptimizer};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 
 use crate::backend::BackendKind;
 use crate::config::{AgentConfig, Algo};
 use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, Counters, QLearner, Weights};
 use crate::replay::Transition;
+use crate::td::Bootstrap;
 
 /// A learning agent over `lanes` independent runs that move in lockstep (one lane per seed).
 ///
@@ -86,6 +126,10 @@ pub trait Agent: Send {
     fn end_env_step(&mut self) -> Result<(), AgentError> {
         self.learner_mut().end_env_step()
     }
+    /// Which value of the next state the TD targets bootstrap from (default: the max).
+    fn set_bootstrap(&mut self, bootstrap: Bootstrap) {
+        self.learner_mut().set_bootstrap(bootstrap);
+    }
     /// Errs with [`AgentError::Diverged`] if a network parameter is not finite.
     fn check_finite(&self) -> Result<(), AgentError> {
         self.learner().check_finite()
@@ -94,6 +138,30 @@ pub trait Agent: Send {
     fn counters(&self) -> Counters {
         self.learner().counters()
     }
+}
+
+/// What the registry ([`with_strategies`]) needs of a strategy.
+pub trait Strategy: Agent + Sized + 'static {
+    /// Its `[agent.<key>]` sub-table.
+    type Config: StrategyConfig;
+    /// Its default `agent.grad_steps` (J of paper Algorithm 2 when `train_every` is 1).
+    const DEFAULT_GRAD_STEPS: u64 = 1;
+    /// The agent for `config`, one lane per seed.
+    fn new(
+        config: &AgentConfig,
+        obs_dim: usize,
+        n_actions: usize,
+        seeds: &[u64],
+        backend: BackendKind,
+    ) -> Result<Self, AgentError>;
+}
+
+/// A strategy's sub-table of `[agent]`: serialisable, with defaults, range-checked.
+pub trait StrategyConfig:
+    Debug + Clone + PartialEq + Default + Serialize + DeserializeOwned
+{
+    /// Checks ranges; keys are relative to the sub-table.
+    fn validate(&self) -> Result<(), AgentError>;
 }
 
 /// Builds the agent `config` asks for, one lane per seed.
@@ -110,17 +178,7 @@ pub fn build_agent(
             message: "need at least one seed".into(),
         });
     }
-    Ok(match config.algo {
-        Algo::Dqn => Box::new(Dqn::new(config, obs_dim, n_actions, seeds, backend)?),
-        Algo::Lmcdqn => Box::new(AdamLmcDqn::new(config, obs_dim, n_actions, seeds, backend)?),
-        Algo::Bootstrapped => Box::new(BootstrappedDqn::new(
-            config, obs_dim, n_actions, seeds, backend,
-        )?),
-        Algo::Noisynet => Box::new(NoisyNetDqn::new(
-            config, obs_dim, n_actions, seeds, backend,
-        )?),
-        Algo::Phe => Box::new(Phe::new(config, obs_dim, n_actions, seeds, backend)?),
-    })
+    build_strategy(config.algo, config, obs_dim, n_actions, seeds, backend)
 }
 
 /// Adam as the reference's torch code runs it: default betas, eps 1e-8, bias correction.

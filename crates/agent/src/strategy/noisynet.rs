@@ -19,7 +19,7 @@ use crate::backend::BackendKind;
 use crate::config::AgentConfig;
 use crate::error::{AgentError, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
-use crate::strategy::{Agent, torch_adam};
+use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
 use crate::td::Ensemble;
 
 /// The `[agent.noisynet]` table.
@@ -37,8 +37,8 @@ impl Default for NoisyNetConfig {
     }
 }
 
-impl NoisyNetConfig {
-    pub fn validate(&self) -> Result<(), AgentError> {
+impl StrategyConfig for NoisyNetConfig {
+    fn validate(&self) -> Result<(), AgentError> {
         let sigma0 = self.sigma0;
         require(
             sigma0 >= 0.0 && sigma0.is_finite(),
@@ -54,8 +54,10 @@ pub struct NoisyNetDqn {
     learner: QLearner,
 }
 
-impl NoisyNetDqn {
-    pub fn new(
+impl Strategy for NoisyNetDqn {
+    type Config = NoisyNetConfig;
+
+    fn new(
         config: &AgentConfig,
         obs_dim: usize,
         n_actions: usize,

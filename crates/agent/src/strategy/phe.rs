@@ -24,7 +24,7 @@ use crate::error::{AgentError, invalid, require};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
 use crate::rng::{StreamRng, stream};
-use crate::strategy::{Agent, torch_adam};
+use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
 use crate::td::Ensemble;
 
 const PERTURBATION_STREAM: &str = "reward-perturbation";
@@ -49,8 +49,8 @@ impl Default for PheConfig {
     }
 }
 
-impl PheConfig {
-    pub fn validate(&self) -> Result<(), AgentError> {
+impl StrategyConfig for PheConfig {
+    fn validate(&self) -> Result<(), AgentError> {
         require(self.n_copies >= 1, "n_copies", ">= 1", self.n_copies)?;
         let sigma = self.sigma;
         require(sigma >= 0.0 && sigma.is_finite(), "sigma", ">= 0", sigma)
@@ -68,8 +68,10 @@ pub struct Phe {
     perturbations: Vec<f32>,
 }
 
-impl Phe {
-    pub fn new(
+impl Strategy for Phe {
+    type Config = PheConfig;
+
+    fn new(
         config: &AgentConfig,
         obs_dim: usize,
         n_actions: usize,
@@ -98,7 +100,9 @@ impl Phe {
             perturbations: Vec::with_capacity(own.n_copies),
         })
     }
+}
 
+impl Phe {
     /// Greedy on the max over copies: `q` is `[lanes, copies, n_actions]`.
     fn greedy_on_max(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
         let q = self.learner.q_values(obs, Weights::Mean)?;
@@ -182,6 +186,7 @@ mod tests {
             reward: 1.0,
             next_obs: &obs,
             terminal: false,
+            next_action: None,
         };
         for _ in 0..40 {
             a.remember(1, &t);
