@@ -75,7 +75,8 @@ response, against the trained attacker; the robust optimum). From `sweeps/fig1b-
 (c) and of `c_train` (REAL training's own final return), the share of seeds whose (a) solves \
 the chain, the paired difference (b) - (a) and the unpaired (c) - (b) with 95% bootstrap \
 intervals, P(c > b), the exact values' means and the smallest share of the best response's \
-damage a trained attacker did.
+damage a trained attacker did. `tables/fig1-p0.1.csv` and `tables/fig1-p0.1-seeds.csv` are the \
+same at p = 0.1 (`--only fig1-p0.1`, sweeps `fig1b-p0.1-<algo>`, `fig1c-p0.1-<algo>`), where run.
 - `tables/dbs-c.csv`: the DBS controllers trained without adversary at each C \
 (`configs/dbs/real-<algo>.toml --set robust.adversarial_training=false --grid \
 env.stimulation_cost=...`, `sweeps/dbs-c-<algo>`): final return, and after switch-on of the \
@@ -184,10 +185,12 @@ fn fig1_seeds(path: &Path) -> Result<BTreeMap<(String, usize), SeedRows>> {
     Ok(out)
 }
 
-/// The Fig. 1 sentences from the per-seed table.
-fn fig1_sentences(results: &Path) -> Result<Vec<String>> {
+/// The Fig. 1 sentences from the per-seed table of the experiment `prefix`
+/// ([`crate::reproduce::FIG1_SETTINGS`]), each after `label` (the setting, if not the
+/// paper's).
+fn fig1_sentences(results: &Path, prefix: &str, label: &str) -> Result<Vec<String>> {
     let mut out = Vec::new();
-    let cells = fig1_seeds(&results.join("tables/fig1-seeds.csv"))?;
+    let cells = fig1_seeds(&results.join(format!("tables/{prefix}-seeds.csv")))?;
     let mut algos: Vec<String> = cells.keys().map(|(a, _)| a.clone()).collect();
     algos.dedup();
     let mut ns: Vec<usize> = cells.keys().map(|&(_, n)| n).collect();
@@ -364,12 +367,17 @@ fn fig1_sentences(results: &Path) -> Result<Vec<String>> {
             2
         )
     ));
-    Ok(out)
+    Ok(out.into_iter().map(|s| format!("{label}{s}")).collect())
 }
 
 /// The sentences of a results folder; `delay_n` is the chain length of its delay experiment.
 pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
-    let mut out = fig1_sentences(results)?;
+    let mut out = fig1_sentences(results, "fig1", "")?;
+    out.extend(fig1_sentences(
+        results,
+        "fig1-p0.1",
+        "At the stronger p = 0.1 (`--only fig1-p0.1`, tables/fig1-p0.1.csv): ",
+    )?);
     let fig3 = read_keyed(&results.join("tables/fig3.csv"), 4)?;
     let ei = |algo: &str, training: &str, test: &str| {
         fig3.iter()
@@ -561,7 +569,7 @@ mod tests {
     #[test]
     fn fig1_sentences_apply_each_rule_cell_by_cell() {
         let tmp = fig1_folder();
-        let s = fig1_sentences(tmp.path()).unwrap();
+        let s = fig1_sentences(tmp.path(), "fig1", "").unwrap();
         assert_eq!(s.len(), 4, "{s:#?}");
         assert!(
             s[0].contains("6.97 (3/10 solved) -> 6.97 (3/10 solved)"),

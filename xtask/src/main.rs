@@ -103,7 +103,13 @@ fn main() -> Result<()> {
             algos,
             backends,
         } => speed(n, env_steps, &algos, &backends),
-        Task::Fig1Table { algos } => tables::fig1_table(&repo().join("results"), &algos, &FIG1_NS),
+        Task::Fig1Table { algos } => {
+            let results = repo().join("results");
+            for (prefix, _, _) in reproduce::FIG1_SETTINGS {
+                tables::fig1_table(&results, prefix, &algos, &FIG1_NS)?;
+            }
+            Ok(())
+        }
         Task::Figures { results } => render_figures(&repo().join(results), &FIG1_NS).map(drop),
         Task::ReproduceFigures {
             profile,
@@ -125,7 +131,9 @@ const SWITCH_ON_MS: f64 = 4000.0;
 pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let (fig1_algos, fig3_algos) = (owned(&FIG1_ALGOS), owned(&FIG3_ALGOS));
-    tables::fig1_table(results, &fig1_algos, ns)?;
+    for (prefix, _, _) in reproduce::FIG1_SETTINGS {
+        tables::fig1_table(results, prefix, &fig1_algos, ns)?;
+    }
     let choices = tables::fig3_table(results, &fig3_algos)?;
     let sweeps = results.join("sweeps");
     let mut figures = plots::fig1(&sweeps, &fig1_algos, ns)?;

@@ -36,7 +36,18 @@ pub enum Only {
     Fig1,
     Fig3,
     Delay,
+    /// Fig. 1 (b, c) at the stronger p = 0.1 (its own tables, `tables/fig1-p0.1*.csv`); not
+    /// part of a reproduction without `--only`.
+    #[value(name = "fig1-p0.1")]
+    Fig1P01,
 }
+
+/// The Fig. 1 experiments: the sweeps' name prefix, the `robust.p` they override (none: the
+/// configs' 0.01) and the experiment.
+pub const FIG1_SETTINGS: [(&str, Option<&str>, Only); 2] = [
+    ("fig1", None, Only::Fig1),
+    ("fig1-p0.1", Some("0.1"), Only::Fig1P01),
+];
 
 /// What a profile runs.
 pub struct Scale {
@@ -130,6 +141,15 @@ impl SweepSpec {
     }
 }
 
+/// The sweep of Fig. 1 setting `setting` ("b" or "c") of `algo` for the experiment whose
+/// sweeps are named `prefix...` ([`FIG1_SETTINGS`]): `fig1b-dqn`, `fig1c-p0.1-dqn`.
+pub fn fig1_sweep(prefix: &str, setting: &str, algo: &str) -> String {
+    match prefix.strip_prefix("fig1") {
+        Some(rest) => format!("fig1{setting}{rest}-{algo}"),
+        None => format!("{prefix}{setting}-{algo}"),
+    }
+}
+
 fn configs(rel: &str) -> String {
     repo().join("configs").join(rel).display().to_string()
 }
@@ -137,23 +157,32 @@ fn configs(rel: &str) -> String {
 /// Stage 1: Fig. 1 (a-c), the DBS C-tuning runs (standard training, attack test and time
 /// lines), and the delay experiment.
 fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
-    let wants = |o: Only| only.is_none_or(|x| x == o);
+    let wants = |o: Only| match only {
+        None => o != Only::Fig1P01,
+        Some(x) => x == o,
+    };
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<String>>();
     let ns: Vec<String> = scale.ns.iter().map(usize::to_string).collect();
     let mut specs = Vec::new();
-    if wants(Only::Fig1) {
+    for (prefix, p, experiment) in FIG1_SETTINGS {
+        if !wants(experiment) {
+            continue;
+        }
         for algo in FIG1_ALGOS {
-            for (name, adversarial) in [("fig1b", false), ("fig1c", true)] {
+            for (setting, adversarial) in [("b", false), ("c", true)] {
                 let mut set = owned(&scale.nchain_set);
                 if !adversarial {
                     set.push(format!("{ADVERSARIAL_TRAINING}=false"));
+                }
+                if let Some(p) = p {
+                    set.push(format!("robust.p={p}"));
                 }
                 specs.push(SweepSpec {
                     config: configs(&format!("nchain/real-{algo}.toml")),
                     grid: vec![format!("{CHAIN_LENGTH}={}", ns.join(","))],
                     set,
                     seeds: scale.seeds.into(),
-                    out: sweeps.join(format!("{name}-{algo}")),
+                    out: sweeps.join(fig1_sweep(prefix, setting, algo)),
                 });
             }
         }

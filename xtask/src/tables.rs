@@ -9,6 +9,7 @@ use real_results::layout::{
     self, RUNS, SUMMARY, TABLE, columns, combination_dir_name, combination_label, seed_dir_name,
 };
 
+use crate::reproduce::fig1_sweep;
 use crate::{real_binary, repo};
 
 /// The attacker of the attack test trained against the frozen protagonist, and no attacker,
@@ -265,8 +266,11 @@ robust_optimum";
 /// `tables/fig1.csv` (per strategy and N: the means and standard errors, REAL training's own
 /// final return, the solve rate of (a), the paired (b - a) and unpaired (c - b) differences
 /// with 95% bootstrap intervals, the probability of improvement P(c > b), and the exact
-/// values' means) from `<results>/sweeps`.
-pub fn fig1_table(results: &Path, algos: &[String], ns: &[usize]) -> Result<()> {
+/// values' means) from `<results>/sweeps`. `prefix` names the experiment
+/// ([`crate::reproduce::FIG1_SETTINGS`]): its sweeps and its tables `tables/<prefix>.csv` and
+/// `tables/<prefix>-seeds.csv`, which are not written when none of its runs exist (so tables
+/// committed from another machine's runs stay).
+pub fn fig1_table(results: &Path, prefix: &str, algos: &[String], ns: &[usize]) -> Result<()> {
     use real_results::stats::{
         MeanSe, paired_difference, probability_of_improvement, unpaired_difference,
     };
@@ -289,9 +293,9 @@ pub fn fig1_table(results: &Path, algos: &[String], ns: &[usize]) -> Result<()> 
         }
     };
     for algo in algos {
-        let b_sweep = sweeps.join(format!("fig1b-{algo}"));
-        let c_sweep = sweeps.join(format!("fig1c-{algo}"));
-        let c_table = SweepTable::read(&sweep_table(&sweeps, &format!("fig1c-{algo}")))?;
+        let b_sweep = sweeps.join(fig1_sweep(prefix, "b", algo));
+        let c_sweep = sweeps.join(fig1_sweep(prefix, "c", algo));
+        let c_table = SweepTable::read(&c_sweep.join(TABLE))?;
         for n in ns.iter().map(usize::to_string) {
             let b_seeds = seed_attacks(&combination_dir(&b_sweep, CHAIN_LENGTH, &n))?;
             let c_seeds = seed_attacks(&combination_dir(&c_sweep, CHAIN_LENGTH, &n))?;
@@ -366,8 +370,16 @@ pub fn fig1_table(results: &Path, algos: &[String], ns: &[usize]) -> Result<()> 
             ));
         }
     }
-    write_table(&results.join("tables/fig1-seeds.csv"), &per_seed)?;
-    write_table(&results.join("tables/fig1.csv"), &rows)
+    if rows.len() == 1 {
+        println!(
+            "no {prefix} runs under {}: its tables stay as they are",
+            sweeps.display()
+        );
+        return Ok(());
+    }
+    let tables = results.join("tables");
+    write_table(&tables.join(format!("{prefix}-seeds.csv")), &per_seed)?;
+    write_table(&tables.join(format!("{prefix}.csv")), &rows)
 }
 
 /// `mean,ci95_low,ci95_high` of a difference, or empty cells.

@@ -292,7 +292,10 @@ mod tests {
         let x = [0.0, 0.1, 0.2, 0.0, 0.1];
         let y = [10.0, 9.9, 10.0, 9.8, 10.0];
         let gain = unpaired_difference(&x, &y).unwrap();
-        assert!(gain.clearly_positive() && (gain.mean - 9.86).abs() < 1e-9, "{gain:?}");
+        assert!(
+            gain.clearly_positive() && (gain.mean - 9.86).abs() < 1e-9,
+            "{gain:?}"
+        );
         assert_eq!(probability_of_improvement(&x, &y), 1.0);
         assert_eq!(probability_of_improvement(&y, &x), 0.0);
         // Identical samples: a tie, and an interval around zero.
