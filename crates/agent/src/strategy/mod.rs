@@ -1,5 +1,18 @@
 //! The exploration strategies, one file each, behind one [`Agent`] interface.
 
+use std::fmt::Debug;
+
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::backend::BackendKind;
+use crate::config::{AgentConfig, Algo};
+use crate::error::AgentError;
+use crate::learner::{AgentSnapshot, Counters, QLearner, Weights};
+use crate::replay::Transition;
+use crate::td::Bootstrap;
+
 /// [`Agent::learner`] and [`Agent::learner_mut`] of a strategy whose [`QLearner`] is its
 /// `learner` field (every strategy here): write `learner_field!();` in its `impl Agent`.
 macro_rules! learner_field {
@@ -38,21 +51,26 @@ macro_rules! with_strategies {
 }
 pub(crate) use with_strategies;
 
-/// The strategies' modules, their types re-exported, and [`build_agent`]'s dispatch.
+/// The strategies' modules, their types re-exported, and [`build_agent`].
 macro_rules! strategy_modules {
     ($( $(#[$doc:meta])* $variant:ident $key:ident: $strategy:ident, )*) => {
         $( mod $key; pub use $key::$strategy; )*
 
-        /// The agent of strategy `algo`.
-        fn build_strategy(
-            algo: Algo,
+        /// Builds the agent `config` asks for, one lane per seed.
+        pub fn build_agent(
             config: &AgentConfig,
             obs_dim: usize,
             n_actions: usize,
             seeds: &[u64],
             backend: BackendKind,
         ) -> Result<Box<dyn Agent>, AgentError> {
-            Ok(match algo {
+            if seeds.is_empty() {
+                return Err(AgentError::InvalidConfig {
+                    key: "seeds".into(),
+                    message: "need at least one seed".into(),
+                });
+            }
+            Ok(match config.algo {
                 $( Algo::$variant => Box::new(
                     $strategy::new(config, obs_dim, n_actions, seeds, backend)?,
                 ), )*
@@ -61,19 +79,6 @@ macro_rules! strategy_modules {
     };
 }
 with_strategies!(strategy_modules);
-
-use std::fmt::Debug;
-
-use burn::optim::{AdamConfig, ModuleOptimizer};
-use serde::Serialize;
-use serde::de::DeserializeOwned;
-
-use crate::backend::BackendKind;
-use crate::config::{AgentConfig, Algo};
-use crate::error::AgentError;
-use crate::learner::{AgentSnapshot, Counters, QLearner, Weights};
-use crate::replay::Transition;
-use crate::td::Bootstrap;
 
 /// A learning agent over `lanes` independent runs that move in lockstep (one lane per seed).
 ///
@@ -162,23 +167,6 @@ pub trait StrategyConfig:
 {
     /// Checks ranges; keys are relative to the sub-table.
     fn validate(&self) -> Result<(), AgentError>;
-}
-
-/// Builds the agent `config` asks for, one lane per seed.
-pub fn build_agent(
-    config: &AgentConfig,
-    obs_dim: usize,
-    n_actions: usize,
-    seeds: &[u64],
-    backend: BackendKind,
-) -> Result<Box<dyn Agent>, AgentError> {
-    if seeds.is_empty() {
-        return Err(AgentError::InvalidConfig {
-            key: "seeds".into(),
-            message: "need at least one seed".into(),
-        });
-    }
-    build_strategy(config.algo, config, obs_dim, n_actions, seeds, backend)
 }
 
 /// Adam as the reference's torch code runs it: default betas, eps 1e-8, bias correction.
