@@ -1,8 +1,6 @@
 //! `real bgm` end to end: the published model's EI on the golden inputs, and bad input files.
 
-mod common;
-
-use common::{real, repo};
+use crate::common::{real, repo};
 
 fn fixture(name: &str) -> std::path::PathBuf {
     repo().join("tests/fixtures/bgm").join(name)

@@ -2,12 +2,10 @@
 //! calibration is computed once per model configuration and cached; runs write the usual
 //! outputs plus the Fig. 3 time lines; a trained controller beats constant stimulation.
 
-mod common;
-
 use std::path::Path;
 use std::process::Output;
 
-use common::{config, real, summary};
+use crate::common::{config, real, summary};
 
 /// `real <command> --config configs/<config_file>` in `dir`, shortened to `env_steps`
 /// steps of `steps_per_episode`-step episodes with 100 random warm-up steps and one test

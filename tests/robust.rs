@@ -1,8 +1,6 @@
 //! `real train` with `[robust]` and `[delay]`, and `real eval`, end to end.
 
-mod common;
-
-use common::{real, summary, train};
+use crate::common::{real, summary, train};
 
 /// Short N = 10 runs with a small attack budget.
 const SHORT: &[&str] = &[
@@ -162,7 +160,12 @@ fn robust_config_errors_name_the_key_and_the_file() {
         (&["--set", "delay.kind=\"later\""], "later"),
     ];
     for (args, key) in cases {
-        common::assert_config_error("nchain/real-lmcdqn.toml", &tmp.path().join("x"), args, key);
+        crate::common::assert_config_error(
+            "nchain/real-lmcdqn.toml",
+            &tmp.path().join("x"),
+            args,
+            key,
+        );
     }
 }
 

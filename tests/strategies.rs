@@ -1,9 +1,9 @@
 //! Bootstrapped DQN, NoisyNet DQN and PHE end to end: each solves a short chain, a seed in a
 //! batch equals the seed alone, and a killed run resumes to the same evaluations.
 
-mod common;
-
-use common::{alone_evals, assert_solves_short_chain, batched_evals, uninterrupted_and_resumed};
+use crate::common::{
+    alone_evals, assert_solves_short_chain, batched_evals, uninterrupted_and_resumed,
+};
 
 const STRATEGIES: [&str; 3] = ["bootstrapped", "noisynet", "phe"];
 

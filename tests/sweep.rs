@@ -1,10 +1,8 @@
 //! `real sweep`: combinations, skipping finished runs, per-combination failures, the table.
 
-mod common;
-
 use std::path::Path;
 
-use common::{config, final_return, real};
+use crate::common::{config, final_return, real};
 
 fn sweep(out: &Path, extra: &[&str]) -> std::process::Output {
     real()
@@ -212,7 +210,7 @@ fn runs_with_an_attack_test_tabulate_it_per_attacker() {
         .iter()
         .map(|seed| {
             let dir = out.join(format!("runs/base/nchain-real-dqn-seed{seed}"));
-            let attack = &common::summary(&dir)["attack"];
+            let attack = &crate::common::summary(&dir)["attack"];
             let trained = attack
                 .as_array()
                 .unwrap()

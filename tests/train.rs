@@ -1,8 +1,6 @@
 //! `real train` end to end: determinism, resume, config errors, and learning on N = 10.
 
-mod common;
-
-use common::{
+use crate::common::{
     alone_evals, assert_solves_short_chain, batched_evals, real, train, uninterrupted_and_resumed,
 };
 
@@ -101,7 +99,7 @@ fn config_errors_name_the_key_and_the_file() {
         (&["--set", "train.eval_every=0"], "train.eval_every"),
     ];
     for (args, key) in cases {
-        common::assert_config_error("nchain/lmcdqn.toml", &tmp.path().join("x"), args, key);
+        crate::common::assert_config_error("nchain/lmcdqn.toml", &tmp.path().join("x"), args, key);
     }
     let missing = real()
         .args(["train", "--config", "/nonexistent.toml"])
@@ -127,7 +125,7 @@ fn dqn_and_adam_lmcdqn_solve_a_short_chain() {
 fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("run");
-    common::train(
+    crate::common::train(
         "nchain/dqn.toml",
         &run,
         &[
@@ -140,7 +138,7 @@ fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
         ],
     );
     std::fs::write(run.join("checkpoint.bin"), vec![0u8; 4096]).unwrap();
-    let out = common::resume(&run);
+    let out = crate::common::resume(&run);
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -172,8 +170,8 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
 
     let cut = tmp.path().join("cut");
     let group = cut.join("nchain-lmcdqn-seeds1_2");
-    common::kill_once_written(
-        common::train_command("nchain/lmcdqn.toml", &cut, &args),
+    crate::common::kill_once_written(
+        crate::common::train_command("nchain/lmcdqn.toml", &cut, &args),
         &group.join("seeds.json"),
     );
     assert!(
@@ -181,7 +179,7 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
         "killed before any checkpoint"
     );
 
-    let out = common::resume(&group);
+    let out = crate::common::resume(&group);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("starting the run over"), "{stderr}");
@@ -195,7 +193,7 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
     // A folder that holds neither a config nor a checkpoint is no run to resume.
     let empty = tmp.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
-    let out = common::resume(&empty);
+    let out = crate::common::resume(&empty);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("holds no config.toml"), "{stderr}");
@@ -209,7 +207,7 @@ fn a_run_killed_before_its_first_checkpoint_resumes_from_its_config() {
 fn a_diverged_run_is_an_error_and_writes_nothing_non_finite() {
     let tmp = tempfile::tempdir().unwrap();
     let out_dir = tmp.path().join("runs");
-    let output = common::train_command(
+    let output = crate::common::train_command(
         "nchain/lmcdqn.toml",
         &out_dir,
         &[
@@ -235,7 +233,7 @@ fn a_diverged_run_is_an_error_and_writes_nothing_non_finite() {
     );
     for seed in [1, 2] {
         let dir = out_dir.join(format!("nchain-lmcdqn-seed{seed}"));
-        let failure = &common::summary(&dir)["failure"];
+        let failure = &crate::common::summary(&dir)["failure"];
         assert_eq!(failure["kind"], "diverged");
         assert_eq!(failure["env_step"], 50);
         assert_eq!(failure["seed"], 1);

@@ -1,7 +1,5 @@
 //! Shared harness for the integration tests: run the `real` binary, read its outputs.
 
-#![allow(dead_code)] // each test file uses a different part of the harness
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 

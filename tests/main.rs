@@ -1,0 +1,12 @@
+//! The integration tests of the `real` binary, in one test executable: each module is one
+//! area (training, sweeps, DBS, the BGM command, the strategies, REAL), and `common` is the
+//! harness they share.
+
+mod common;
+
+mod bgm;
+mod dbs;
+mod robust;
+mod strategies;
+mod sweep;
+mod train;
