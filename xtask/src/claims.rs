@@ -404,7 +404,8 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
         out.push(format!(
             "Fig. 3 (a, b), controllers trained and tested without adversary: the paper finds Adam \
              LMCDQN reaching the lowest P_beta and EI. Here: Adam LMCDQN {}, DQN {}, Bootstrapped DQN \
-             {} (untreated PD {}, open loop 130 Hz {}): Adam LMCDQN's EI is {}the lowest: {}.",
+             {} (untreated PD {}, open loop 130 Hz {}): by the mean EI over test networks (one training \
+             seed, so no interval over seeds), Adam LMCDQN's EI is {}the lowest: {}.",
             fmt_ei(lmc),
             fmt_ei(ei("dqn", "standard", "none")),
             fmt_ei(ei("bootstrapped", "standard", "none")),
