@@ -91,6 +91,9 @@ pub struct RobustConfig {
     /// Evaluate the attacker's damage after every this many of its env steps.
     pub attack_eval_every: u64,
     /// Greedy episodes per evaluation of the attacker (the same episodes and coins each time).
+    /// Many, because at p = 0.01 the states where an attacker still errs are rarely reached:
+    /// on N-Chain (N = 25, Adam LMCDQN, seed 2) 100 episodes stopped an attacker at 94% of
+    /// the exact best response's damage, 1000 let it reach 100%.
     pub attack_eval_episodes: usize,
     /// Stop a seed's attacker after this many evaluations in a row that do not lower the
     /// protagonist's return by more than the standard error of the paired difference; it
@@ -119,7 +122,7 @@ impl Default for RobustConfig {
             adversarial_training: true,
             attack_env_steps: 50_000,
             attack_eval_every: 2000,
-            attack_eval_episodes: 100,
+            attack_eval_episodes: 1000,
             attack_patience: 5,
             attack_train_p: None,
             test_episodes: 100,
