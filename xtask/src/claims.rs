@@ -276,9 +276,9 @@ fn fig1_sentences(results: &Path, prefix: &str, label: &str) -> Result<Vec<Strin
             let u = column(algo, *n, &format!("{prefix}_unattacked"));
             let best = column(algo, *n, &format!("{prefix}_best_response"));
             let trained = column(algo, *n, &format!("{prefix}_trained_attacker"));
-            for ((u, b), t) in u.iter().zip(&best).zip(&trained) {
-                if u - b > 0.0 {
-                    ratios.push((setting, (u - t) / (u - b)));
+            for ((&u, &b), &t) in u.iter().zip(&best).zip(&trained) {
+                if let Some(ratio) = real_results::stats::damage_ratio(u, b, t) {
+                    ratios.push((setting, ratio));
                 }
             }
         }

@@ -394,8 +394,7 @@ fn difference_cells(d: Option<real_results::stats::Difference>) -> String {
 fn min_damage_ratio(exact: &[[f64; 4]]) -> Option<f64> {
     exact
         .iter()
-        .filter(|e| e[0] - e[1] > 0.0)
-        .map(|e| (e[0] - e[2]) / (e[0] - e[1]))
+        .filter_map(|e| real_results::stats::damage_ratio(e[0], e[1], e[2]))
         .reduce(f64::min)
 }
 

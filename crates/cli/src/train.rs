@@ -305,8 +305,8 @@ fn train_and_test<E: RunEnv>(
         &mut attack_progress(config),
     )?;
     if let Some(attacker) = &tests.attacker {
-        let bytes =
-            postcard::to_stdvec(&attacker.snapshot()?).context("cannot serialise the attacker")?;
+        let bytes = postcard::to_stdvec(&attacker.agent.snapshot()?)
+            .context("cannot serialise the attacker")?;
         write_atomic(&layout.checkpoint_dir.join(ATTACKER), &bytes)?;
     }
     if config.robust.is_some() {
@@ -334,7 +334,7 @@ fn train_and_test<E: RunEnv>(
             );
             write_atomic(&dir.join(ATTACK), csv.as_bytes())?;
         }
-        let attacker_training = tests.attacker_training.get(lane);
+        let attacker_training = tests.attacker.as_ref().map(|a| &a.training[lane]);
         if let Some(training) = attacker_training {
             write_atomic(
                 &dir.join(ATTACKER_EVALS),

@@ -189,11 +189,7 @@ pub fn paired_difference(before: &[f64], after: &[f64]) -> Option<Difference> {
     let stats = SeedStats::of(&differences)?;
     Some(Difference {
         mean: stats.mean,
-        ci95: if differences.len() == 1 {
-            (stats.mean, stats.mean)
-        } else {
-            stats.ci95
-        },
+        ci95: stats.ci95,
     })
 }
 
@@ -238,6 +234,14 @@ pub fn probability_of_improvement(x: &[f64], y: &[f64]) -> f64 {
         }
     }
     score / (x.len() * y.len()) as f64
+}
+
+/// The share of the best response's damage an attacker does: `(unattacked - attacked) /
+/// (unattacked - best_response)`, 1 for a best response, 0 for no damage; `None` where the
+/// best response does no damage.
+pub fn damage_ratio(unattacked: f64, best_response: f64, attacked: f64) -> Option<f64> {
+    let best = unattacked - best_response;
+    (best > 0.0).then(|| (unattacked - attacked) / best)
 }
 
 /// Linear-interpolated quantile `q` of sorted values (numpy's default).

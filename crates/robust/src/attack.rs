@@ -11,8 +11,7 @@ use real_env::{Actor, Env, PrMdp};
 use serde::{Deserialize, Serialize};
 
 use crate::rollout::{
-    Opponent, Scratch, Side, SideStreams, StepOptions, acting_probability, learning_step,
-    play_episodes,
+    Opponent, Scratch, Side, SideStreams, StepOptions, learning_step, play_episodes,
 };
 use crate::{DelayConfig, RobustError};
 
@@ -142,11 +141,7 @@ pub fn train_attacker<E: Env + Clone>(
     options: StepOptions,
     on_progress: &mut dyn FnMut(u64),
 ) -> Result<Vec<AttackerTraining>, RobustError> {
-    attacker.set_bootstrap(
-        options
-            .rule
-            .bootstrap(acting_probability(Actor::Adversary, p)),
-    );
+    attacker.set_bootstrap(options.rule.bootstrap(Actor::Adversary, p));
     let mut side = Side::new(env, seeds, p, DelayConfig::None, ATTACK_STREAMS, attacker)?;
     let mut scratch = Scratch::new(seeds.len(), env.observation_dim());
     let mut training = vec![
@@ -159,11 +154,12 @@ pub fn train_attacker<E: Env + Clone>(
         seeds.len()
     ];
     let mut best_returns: Vec<Option<Vec<f64>>> = vec![None; seeds.len()];
-    let mut stopped = vec![false; seeds.len()];
     let mut since_best = vec![0; seeds.len()];
     // Each lane's networks from its best evaluation so far.
     let mut kept: Option<AgentSnapshot> = None;
-    while side.env_steps < schedule.max_env_steps && !stopped.iter().all(|&s| s) {
+    // A lane stops when it converges; it then keeps training with the others, but nothing
+    // it learns afterwards is kept.
+    while side.env_steps < schedule.max_env_steps && !training.iter().all(|t| t.converged) {
         learning_step(
             &mut side,
             Actor::Adversary,
@@ -190,7 +186,7 @@ pub fn train_attacker<E: Env + Clone>(
         )?;
         let mut updated = Vec::new();
         for (lane, returns) in returns.into_iter().enumerate() {
-            if stopped[lane] {
+            if training[lane].converged {
                 continue;
             }
             let improved = best_returns[lane]
@@ -211,10 +207,7 @@ pub fn train_attacker<E: Env + Clone>(
                 updated.push(lane);
             } else {
                 since_best[lane] += 1;
-                if since_best[lane] >= schedule.patience {
-                    stopped[lane] = true;
-                    lane_training.converged = true;
-                }
+                lane_training.converged = since_best[lane] >= schedule.patience;
             }
         }
         if !updated.is_empty() {

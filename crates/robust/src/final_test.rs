@@ -34,9 +34,7 @@ pub struct LaneTimelines {
 /// The results of the tests after training.
 pub struct FinalTests {
     /// The attacker trained against the final protagonist (attack tests with a budget).
-    pub attacker: Option<Box<dyn Agent>>,
-    /// Per lane, how the attacker trained (empty without one).
-    pub attacker_training: Vec<AttackerTraining>,
+    pub attacker: Option<TrainedAttacker>,
     /// Per lane, the attack test's outcome under each attacker (empty without `[robust]`).
     pub attack: Vec<Vec<TestOutcome>>,
     /// Per lane, the exact values of the attack test, where the env has an oracle (N-Chain).
@@ -58,36 +56,31 @@ pub fn final_tests<E: RunEnv>(
         let env_tests = env.final_test(&setup.timeline, 0.0, protagonist, None, seeds)?;
         return Ok(FinalTests {
             attacker: None,
-            attacker_training: Vec::new(),
             attack: Vec::new(),
             exact: None,
             env_tests,
         });
     };
-    let (mut attacker, attacker_training) =
-        match train_fresh_attacker(setup, robust, protagonist, env, seeds, on_attack_progress)? {
-            Some(trained) => (Some(trained.agent), trained.training),
-            None => (None, Vec::new()),
-        };
+    let mut attacker =
+        train_fresh_attacker(setup, robust, protagonist, env, seeds, on_attack_progress)?;
     let attack = attack_outcomes(
         protagonist,
-        attacker.as_deref_mut(),
+        trained_agent(&mut attacker),
         env,
         seeds,
         robust.p,
         robust.test_episodes,
     )?;
-    let exact = env.exact_attack(robust.p, protagonist, attacker.as_deref_mut())?;
+    let exact = env.exact_attack(robust.p, protagonist, trained_agent(&mut attacker))?;
     let env_tests = env.final_test(
         &setup.timeline,
         robust.p,
         protagonist,
-        attacker.as_deref_mut(),
+        trained_agent(&mut attacker),
         seeds,
     )?;
     Ok(FinalTests {
         attacker,
-        attacker_training,
         attack,
         exact,
         env_tests,
@@ -98,6 +91,11 @@ pub fn final_tests<E: RunEnv>(
 pub struct TrainedAttacker {
     pub agent: Box<dyn Agent>,
     pub training: Vec<AttackerTraining>,
+}
+
+/// The agent of a trained attacker, if there is one.
+fn trained_agent(attacker: &mut Option<TrainedAttacker>) -> Option<&mut (dyn Agent + 'static)> {
+    attacker.as_mut().map(|a| a.agent.as_mut())
 }
 
 /// A fresh attacker (`setup.adversary`, seeds [`agent_seeds`]`(seeds, "attack")`) trained
@@ -193,9 +191,11 @@ impl ExactAttack {
     /// trained attacker does: 1 for a best response, 0 for none at all; `None` without a
     /// trained attacker or where the best response does no damage.
     pub fn damage_ratio(&self) -> Option<f64> {
-        let best = self.unattacked_return - self.best_response_return;
-        let trained = self.unattacked_return - self.trained_attacker_return?;
-        (best > 0.0).then(|| trained / best)
+        real_results::stats::damage_ratio(
+            self.unattacked_return,
+            self.best_response_return,
+            self.trained_attacker_return?,
+        )
     }
 }
 

@@ -40,20 +40,17 @@ pub enum LearningRule {
 }
 
 impl LearningRule {
-    /// The TD target of a learner that acts with probability `q` at each step.
-    pub fn bootstrap(self, q: f64) -> Bootstrap {
+    /// The TD target of the learner playing `role` on a PR-MDP with adversary probability
+    /// `p` (under `full_gap`, the max weighted by the probability that it acts).
+    pub fn bootstrap(self, role: Actor, p: f64) -> Bootstrap {
+        let q = match role {
+            Actor::Protagonist => 1.0 - p,
+            Actor::Adversary => p,
+        };
         match self {
             LearningRule::FullGap => Bootstrap::mixed(q),
             LearningRule::Proposed => Bootstrap::Max,
         }
-    }
-}
-
-/// The probability that `role` acts at a step of a PR-MDP with adversary probability `p`.
-pub fn acting_probability(role: Actor, p: f64) -> f64 {
-    match role {
-        Actor::Protagonist => 1.0 - p,
-        Actor::Adversary => p,
     }
 }
 
@@ -231,9 +228,8 @@ pub fn learning_step<E: Env>(
     // The full-gap target needs the opponent's choice at every next state, unless the learner
     // acts at every step (then it is the max target).
     let p = side.envs[0].p();
-    let q = acting_probability(role, p);
     let next_actions = match opponent {
-        Some(opponent) if options.rule.bootstrap(q) != Bootstrap::Max => {
+        Some(opponent) if options.rule.bootstrap(role, p) != Bootstrap::Max => {
             opponent.act_greedy(&scratch.next_obs, &mut scratch.next_other)?;
             true
         }

@@ -9,8 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::delay::{DelayRecord, DelayedFeedback};
 use crate::rollout::{
-    LearningRule, Opponent, Scratch, Side, SideStreams, StepOptions, acting_probability,
-    learning_step, play_episodes,
+    LearningRule, Opponent, Scratch, Side, SideStreams, StepOptions, learning_step, play_episodes,
 };
 use crate::{DelayConfig, RobustConfig, RobustError, TrainConfig};
 
@@ -500,9 +499,8 @@ fn set_bootstraps(protagonist: &mut dyn Agent, adversary: Option<&mut Adversaria
     if let Some(a) = adversary {
         let rule = a.config.learning_rule;
         let p = a.config.p;
-        protagonist.set_bootstrap(rule.bootstrap(acting_probability(Actor::Protagonist, p)));
-        a.agent
-            .set_bootstrap(rule.bootstrap(acting_probability(Actor::Adversary, p)));
+        protagonist.set_bootstrap(rule.bootstrap(Actor::Protagonist, p));
+        a.agent.set_bootstrap(rule.bootstrap(Actor::Adversary, p));
     }
 }
 
