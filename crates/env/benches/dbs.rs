@@ -18,7 +18,7 @@ use real_env::{DbsConfig, DbsEnv, Env};
 fn bare_network_100ms(network: &mut BatchedNetwork, trains: &mut [DbsTrain]) {
     let mut dbs_current = vec![0.0; trains.len()];
     for _ in 0..10_000 {
-        let sample = network.sample() + 1;
+        let sample = network.sample(0) + 1;
         for (current, train) in dbs_current.iter_mut().zip(trains.iter_mut()) {
             *current = train.current_at(sample);
         }

@@ -382,7 +382,7 @@ impl BetaCalibration {
                 network.step(&no_stimulation)?;
             }
             for lane in 0..seeds.len() {
-                total += readout.step_beta(&network, lane, network.sample());
+                total += readout.step_beta(&network, lane, network.sample(lane));
             }
         }
         Ok(total / (self.n_steps * self.n_seeds) as f64)
@@ -512,7 +512,7 @@ impl DbsEnv {
         }
         self.dbs.set_frequency(frequency_hz)?;
         for _ in 0..self.timing.step_samples {
-            let current = self.dbs.current_at(self.network.sample() + 1);
+            let current = self.dbs.current_at(self.network.sample(0) + 1);
             on_sample(current);
             self.network.step(std::slice::from_ref(&current))?;
         }
@@ -535,7 +535,7 @@ impl DbsEnv {
     /// Records the step that just ended in `info`, then forgets the spikes that no later
     /// read-out will look at.
     fn measure_step(&mut self, frequency_hz: f64) {
-        let end_sample = self.network.sample();
+        let end_sample = self.network.sample(0);
         let end_ms = end_sample as f64 * DT_MS;
         let beta_power = self.readout.step_beta(&self.network, 0, end_sample);
         let ei_window = TimeWindow {
@@ -557,7 +557,7 @@ impl DbsEnv {
         let lookback_ms = self.config.beta_window_ms.max(self.config.ei_window_ms);
         let lookback_samples = (lookback_ms / DT_MS).ceil() as u64;
         self.network
-            .forget_spikes_before(end_sample.saturating_sub(lookback_samples));
+            .forget_spikes_before(0, end_sample.saturating_sub(lookback_samples));
     }
 
     /// A normalised P_beta as the agent sees it: as is, or quantised.
@@ -667,7 +667,7 @@ mod tests {
         let actions = [8, 0, 11, 3, 3, 5, 1, 10, 0, 0, 7, 2];
         let mut env = DbsEnv::new(&config(actions.len()), 1.0).unwrap();
         env.reset(Some(11));
-        let first_sample = env.network.sample() + 1;
+        let first_sample = env.network.sample(0) + 1;
         // Per sample: the DBS current the network got and the frequency in force.
         let mut currents = Vec::new();
         let mut in_force_hz = Vec::new();
@@ -756,7 +756,7 @@ mod tests {
         let mut estimator = BetaPowerEstimator::new(config.beta_window_ms).unwrap();
         let advance = |network: &mut BatchedNetwork, train: &mut DbsTrain, ms: f64| {
             for _ in 0..(ms / DT_MS).round() as u64 {
-                let current = train.current_at(network.sample() + 1);
+                let current = train.current_at(network.sample(0) + 1);
                 network.step(&[current]).unwrap();
             }
         };
@@ -765,7 +765,7 @@ mod tests {
             let gpi: Vec<Vec<u64>> = (0..config.n_neurons)
                 .map(|j| network.spike_samples(0, Nucleus::Gpi, j).to_vec())
                 .collect();
-            let end_ms = network.time_ms();
+            let end_ms = network.time_ms(0);
             let sum: f64 = [0.0, 20.0, 40.0, 60.0, 80.0]
                 .iter()
                 .map(|back_ms| {
@@ -790,7 +790,7 @@ mod tests {
                 let th: Vec<Vec<u64>> = (0..config.n_neurons)
                     .map(|j| network.spike_samples(0, Nucleus::Thalamus, j).to_vec())
                     .collect();
-                let end_ms = network.time_ms();
+                let end_ms = network.time_ms(0);
                 // The sliding 1000 ms, after the 200 ms transient.
                 let window = TimeWindow {
                     start_ms: (end_ms - 1000.0).max(200.0),

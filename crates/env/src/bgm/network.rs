@@ -26,6 +26,33 @@ use super::inputs::{InitialState, SmcInput, SmcPulses};
 use super::params::*;
 use crate::EnvError;
 
+/// Every array of a [`NetworkState`] that carries a lane's state from one step to the next
+/// (not the per-step scratch), shared or mutable: `state_arrays!(state)`,
+/// `state_arrays!(mut state)`.
+macro_rules! state_arrays {
+    (mut $state:expr) => {
+        state_arrays!(@[mut] $state)
+    };
+    ($state:expr) => {
+        state_arrays!(@[] $state)
+    };
+    (@[$($mut:tt)?] $state:expr) => {{
+        let state = & $($mut)? $state;
+        let (th, stn) = (& $($mut)? state.th, & $($mut)? state.stn);
+        let (gpe, gpi) = (& $($mut)? state.gpe, & $($mut)? state.gpi);
+        [
+            & $($mut)? th.v, & $($mut)? th.h, & $($mut)? th.r,
+            & $($mut)? stn.v, & $($mut)? stn.n, & $($mut)? stn.h, & $($mut)? stn.r,
+            & $($mut)? stn.c, & $($mut)? stn.ca, & $($mut)? stn.s, & $($mut)? stn.z,
+            & $($mut)? stn.i_app,
+            & $($mut)? gpe.v, & $($mut)? gpe.n, & $($mut)? gpe.h, & $($mut)? gpe.r,
+            & $($mut)? gpe.ca, & $($mut)? gpe.s, & $($mut)? gpe.z, & $($mut)? gpe.i_app,
+            & $($mut)? gpi.v, & $($mut)? gpi.n, & $($mut)? gpi.h, & $($mut)? gpi.r,
+            & $($mut)? gpi.ca, & $($mut)? gpi.s, & $($mut)? gpi.z, & $($mut)? gpi.i_app,
+        ]
+    }};
+}
+
 /// One network of a batch: its condition, initial state and SMC pulse train.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LaneSetup {
@@ -43,8 +70,9 @@ pub struct LaneSetup {
 pub struct BatchedNetwork {
     n_neurons: usize,
     n_lanes: usize,
-    /// The sample the state is at: time `sample * DT_MS`.
-    sample: u64,
+    /// The sample each lane's state is at: time `sample * DT_MS`. Lanes advance together,
+    /// except those a [`BatchedNetwork::step_some`] holds back.
+    samples: Vec<u64>,
     state: NetworkState,
     /// The potentials at the start of the last step, for spike detection.
     v_before: [Vec<f64>; 4],
@@ -52,6 +80,9 @@ pub struct BatchedNetwork {
     /// Spike samples, indexed by `(lane * 4 + nucleus) * n_neurons + neuron`.
     spikes: Vec<Vec<u64>>,
     kernel: Kernel,
+    /// The held-back lanes' state while a [`BatchedNetwork::step_some`] runs; scratch.
+    #[serde(skip)]
+    held: Vec<f64>,
 }
 
 impl BatchedNetwork {
@@ -100,7 +131,7 @@ impl BatchedNetwork {
         Ok(Self {
             n_neurons,
             n_lanes,
-            sample: 0,
+            samples: vec![0; n_lanes],
             state,
             v_before: std::array::from_fn(|_| vec![0.0; len]),
             smc: lanes
@@ -109,6 +140,7 @@ impl BatchedNetwork {
                 .collect(),
             spikes: vec![Vec::new(); n_lanes * Nucleus::ALL.len() * n_neurons],
             kernel: Kernel::detect(exp),
+            held: Vec::new(),
         })
     }
 
@@ -122,30 +154,58 @@ impl BatchedNetwork {
         self.n_lanes
     }
 
-    /// The sample the state is at (0 before the first step).
-    pub fn sample(&self) -> u64 {
-        self.sample
+    /// The sample the state of `lane` is at (0 before the first step).
+    pub fn sample(&self, lane: usize) -> u64 {
+        self.samples[lane]
     }
 
-    /// Simulated time, ms.
-    pub fn time_ms(&self) -> f64 {
-        self.sample as f64 * DT_MS
+    /// Simulated time of `lane`, ms.
+    pub fn time_ms(&self, lane: usize) -> f64 {
+        self.samples[lane] as f64 * DT_MS
     }
 
     /// Advances every network by one step of [`DT_MS`]. `dbs_current[lane]` is the DBS
-    /// current (uA/cm^2) of each network at the new sample, e.g. from a
+    /// current (uA/cm^2) of each network at its new sample, e.g. from a
     /// [`DbsTrain`](super::DbsTrain); the SMC current comes from each lane's pulse train.
     pub fn step(&mut self, dbs_current: &[f64]) -> Result<(), EnvError> {
-        if dbs_current.len() != self.n_lanes {
-            return Err(EnvError::LaneCountMismatch {
-                expected: self.n_lanes,
-                found: dbs_current.len(),
-            });
+        self.check_lanes(dbs_current.len())?;
+        self.advance_lanes(dbs_current, None);
+        Ok(())
+    }
+
+    /// [`BatchedNetwork::step`] for the lanes where `active` is true; the others stay exactly
+    /// as they are (state, spikes, sample), as if they were not in the batch.
+    pub fn step_some(&mut self, dbs_current: &[f64], active: &[bool]) -> Result<(), EnvError> {
+        self.check_lanes(dbs_current.len())?;
+        self.check_lanes(active.len())?;
+        if active.iter().all(|&a| a) {
+            self.advance_lanes(dbs_current, None);
+        } else {
+            self.advance_lanes(dbs_current, Some(active));
         }
-        let next_sample = self.sample + 1;
+        Ok(())
+    }
+
+    fn check_lanes(&self, found: usize) -> Result<(), EnvError> {
+        if found == self.n_lanes {
+            Ok(())
+        } else {
+            Err(EnvError::LaneCountMismatch {
+                expected: self.n_lanes,
+                found,
+            })
+        }
+    }
+
+    /// One step of the lanes in `active` (all without it). The kernel runs every element, so
+    /// a held-back lane is saved before it and put back after it.
+    fn advance_lanes(&mut self, dbs_current: &[f64], active: Option<&[bool]>) {
         let lanes = self.n_lanes;
+        let is_active = |lane: usize| active.is_none_or(|active| active[lane]);
         for (lane, smc) in self.smc.iter_mut().enumerate() {
-            self.state.i_stim[lane] = smc.current_at(next_sample);
+            if is_active(lane) {
+                self.state.i_stim[lane] = smc.current_at(self.samples[lane] + 1);
+            }
         }
         for neuron in 1..self.n_neurons {
             let (first, rest) = self.state.i_stim.split_at_mut(lanes);
@@ -157,9 +217,71 @@ impl BatchedNetwork {
         for nucleus in Nucleus::ALL {
             self.v_before[nucleus as usize].copy_from_slice(self.state.potentials(nucleus));
         }
+        let held_lanes = || (0..lanes).filter(|&lane| !is_active(lane));
+        self.held.clear();
+        for lane in held_lanes() {
+            for array in state_arrays!(self.state) {
+                self.held
+                    .extend((0..self.n_neurons).map(|neuron| array[neuron * lanes + lane]));
+            }
+        }
         self.kernel.run(&mut self.state);
-        self.sample = next_sample;
+        let mut held = self.held.iter();
+        for lane in held_lanes() {
+            for array in state_arrays!(mut self.state) {
+                for neuron in 0..self.n_neurons {
+                    array[neuron * lanes + lane] = *held.next().expect("saved above");
+                }
+            }
+        }
+        for (lane, sample) in self.samples.iter_mut().enumerate() {
+            if is_active(lane) {
+                *sample += 1;
+            }
+        }
+        // A held-back lane's potentials are back at their values before the step, so no
+        // spike is recorded for it.
         self.record_spikes();
+    }
+
+    /// Makes `lane` a copy of `source_lane` of `source` (state, SMC train, spikes, sample),
+    /// e.g. to start a lane's new episode from a network warmed up elsewhere. Both networks
+    /// must have the same size and exponential.
+    pub fn copy_lane_from(
+        &mut self,
+        lane: usize,
+        source: &BatchedNetwork,
+        source_lane: usize,
+    ) -> Result<(), EnvError> {
+        if source.n_neurons != self.n_neurons || source.kernel.exp != self.kernel.exp {
+            return Err(EnvError::InvalidConfig {
+                key: "lanes".into(),
+                message: format!(
+                    "cannot copy a lane of {} neurons ({:?} exp) into a batch of {} ({:?})",
+                    source.n_neurons, source.kernel.exp, self.n_neurons, self.kernel.exp
+                ),
+            });
+        }
+        self.check_lanes(lane + 1)?;
+        source.check_lanes(source_lane + 1)?;
+        let (lanes, source_lanes) = (self.n_lanes, source.n_lanes);
+        for (to, from) in state_arrays!(mut self.state)
+            .into_iter()
+            .zip(state_arrays!(source.state))
+        {
+            for neuron in 0..self.n_neurons {
+                to[neuron * lanes + lane] = from[neuron * source_lanes + source_lane];
+            }
+        }
+        self.smc[lane] = source.smc[source_lane].clone();
+        self.samples[lane] = source.samples[source_lane];
+        for nucleus in Nucleus::ALL {
+            for neuron in 0..self.n_neurons {
+                let to = self.spike_index(lane, nucleus, neuron);
+                let from = source.spike_index(source_lane, nucleus, neuron);
+                self.spikes[to].clone_from(&source.spikes[from]);
+            }
+        }
         Ok(())
     }
 
@@ -191,10 +313,12 @@ impl BatchedNetwork {
         &self.spikes[first..first + self.n_neurons]
     }
 
-    /// Forgets the spikes recorded before `sample`, so that a long closed-loop run keeps only
-    /// the span its read-outs still look at (the lists keep their capacity).
-    pub fn forget_spikes_before(&mut self, sample: u64) {
-        for samples in &mut self.spikes {
+    /// Forgets the spikes of `lane` recorded before `sample`, so that a long closed-loop run
+    /// keeps only the span its read-outs still look at (the lists keep their capacity).
+    pub fn forget_spikes_before(&mut self, lane: usize, sample: u64) {
+        let first = self.spike_index(lane, Nucleus::Thalamus, 0);
+        let per_lane = Nucleus::ALL.len() * self.n_neurons;
+        for samples in &mut self.spikes[first..first + per_lane] {
             let n_old = samples.partition_point(|&k| k < sample);
             samples.drain(..n_old);
         }
@@ -213,7 +337,7 @@ impl BatchedNetwork {
                 if v0 < threshold && v1 > threshold {
                     let (neuron, lane) = (element / self.n_lanes, element % self.n_lanes);
                     let index = self.spike_index(lane, nucleus, neuron);
-                    self.spikes[index].push(self.sample);
+                    self.spikes[index].push(self.samples[lane]);
                 }
             }
         }
@@ -762,4 +886,89 @@ fn advance_avx512<E: Exponential>(state: &mut NetworkState) {
 #[target_feature(enable = "avx2")]
 fn advance_avx2<E: Exponential>(state: &mut NetworkState) {
     advance::<E>(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bgm::{DbsTrain, InitialState, SmcPulses};
+
+    fn setup(seed: u64) -> LaneSetup {
+        LaneSetup {
+            condition: Condition::Parkinsonian,
+            initial: InitialState::from_seed(seed, 5),
+            smc: SmcPulses::from_seed(seed, 100.0),
+        }
+    }
+
+    /// Every state value and spike of `lane`, for exact comparisons.
+    fn lane_fingerprint(network: &BatchedNetwork, lane: usize) -> (u64, Vec<u64>, Vec<Vec<u64>>) {
+        let lanes = network.n_lanes;
+        let values = state_arrays!(network.state)
+            .iter()
+            .flat_map(|array| (0..network.n_neurons).map(move |n| array[n * lanes + lane]))
+            .map(f64::to_bits)
+            .collect();
+        let spikes = Nucleus::ALL
+            .iter()
+            .flat_map(|&nucleus| network.nucleus_spike_samples(lane, nucleus).to_vec())
+            .collect();
+        (network.sample(lane), values, spikes)
+    }
+
+    /// Steps `network` `n` times with 130 Hz DBS on every lane in `active`, each lane's train
+    /// following its own sample.
+    fn run(network: &mut BatchedNetwork, trains: &mut [DbsTrain], active: &[bool], n: usize) {
+        let mut current = vec![0.0; trains.len()];
+        for _ in 0..n {
+            for (lane, train) in trains.iter_mut().enumerate() {
+                if active[lane] {
+                    current[lane] = train.current_at(network.sample(lane) + 1);
+                }
+            }
+            network.step_some(&current, active).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_held_lane_stays_put_and_resumes_as_if_alone() {
+        let mut batch = BatchedNetwork::new(&[setup(1), setup(2)], ExpKind::Fast).unwrap();
+        let mut trains = vec![DbsTrain::new(130.0).unwrap(); 2];
+        run(&mut batch, &mut trains, &[true, true], 2_000);
+        let before = lane_fingerprint(&batch, 1);
+        run(&mut batch, &mut trains, &[true, false], 1_500);
+        assert_eq!(lane_fingerprint(&batch, 1), before, "the held lane moved");
+        run(&mut batch, &mut trains, &[true, true], 3_000);
+
+        for (lane, samples) in [(0, 6_500), (1, 5_000)] {
+            let mut alone = BatchedNetwork::new(&[setup(lane as u64 + 1)], ExpKind::Fast).unwrap();
+            let mut train = [DbsTrain::new(130.0).unwrap()];
+            run(&mut alone, &mut train, &[true], samples);
+            assert_eq!(lane_fingerprint(&batch, lane), lane_fingerprint(&alone, 0), "lane {lane}");
+        }
+    }
+
+    #[test]
+    fn a_copied_lane_continues_as_its_source() {
+        let mut source = BatchedNetwork::new(&[setup(7), setup(3)], ExpKind::Fast).unwrap();
+        let mut source_trains = vec![DbsTrain::new(130.0).unwrap(); 2];
+        run(&mut source, &mut source_trains, &[true, true], 1_000);
+        let mut batch = BatchedNetwork::new(&[setup(1), setup(2), setup(4)], ExpKind::Fast).unwrap();
+        batch.copy_lane_from(2, &source, 1).unwrap();
+        let mut trains = vec![DbsTrain::new(130.0).unwrap(); 3];
+        trains[2] = source_trains[1].clone();
+        run(&mut batch, &mut trains, &[true; 3], 2_000);
+        run(&mut source, &mut source_trains, &[true, true], 2_000);
+        assert_eq!(lane_fingerprint(&batch, 2), lane_fingerprint(&source, 1));
+
+        let other_size = BatchedNetwork::new(
+            &[LaneSetup {
+                initial: InitialState::from_seed(1, 6),
+                ..setup(1)
+            }],
+            ExpKind::Fast,
+        )
+        .unwrap();
+        assert!(batch.copy_lane_from(0, &other_size, 0).is_err());
+    }
 }

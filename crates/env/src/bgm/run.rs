@@ -159,7 +159,7 @@ impl Trace {
     }
 
     fn record(&mut self, network: &BatchedNetwork, lane: usize) {
-        self.time_ms.push(network.time_ms());
+        self.time_ms.push(network.time_ms(lane));
         for nucleus in Nucleus::ALL {
             let potentials = &mut self.potentials[nucleus as usize];
             let row_start = potentials.len();
