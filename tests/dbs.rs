@@ -340,3 +340,84 @@ fn real_with_delayed_feedback_trains_on_the_dbs_gym() {
     assert_eq!(attacked.unwrap().lines().count(), 1 + 8);
     assert!(tmp.path().join("run/delays.csv").exists());
 }
+
+/// `real train` of `configs/dbs/lmcdqn.toml`, shortened (60 steps of 20-step episodes, a
+/// checkpoint every 20 steps, short time lines), in `dir` (whose results/cache the runs
+/// share) into `out`, with `extra` arguments.
+fn short_lmcdqn_command(dir: &Path, out: &str, extra: &[&str]) -> std::process::Command {
+    let mut args = vec![
+        "--set",
+        "train.env_steps=60",
+        "--set",
+        "train.eval_every=30",
+        "--set",
+        "train.eval_episodes=1",
+        "--set",
+        "train.checkpoint_every=20",
+        "--set",
+        "env.steps_per_episode=20",
+        "--set",
+        "agent.learning_starts=32",
+    ];
+    args.extend(SHORT_TIMELINES);
+    args.extend(extra);
+    let mut command = crate::common::train_command("dbs/lmcdqn.toml", &dir.join(out), &args);
+    command.current_dir(dir);
+    command
+}
+
+/// The outputs of one seed's run folder that depend on its numbers.
+fn lane_outputs(dir: &Path) -> (String, String) {
+    let read = |file: &str| std::fs::read_to_string(dir.join(file)).unwrap();
+    (read("evals.csv"), read("timeline-agent.csv"))
+}
+
+#[test]
+fn a_dbs_seed_in_a_batch_equals_the_seed_alone_also_through_a_resume() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |out: &str, extra: &[&str]| {
+        let output = short_lmcdqn_command(tmp.path(), out, extra)
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    };
+    run("alone2", &["--seed", "2"]);
+    run("alone5", &["--seed", "5"]);
+    run("batch", &["--seeds", "1..5"]);
+    let lane = |seed: u64| lane_outputs(&tmp.path().join(format!("batch/dbs-lmcdqn-seed{seed}")));
+    for seed in [2, 5] {
+        let alone = lane_outputs(&tmp.path().join(format!("alone{seed}")));
+        assert_eq!(lane(seed), alone, "seed {seed}");
+    }
+    assert_ne!(lane(2).1, lane(5).1, "seeds should differ");
+
+    // The same batch killed at its first checkpoint (in the group's folder) and resumed.
+    let cut = tmp.path().join("cut");
+    let group = cut.join("dbs-lmcdqn-seeds1_2_3_4_5");
+    crate::common::kill_once_written(
+        short_lmcdqn_command(tmp.path(), "cut", &["--seeds", "1..5"]),
+        &group.join("checkpoint.bin"),
+    );
+    assert!(
+        !cut.join("dbs-lmcdqn-seed1/summary.json").exists(),
+        "stopped early"
+    );
+    let resumed = crate::common::resume(&group);
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    for seed in 1..=5 {
+        let folder = cut.join(format!("dbs-lmcdqn-seed{seed}"));
+        assert_eq!(
+            lane_outputs(&folder),
+            lane(seed),
+            "seed {seed} after resume"
+        );
+    }
+}

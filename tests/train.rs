@@ -146,7 +146,7 @@ fn a_checkpoint_that_does_not_fit_is_an_error_not_a_panic() {
         "{stderr}"
     );
     assert!(stderr.contains("checkpoint.bin is damaged"), "{stderr}");
-    assert!(stderr.contains("(0 seeds, 0 envs)"), "{stderr}");
+    assert!(stderr.contains("(0 seeds, 0 env lanes)"), "{stderr}");
 }
 
 /// A run killed before it wrote any checkpoint (here: checkpoints off, killed as soon as it

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use real_env::Env;
+use real_env::VecEnv;
 use real_results::layout::{CHECKPOINT, SEEDS, group_dir_name, seed_dir_name};
 use real_robust::TrainerState;
 use serde::de::DeserializeOwned;
@@ -96,7 +96,7 @@ pub struct Checkpoint<E> {
     pub state: TrainerState<E>,
 }
 
-impl<E: Env + Serialize + DeserializeOwned> Checkpoint<E> {
+impl<E: VecEnv + Serialize + DeserializeOwned> Checkpoint<E> {
     /// Reads `dir/checkpoint.bin`.
     pub fn read(dir: &Path) -> Result<Self> {
         let path = dir.join(CHECKPOINT);
@@ -109,13 +109,13 @@ impl<E: Env + Serialize + DeserializeOwned> Checkpoint<E> {
             )
         })?;
         // postcard is not self-describing: bytes of another version can decode into a
-        // nonsensical state instead of failing. One env per seed is the cheap check.
-        if ckpt.state.side.envs.len() != ckpt.seeds.len() || ckpt.seeds.is_empty() {
+        // nonsensical state instead of failing. One env lane per seed is the cheap check.
+        if ckpt.state.side.lanes() != ckpt.seeds.len() || ckpt.seeds.is_empty() {
             bail!(
-                "checkpoint {} is damaged or from another version ({} seeds, {} envs)",
+                "checkpoint {} is damaged or from another version ({} seeds, {} env lanes)",
                 path.display(),
                 ckpt.seeds.len(),
-                ckpt.state.side.envs.len()
+                ckpt.state.side.lanes()
             );
         }
         Ok(ckpt)

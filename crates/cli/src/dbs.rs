@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use real_env::{BetaCalibration, DbsConfig, DbsEnv};
+use real_env::{BetaCalibration, DbsConfig, DbsVecEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{EnvConfig, RunConfig};
@@ -48,14 +48,15 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
-/// A `DbsEnv` for `config`, its P_beta reference read from the cache or computed and cached.
-pub fn calibrated_env(config: &DbsConfig) -> Result<DbsEnv> {
+/// A `DbsVecEnv` of `lanes` lanes for `config`, its P_beta reference read from the cache or
+/// computed and cached.
+pub fn calibrated_env(config: &DbsConfig, lanes: usize) -> Result<DbsVecEnv> {
     let cache = Path::new(CACHE_DIR);
     let reference = match cached(config, cache)? {
         Some(value) => value,
         None => calibrate(config, cache)?,
     };
-    Ok(DbsEnv::new(config, reference)?)
+    Ok(DbsVecEnv::new(config, reference, lanes)?)
 }
 
 fn cache_file(config: &DbsConfig, dir: &Path) -> PathBuf {

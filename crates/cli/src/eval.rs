@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
 use real_env::bgm::Condition;
-use real_env::{DbsConfig, DbsEnv, Env, NChain};
+use real_env::{DbsConfig, DbsVecEnv, EnvLanes, NChain, VecEnv};
 use real_results::layout::{ATTACKER, CONFIG};
 use real_robust::{
     Attacker, FinalTestSetup, RobustConfig, Stimulation, TestOutcome, TimelineReport, TimelineSpec,
@@ -73,8 +73,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
             "--timeline: only DBS runs (`env.kind = \"dbs\"`) have one; this run's env is {}",
             other.label()
         ),
-        (EnvConfig::Nchain(_), false) => evaluate::<NChain>(&config, &args),
-        (EnvConfig::Dbs(_), false) => evaluate::<DbsEnv>(&config, &args),
+        (EnvConfig::Nchain(_), false) => evaluate::<EnvLanes<NChain>>(&config, &args),
+        (EnvConfig::Dbs(_), false) => evaluate::<DbsVecEnv>(&config, &args),
     }
 }
 
@@ -93,7 +93,7 @@ fn test_settings(config: &RunConfig, args: &EvalArgs) -> Result<(f64, usize)> {
 }
 
 /// The run's final protagonist, restored from its checkpoint.
-fn restored_protagonist<E: Env>(
+fn restored_protagonist<E: VecEnv>(
     config: &RunConfig,
     ckpt: Checkpoint<E>,
     env: &E,
@@ -110,7 +110,7 @@ fn restored_protagonist<E: Env>(
 }
 
 /// The attacker `--adversary` names, its trained agent if it has one, and its label.
-fn attacker_of<E: Env + Clone>(
+fn attacker_of<E: VecEnv + Clone>(
     config: &RunConfig,
     args: &EvalArgs,
     protagonist: &mut dyn Agent,
@@ -168,7 +168,7 @@ struct LoadedRun<E> {
     label: String,
 }
 
-fn load_run<E: Env + Clone + Serialize + DeserializeOwned>(
+fn load_run<E: VecEnv + Clone + Serialize + DeserializeOwned>(
     config: &RunConfig,
     args: &EvalArgs,
     p: f64,
@@ -189,7 +189,7 @@ fn load_run<E: Env + Clone + Serialize + DeserializeOwned>(
     })
 }
 
-fn evaluate<E: Env + Clone + Serialize + DeserializeOwned>(
+fn evaluate<E: VecEnv + Clone + Serialize + DeserializeOwned>(
     config: &RunConfig,
     args: &EvalArgs,
 ) -> Result<()> {
@@ -240,7 +240,7 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
         attacker,
         mut trained,
         label: attacker_label,
-    } = load_run::<DbsEnv>(config, args, p)?;
+    } = load_run::<DbsVecEnv>(config, args, p)?;
     let healthy = DbsConfig {
         condition: Condition::Healthy,
         ..env.config().clone()
@@ -251,7 +251,7 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
         // Normalised by the Parkinsonian reference, so that healthy reads below 1.
         "healthy" => (
             Stimulation::Off,
-            DbsEnv::new(&healthy, env.beta_reference())?,
+            DbsVecEnv::new(&healthy, env.beta_reference(), seeds.len())?,
         ),
         other => match other.parse::<f64>() {
             Ok(hz) if hz > 0.0 => (Stimulation::Constant(hz), env.clone()),
@@ -292,7 +292,7 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
 }
 
 /// The attacker saved in `dir` (its config.toml says which strategy built it).
-fn load_attacker<E: Env>(dir: &Path, env: &E, lanes: usize) -> Result<Box<dyn Agent>> {
+fn load_attacker<E: VecEnv>(dir: &Path, env: &E, lanes: usize) -> Result<Box<dyn Agent>> {
     let config = RunConfig::load(&dir.join(CONFIG), &[])?;
     let path = dir.join(ATTACKER);
     let bytes =

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use real_agent::{BackendKind, build_agent, flush_denormals};
-use real_env::{DbsEnv, NChain};
+use real_env::{DbsVecEnv, EnvLanes, NChain};
 use real_results::layout::{
     ATTACK, ATTACKER, ATTACKER_EVALS, CHECKPOINT, CONFIG, DELAYS, EVALS, SUMMARY,
 };
@@ -115,8 +115,8 @@ fn resume(dir: &Path) -> Result<()> {
     let config = RunConfig::load(&config_path, &[])?;
     if dir.join(CHECKPOINT).exists() {
         return match &config.env {
-            EnvConfig::Nchain(_) => resume_from_checkpoint::<NChain>(&config, dir),
-            EnvConfig::Dbs(_) => resume_from_checkpoint::<DbsEnv>(&config, dir),
+            EnvConfig::Nchain(_) => resume_from_checkpoint::<EnvLanes<NChain>>(&config, dir),
+            EnvConfig::Dbs(_) => resume_from_checkpoint::<DbsVecEnv>(&config, dir),
         };
     }
     let layout = RunLayout::recorded(dir, &config.name, config.seed)?;
@@ -131,12 +131,18 @@ fn resume(dir: &Path) -> Result<()> {
 /// A fresh run of `config` on its env, one lane per seed of `layout`.
 fn start_on_env(config: &RunConfig, layout: RunLayout) -> Result<()> {
     match &config.env {
-        EnvConfig::Nchain(c) => start(config, NChain::new(c)?, layout),
-        EnvConfig::Dbs(c) => start(config, crate::dbs::calibrated_env(c)?, layout),
+        EnvConfig::Nchain(c) => {
+            let lanes = EnvLanes::new(NChain::new(c)?, layout.seeds.len())?;
+            start(config, lanes, layout)
+        }
+        EnvConfig::Dbs(c) => {
+            let env = crate::dbs::calibrated_env(c, layout.seeds.len())?;
+            start(config, env, layout)
+        }
     }
 }
 
-/// A fresh run on `env`, one lane per seed.
+/// A fresh run on `env`, which has a lane per seed.
 fn start<E: RunEnv>(config: &RunConfig, env: E, layout: RunLayout) -> Result<()> {
     let seeds = &layout.seeds;
     let agent = build_agent(

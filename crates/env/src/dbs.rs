@@ -29,7 +29,7 @@ use crate::bgm::{
     LaneSetup, Nucleus, RESPONSE_WINDOW_MS, SmcPulses, TRANSIENT_MS, TimeWindow, error_index,
     stable_hash,
 };
-use crate::{Env, EnvError, Step};
+use crate::{Env, EnvError, LaneStep, Step, VecEnv};
 
 /// Number of actions: action `a` stimulates at `15 (a + 1)` Hz, 15 to 180 Hz (paper: i in
 /// 1..=12, F = 15 i).
@@ -406,32 +406,46 @@ pub struct DbsStepInfo {
     pub error_index: Option<f64>,
 }
 
-/// The closed-loop DBS environment (see the module documentation). Serialisable whole,
-/// mid-episode included, for checkpoints.
+/// One lane's episode: everything of a lane but its network, which lives in the batch.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct DbsEnv {
-    config: DbsConfig,
-    timing: Timing,
-    beta_reference: f64,
+struct DbsLane {
     /// The seed stream episodes are drawn from, and the index of the next episode in it.
     stream_seed: u64,
     next_episode: u64,
     episode_seed: u64,
-    network: BatchedNetwork,
     smc: SmcPulses,
     dbs: DbsTrain,
-    readout: StepBetaReadout,
     steps: usize,
     done: bool,
     info: DbsStepInfo,
     observation: Vec<f32>,
 }
 
-impl DbsEnv {
-    /// Builds the environment. `beta_reference` is the untreated-PD P_beta of
-    /// [`BetaCalibration::run`] for this config, (spikes/ms)^2. No episode runs until the
-    /// first [`Env::reset`]; stepping before it is [`EnvError::EpisodeOver`].
-    pub fn new(config: &DbsConfig, beta_reference: f64) -> Result<Self, EnvError> {
+/// The closed-loop DBS environment (see the module documentation) for a batch of lanes: one
+/// [`BatchedNetwork`] holds every lane's network, so a step simulates them all in one
+/// vectorised pass, and lanes that reset together are warmed up together. Each lane computes
+/// exactly what it computes alone ([`DbsEnv`]). Serialisable whole, mid-episode included, for
+/// checkpoints.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DbsVecEnv {
+    config: DbsConfig,
+    timing: Timing,
+    beta_reference: f64,
+    network: BatchedNetwork,
+    readout: StepBetaReadout,
+    lanes: Vec<DbsLane>,
+    /// Per-step scratch: each lane's DBS current and whether it steps.
+    #[serde(skip)]
+    currents: Vec<f64>,
+    #[serde(skip)]
+    active: Vec<bool>,
+}
+
+impl DbsVecEnv {
+    /// Builds `lanes` lanes (at least one). `beta_reference` is the untreated-PD P_beta of
+    /// [`BetaCalibration::run`] for this config, (spikes/ms)^2. No episode runs until a lane's
+    /// first reset; stepping a lane before it is [`EnvError::EpisodeOver`].
+    pub fn new(config: &DbsConfig, beta_reference: f64, lanes: usize) -> Result<Self, EnvError> {
         let timing = config.timing()?;
         if !(beta_reference.is_finite() && beta_reference > 0.0) {
             return Err(invalid(
@@ -439,26 +453,22 @@ impl DbsEnv {
                 format!("must be finite and > 0, got {beta_reference}"),
             ));
         }
+        if lanes == 0 {
+            return Err(invalid("lanes", "must be at least 1, got 0".into()));
+        }
         let smc = SmcPulses::new(Vec::new())?;
-        let network = BatchedNetwork::new(
-            &[LaneSetup {
-                condition: config.condition,
-                initial: InitialState::from_seed(0, config.n_neurons),
-                smc: smc.clone(),
-            }],
-            config.exp,
-        )?;
-        Ok(Self {
-            config: config.clone(),
-            timing,
-            beta_reference,
+        let setup = LaneSetup {
+            condition: config.condition,
+            initial: InitialState::from_seed(0, config.n_neurons),
+            smc: smc.clone(),
+        };
+        let network = BatchedNetwork::new(&vec![setup; lanes], config.exp)?;
+        let lane = DbsLane {
             stream_seed: 0,
             next_episode: 0,
             episode_seed: 0,
-            network,
             smc,
             dbs: DbsTrain::new(0.0)?,
-            readout: StepBetaReadout::new(config, timing)?,
             steps: 0,
             done: true,
             info: DbsStepInfo {
@@ -469,6 +479,16 @@ impl DbsEnv {
                 error_index: None,
             },
             observation: vec![0.0; config.history_len],
+        };
+        Ok(Self {
+            config: config.clone(),
+            timing,
+            beta_reference,
+            network,
+            readout: StepBetaReadout::new(config, timing)?,
+            lanes: vec![lane; lanes],
+            currents: vec![0.0; lanes],
+            active: vec![false; lanes],
         })
     }
 
@@ -482,74 +502,109 @@ impl DbsEnv {
         self.beta_reference
     }
 
-    /// The seed the current episode's initial state and SMC pulses were drawn from
+    /// The seed `lane`'s current episode's initial state and SMC pulses were drawn from
     /// ([`InitialState::from_seed`], [`SmcPulses::from_seed`]).
-    pub fn episode_seed(&self) -> u64 {
-        self.episode_seed
+    pub fn episode_seed(&self, lane: usize) -> u64 {
+        self.lanes[lane].episode_seed
     }
 
-    /// What the last step (or the reset) measured: EI, P_beta raw and normalised, the
+    /// What `lane`'s last step (or reset) measured: EI, P_beta raw and normalised, the
     /// frequency in force.
-    pub fn info(&self) -> &DbsStepInfo {
-        &self.info
+    pub fn info(&self, lane: usize) -> &DbsStepInfo {
+        &self.lanes[lane].info
     }
 
-    /// Advances one control step at any frequency in 0..=[`crate::bgm::MAX_DBS_HZ`] Hz, 0
-    /// meaning no stimulation: the open-loop and untreated baselines of the evaluation. The
-    /// cost is `C f / 15 Hz`, which is `C i` for the actions' frequencies `15 i`.
-    pub fn step_hz(&mut self, frequency_hz: f64) -> Result<Step<'_>, EnvError> {
-        self.step_hz_observed(frequency_hz, |_| {})
+    /// Advances one control step, in every lane where `frequencies_hz[lane]` is `Some`, at
+    /// any frequency in 0..=[`crate::bgm::MAX_DBS_HZ`] Hz, 0 meaning no stimulation: the
+    /// open-loop and untreated baselines of the evaluation. The cost is `C f / 15 Hz`, which
+    /// is `C i` for the actions' frequencies `15 i`.
+    pub fn step_hz(
+        &mut self,
+        frequencies_hz: &[Option<f64>],
+        steps: &mut [LaneStep],
+    ) -> Result<(), EnvError> {
+        self.step_hz_observed(frequencies_hz, steps, |_, _| {})
     }
 
-    /// [`DbsEnv::step_hz`], calling `on_sample` with the DBS current of every sample.
+    /// [`DbsVecEnv::step_hz`], calling `on_sample(lane, current)` with the DBS current of
+    /// every sample of every stepped lane.
     fn step_hz_observed(
         &mut self,
-        frequency_hz: f64,
-        mut on_sample: impl FnMut(f64),
-    ) -> Result<Step<'_>, EnvError> {
-        if self.done {
-            return Err(EnvError::EpisodeOver);
+        frequencies_hz: &[Option<f64>],
+        steps: &mut [LaneStep],
+        mut on_sample: impl FnMut(usize, f64),
+    ) -> Result<(), EnvError> {
+        let n_lanes = self.lanes.len();
+        crate::vec_env::check_lanes(n_lanes, frequencies_hz.len(), steps.len())?;
+        // Scratch is not serialised: size it after a checkpoint's load.
+        self.currents.resize(n_lanes, 0.0);
+        self.active.resize(n_lanes, false);
+        for (lane, frequency_hz) in self.lanes.iter().zip(frequencies_hz) {
+            if frequency_hz.is_some() && lane.done {
+                return Err(EnvError::EpisodeOver);
+            }
         }
-        self.dbs.set_frequency(frequency_hz)?;
+        for ((lane, frequency_hz), active) in self
+            .lanes
+            .iter_mut()
+            .zip(frequencies_hz)
+            .zip(&mut self.active)
+        {
+            *active = frequency_hz.is_some();
+            if let Some(hz) = frequency_hz {
+                lane.dbs.set_frequency(*hz)?;
+            }
+        }
         for _ in 0..self.timing.step_samples {
-            let current = self.dbs.current_at(self.network.sample(0) + 1);
-            on_sample(current);
-            self.network.step(std::slice::from_ref(&current))?;
+            for (index, lane) in self.lanes.iter_mut().enumerate() {
+                if self.active[index] {
+                    let current = lane.dbs.current_at(self.network.sample(index) + 1);
+                    on_sample(index, current);
+                    self.currents[index] = current;
+                }
+            }
+            self.network.step_some(&self.currents, &self.active)?;
         }
-        self.steps += 1;
-        self.done = self.steps >= self.config.steps_per_episode;
-        self.measure_step(frequency_hz);
-        self.observation.copy_within(1.., 0);
-        let newest = self.observed_value(self.info.beta_normalised);
-        *self.observation.last_mut().expect("history_len >= 1") = newest;
-        // f / 15 is exactly i for the actions' frequencies, so the cost is exactly C i.
-        let cost = self.config.stimulation_cost * (frequency_hz / FREQUENCY_STEP_HZ);
-        Ok(Step {
-            observation: &self.observation,
-            reward: -self.info.beta_normalised - cost,
-            terminated: false,
-            truncated: self.done,
-        })
+        for (index, frequency_hz) in frequencies_hz.iter().enumerate() {
+            let Some(frequency_hz) = *frequency_hz else {
+                continue;
+            };
+            self.measure_step(index, frequency_hz);
+            let lane = &mut self.lanes[index];
+            lane.steps += 1;
+            lane.done = lane.steps >= self.config.steps_per_episode;
+            lane.observation.copy_within(1.., 0);
+            let newest = observed_value(&self.config, lane.info.beta_normalised);
+            *lane.observation.last_mut().expect("history_len >= 1") = newest;
+            // f / 15 is exactly i for the actions' frequencies, so the cost is exactly C i.
+            let cost = self.config.stimulation_cost * (frequency_hz / FREQUENCY_STEP_HZ);
+            steps[index] = LaneStep {
+                reward: -lane.info.beta_normalised - cost,
+                terminated: false,
+                truncated: lane.done,
+            };
+        }
+        Ok(())
     }
 
-    /// Records the step that just ended in `info`, then forgets the spikes that no later
-    /// read-out will look at.
-    fn measure_step(&mut self, frequency_hz: f64) {
-        let end_sample = self.network.sample(0);
+    /// Records the step of `lane` that just ended in its `info`, then forgets the spikes
+    /// that no later read-out will look at.
+    fn measure_step(&mut self, lane: usize, frequency_hz: f64) {
+        let end_sample = self.network.sample(lane);
         let end_ms = end_sample as f64 * DT_MS;
-        let beta_power = self.readout.step_beta(&self.network, 0, end_sample);
+        let beta_power = self.readout.step_beta(&self.network, lane, end_sample);
         let ei_window = TimeWindow {
             start_ms: (end_ms - self.config.ei_window_ms).max(TRANSIENT_MS),
             end_ms,
         };
-        self.info = DbsStepInfo {
+        self.lanes[lane].info = DbsStepInfo {
             time_ms: end_ms,
             frequency_hz,
             beta_power,
             beta_normalised: beta_power / self.beta_reference,
             error_index: error_index(
-                self.network.nucleus_spike_samples(0, Nucleus::Thalamus),
-                self.smc.onsets_ms(),
+                self.network.nucleus_spike_samples(lane, Nucleus::Thalamus),
+                self.lanes[lane].smc.onsets_ms(),
                 ei_window,
             ),
         };
@@ -557,24 +612,28 @@ impl DbsEnv {
         let lookback_ms = self.config.beta_window_ms.max(self.config.ei_window_ms);
         let lookback_samples = (lookback_ms / DT_MS).ceil() as u64;
         self.network
-            .forget_spikes_before(0, end_sample.saturating_sub(lookback_samples));
+            .forget_spikes_before(lane, end_sample.saturating_sub(lookback_samples));
     }
+}
 
-    /// A normalised P_beta as the agent sees it: as is, or quantised.
-    fn observed_value(&self, beta_normalised: f64) -> f32 {
-        match self.config.observation_levels {
-            None => beta_normalised as f32,
-            Some(levels) => {
-                let top = self.config.observation_max;
-                let steps = (levels - 1) as f64;
-                let level = (beta_normalised.clamp(0.0, top) / top * steps).round();
-                (level / steps * top) as f32
-            }
+/// A normalised P_beta as the agent sees it: as is, or quantised.
+fn observed_value(config: &DbsConfig, beta_normalised: f64) -> f32 {
+    match config.observation_levels {
+        None => beta_normalised as f32,
+        Some(levels) => {
+            let top = config.observation_max;
+            let steps = (levels - 1) as f64;
+            let level = (beta_normalised.clamp(0.0, top) / top * steps).round();
+            (level / steps * top) as f32
         }
     }
 }
 
-impl Env for DbsEnv {
+impl VecEnv for DbsVecEnv {
+    fn lanes(&self) -> usize {
+        self.lanes.len()
+    }
+
     fn observation_dim(&self) -> usize {
         self.config.history_len
     }
@@ -583,43 +642,142 @@ impl Env for DbsEnv {
         N_FREQUENCIES
     }
 
-    /// Draws a new network from the next seed of the env's stream (`Some(seed)` restarts the
-    /// stream at `seed`), warms it up without stimulation, and fills the whole history with
-    /// the P_beta of the warm-up's last step-length interval.
-    fn reset(&mut self, seed: Option<u64>) -> &[f32] {
-        if let Some(seed) = seed {
-            self.stream_seed = seed;
-            self.next_episode = 0;
+    /// Draws each lane's new network from the next seed of its stream (`Some(seed)` restarts
+    /// the stream at `seed`), warms the new networks up together without stimulation, and
+    /// fills each lane's whole history with the P_beta of the warm-up's last step-length
+    /// interval.
+    fn reset(&mut self, resets: &[(usize, Option<u64>)]) {
+        if resets.is_empty() {
+            return;
         }
-        self.episode_seed = episode_seed(self.stream_seed, self.next_episode);
-        self.next_episode += 1;
+        let mut seeds = Vec::with_capacity(resets.len());
+        for &(index, seed) in resets {
+            let lane = &mut self.lanes[index];
+            if let Some(seed) = seed {
+                lane.stream_seed = seed;
+                lane.next_episode = 0;
+            }
+            lane.episode_seed = episode_seed(lane.stream_seed, lane.next_episode);
+            lane.next_episode += 1;
+            seeds.push(lane.episode_seed);
+        }
         let total_samples = self.timing.episode_samples(self.config.steps_per_episode);
-        self.network = warmed_up_network(
+        let warm = warmed_up_network(
             &self.config,
             self.config.condition,
-            &[self.episode_seed],
+            &seeds,
             self.timing,
             total_samples,
         )
         .expect("a validated config builds a valid network");
-        self.smc = SmcPulses::from_seed(self.episode_seed, total_samples as f64 * DT_MS);
-        self.dbs = DbsTrain::new(0.0).expect("0 Hz is a valid frequency");
-        self.steps = 0;
-        self.done = false;
-        self.measure_step(0.0);
-        let value = self.observed_value(self.info.beta_normalised);
-        self.observation.iter_mut().for_each(|x| *x = value);
-        &self.observation
+        for (warm_lane, &(index, _)) in resets.iter().enumerate() {
+            self.network
+                .copy_lane_from(index, &warm, warm_lane)
+                .expect("the same model");
+            let lane = &mut self.lanes[index];
+            lane.smc = SmcPulses::from_seed(lane.episode_seed, total_samples as f64 * DT_MS);
+            lane.dbs = DbsTrain::new(0.0).expect("0 Hz is a valid frequency");
+            lane.steps = 0;
+            lane.done = false;
+            self.measure_step(index, 0.0);
+            let lane = &mut self.lanes[index];
+            let value = observed_value(&self.config, lane.info.beta_normalised);
+            lane.observation.iter_mut().for_each(|x| *x = value);
+        }
+    }
+
+    fn observation(&self, lane: usize) -> &[f32] {
+        &self.lanes[lane].observation
+    }
+
+    fn step(&mut self, actions: &[Option<usize>], steps: &mut [LaneStep]) -> Result<(), EnvError> {
+        let mut frequencies_hz = Vec::with_capacity(actions.len());
+        for &action in actions {
+            if let Some(action) = action
+                && action >= N_FREQUENCIES
+            {
+                return Err(EnvError::InvalidAction {
+                    action,
+                    n_actions: N_FREQUENCIES,
+                });
+            }
+            frequencies_hz.push(action.map(action_frequency_hz));
+        }
+        self.step_hz(&frequencies_hz, steps)
+    }
+}
+
+/// The closed-loop DBS environment of one network: a [`DbsVecEnv`] of one lane, as an
+/// [`Env`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DbsEnv {
+    batch: DbsVecEnv,
+}
+
+impl DbsEnv {
+    /// See [`DbsVecEnv::new`].
+    pub fn new(config: &DbsConfig, beta_reference: f64) -> Result<Self, EnvError> {
+        Ok(Self {
+            batch: DbsVecEnv::new(config, beta_reference, 1)?,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DbsConfig {
+        self.batch.config()
+    }
+
+    /// See [`DbsVecEnv::beta_reference`].
+    pub fn beta_reference(&self) -> f64 {
+        self.batch.beta_reference()
+    }
+
+    /// See [`DbsVecEnv::episode_seed`].
+    pub fn episode_seed(&self) -> u64 {
+        self.batch.episode_seed(0)
+    }
+
+    /// See [`DbsVecEnv::info`].
+    pub fn info(&self) -> &DbsStepInfo {
+        self.batch.info(0)
+    }
+
+    /// See [`DbsVecEnv::step_hz`].
+    pub fn step_hz(&mut self, frequency_hz: f64) -> Result<Step<'_>, EnvError> {
+        let mut steps = [LaneStep::default()];
+        self.batch.step_hz(&[Some(frequency_hz)], &mut steps)?;
+        Ok(self.lane_step(steps[0]))
+    }
+
+    fn lane_step(&self, step: LaneStep) -> Step<'_> {
+        Step {
+            observation: self.batch.observation(0),
+            reward: step.reward,
+            terminated: step.terminated,
+            truncated: step.truncated,
+        }
+    }
+}
+
+impl Env for DbsEnv {
+    fn observation_dim(&self) -> usize {
+        self.batch.observation_dim()
+    }
+
+    fn n_actions(&self) -> usize {
+        N_FREQUENCIES
+    }
+
+    /// See [`DbsVecEnv`]'s reset.
+    fn reset(&mut self, seed: Option<u64>) -> &[f32] {
+        self.batch.reset(&[(0, seed)]);
+        self.batch.observation(0)
     }
 
     fn step(&mut self, action: usize) -> Result<Step<'_>, EnvError> {
-        if action >= N_FREQUENCIES {
-            return Err(EnvError::InvalidAction {
-                action,
-                n_actions: N_FREQUENCIES,
-            });
-        }
-        self.step_hz(action_frequency_hz(action))
+        let mut steps = [LaneStep::default()];
+        self.batch.step(&[Some(action)], &mut steps)?;
+        Ok(self.lane_step(steps[0]))
     }
 }
 
@@ -665,15 +823,16 @@ mod tests {
     #[test]
     fn pulse_train_stays_continuous_when_the_frequency_changes() {
         let actions = [8, 0, 11, 3, 3, 5, 1, 10, 0, 0, 7, 2];
-        let mut env = DbsEnv::new(&config(actions.len()), 1.0).unwrap();
-        env.reset(Some(11));
+        let mut env = DbsVecEnv::new(&config(actions.len()), 1.0, 1).unwrap();
+        env.reset(&[(0, Some(11))]);
         let first_sample = env.network.sample(0) + 1;
         // Per sample: the DBS current the network got and the frequency in force.
         let mut currents = Vec::new();
         let mut in_force_hz = Vec::new();
         for &action in &actions {
             let hz = action_frequency_hz(action);
-            env.step_hz_observed(hz, |current| {
+            let mut steps = [LaneStep::default()];
+            env.step_hz_observed(&[Some(hz)], &mut steps, |_, current| {
                 currents.push(current);
                 in_force_hz.push(hz);
             })
@@ -847,10 +1006,9 @@ mod tests {
             observation_max: 2.0,
             ..config(3)
         };
-        let env = DbsEnv::new(&config, 1.0).unwrap();
         let observed: Vec<f32> = [0.0, 0.24, 0.26, 0.74, 1.0, 1.9, 7.0, -0.1]
             .iter()
-            .map(|&x| env.observed_value(x))
+            .map(|&x| observed_value(&config, x))
             .collect();
         assert_eq!(observed, [0.0, 0.0, 0.5, 0.5, 1.0, 2.0, 2.0, 0.0]);
     }
@@ -870,6 +1028,48 @@ mod tests {
         other.reset(None);
         assert_eq!(other.episode_seed(), second_seed);
         assert_ne!(run(&mut env, 10, &actions), first);
+    }
+
+    #[test]
+    fn each_lane_of_a_batch_is_the_env_alone() {
+        // Lane 1 sits out some steps and lane 2 restarts its episode in the middle, so the
+        // lanes' networks are at different samples.
+        let steps_per_episode = 4;
+        let mut batch = DbsVecEnv::new(&config(steps_per_episode), 2e-3, 3).unwrap();
+        batch.reset(&[(0, Some(5)), (1, Some(6)), (2, Some(7))]);
+        let mut alone: Vec<DbsEnv> = (5..8)
+            .map(|seed| {
+                let mut env = DbsEnv::new(&config(steps_per_episode), 2e-3).unwrap();
+                env.reset(Some(seed));
+                env
+            })
+            .collect();
+        let mut steps = [LaneStep::default(); 3];
+        for t in 0..steps_per_episode {
+            let actions = [Some(t), (t != 1).then_some(8), Some(11 - t)];
+            if t == 2 {
+                batch.reset(&[(2, None)]);
+                alone[2].reset(None);
+            }
+            batch.step(&actions, &mut steps).unwrap();
+            for (lane, env) in alone.iter_mut().enumerate() {
+                let Some(action) = actions[lane] else {
+                    continue;
+                };
+                let step = env.step(action).unwrap();
+                assert_eq!(
+                    batch.observation(lane),
+                    step.observation,
+                    "lane {lane}, t {t}"
+                );
+                assert_eq!(steps[lane].reward, step.reward, "lane {lane}, t {t}");
+                assert_eq!(steps[lane].truncated, step.truncated);
+                assert_eq!(batch.info(lane), env.info());
+            }
+        }
+        assert!(steps[0].truncated && !steps[1].truncated && !steps[2].truncated);
+        let finished = batch.step(&[Some(0), None, None], &mut steps);
+        assert_eq!(finished.unwrap_err(), EnvError::EpisodeOver);
     }
 
     #[test]

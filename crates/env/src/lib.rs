@@ -5,8 +5,10 @@
 //! auto-reset. Observations are `f32` vectors that the environment owns and lends out, so a
 //! step allocates nothing.
 //!
-//! [`PrMdp`] wraps any environment with PR-MDP action mixing: it sees two action indices and a
-//! coin, never the policies behind them.
+//! [`VecEnv`] steps a batch of lanes in one call (Gymnasium's `VectorEnv`, no auto-reset):
+//! [`EnvLanes`] makes one of any [`Env`], [`DbsVecEnv`] simulates all its lanes' networks in
+//! one batched pass. [`PrMdp`] wraps a vector environment with PR-MDP action mixing, a coin
+//! per lane: it sees two action indices per lane, never the policies behind them.
 //!
 //! Architecture invariant: this crate knows nothing of agents or Burn.
 
@@ -15,15 +17,17 @@ mod dbs;
 mod error;
 mod nchain;
 mod prmdp;
+mod vec_env;
 
 pub use dbs::{
-    BetaCalibration, DbsConfig, DbsEnv, DbsStepInfo, FREQUENCY_STEP_HZ, N_FREQUENCIES,
+    BetaCalibration, DbsConfig, DbsEnv, DbsStepInfo, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES,
     action_frequency_hz,
 };
 pub use error::{CsvProblem, EnvError};
 pub use nchain::oracle as nchain_oracle;
 pub use nchain::{NChain, NChainConfig};
 pub use prmdp::{Actor, CoinRng, MixedStep, PrMdp};
+pub use vec_env::{EnvLanes, LaneStep, VecEnv};
 
 /// What one call to [`Env::step`] returns.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,7 +7,7 @@
 use rand::RngExt;
 use real_agent::rng::{StreamRng, stream};
 use real_agent::{Agent, AgentSnapshot};
-use real_env::{Actor, Env, PrMdp};
+use real_env::{Actor, PrMdp, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::rollout::{
@@ -131,7 +131,7 @@ impl TestOutcome {
 /// with each lane's networks from its best evaluation. `on_progress` gets the step count
 /// every 100 steps. Returns how each lane trained.
 #[allow(clippy::too_many_arguments)]
-pub fn train_attacker<E: Env + Clone>(
+pub fn train_attacker<E: VecEnv + Clone>(
     protagonist: &mut dyn Agent,
     attacker: &mut dyn Agent,
     env: &E,
@@ -231,7 +231,7 @@ pub fn train_attacker<E: Env + Clone>(
 /// `episodes` greedy test episodes of `protagonist` per lane under `attacker` (`trained`
 /// must then be given) with probability `p`. The test episodes and coins come from the same
 /// streams whatever the attacker, so conditions differ only by who takes over.
-pub fn test_protagonist<E: Env + Clone>(
+pub fn test_protagonist<E: VecEnv + Clone>(
     protagonist: &mut dyn Agent,
     attacker: Attacker,
     trained: Option<&mut (dyn Agent + 'static)>,
@@ -267,7 +267,7 @@ pub fn test_protagonist<E: Env + Clone>(
 
 /// Per lane, the returns of `episodes` greedy episodes of `protagonist` against `opponent` at
 /// probability `p`, on the episodes and coins of `streams`.
-fn attacked_returns<E: Env + Clone>(
+fn attacked_returns<E: VecEnv + Clone>(
     protagonist: &mut dyn Agent,
     mut opponent: Opponent,
     env: &E,
@@ -276,10 +276,11 @@ fn attacked_returns<E: Env + Clone>(
     episodes: usize,
     streams: &TestStreams,
 ) -> Result<Vec<Vec<f64>>, RobustError> {
-    let mut envs = seeds
+    let coins = seeds
         .iter()
-        .map(|&seed| PrMdp::new(env.clone(), p, stream(seed, streams.coin)))
-        .collect::<Result<Vec<_>, _>>()?;
+        .map(|&seed| stream(seed, streams.coin))
+        .collect();
+    let mut mixed = PrMdp::new(env.clone(), p, coins)?;
     let test_seeds: Vec<Vec<u64>> = seeds
         .iter()
         .map(|&seed| {
@@ -287,7 +288,13 @@ fn attacked_returns<E: Env + Clone>(
             (0..episodes).map(|_| rng.random::<u64>()).collect()
         })
         .collect();
-    play_episodes(protagonist, &mut opponent, &mut envs, &test_seeds, episodes)
+    play_episodes(
+        protagonist,
+        &mut opponent,
+        &mut mixed,
+        &test_seeds,
+        episodes,
+    )
 }
 
 /// The [`Opponent`] that plays `attacker`: the random one draws from `random` (one stream

@@ -15,6 +15,9 @@ pub enum RobustError {
     /// The agent was built for another number of lanes (seeds) than the run has.
     #[error("the agent has {agent} lanes, the run has {run}")]
     LaneMismatch { agent: usize, run: usize },
+    /// The vector environment has another number of lanes than the run has seeds.
+    #[error("the environment has {env} lanes, the run has {run}")]
+    EnvLaneMismatch { env: usize, run: usize },
     /// A checkpoint does not fit the run being resumed.
     #[error("checkpoint does not fit this run: {0}")]
     Checkpoint(String),

@@ -4,7 +4,7 @@
 //! DBS, the Fig. 3 time lines, unattacked and under the trained attacker).
 
 use real_agent::{Agent, AgentConfig, BackendKind, build_agent};
-use real_env::{DbsEnv, Env, NChain, nchain_oracle};
+use real_env::{DbsVecEnv, Env, EnvLanes, NChain, VecEnv, nchain_oracle};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -102,7 +102,7 @@ fn trained_agent(attacker: &mut Option<TrainedAttacker>) -> Option<&mut (dyn Age
 /// against the frozen `protagonist` as `robust` says (at `robust.attack_train_p()`, until
 /// [`RobustConfig::attack_schedule`] stops it), with how each lane trained; `None` if the
 /// budget is 0.
-pub fn train_fresh_attacker<E: Env + Clone>(
+pub fn train_fresh_attacker<E: VecEnv + Clone>(
     setup: &FinalTestSetup,
     robust: &RobustConfig,
     protagonist: &mut dyn Agent,
@@ -141,7 +141,7 @@ pub fn train_fresh_attacker<E: Env + Clone>(
 
 /// The protagonist's test under no adversary, a random one and (if given) the trained one:
 /// per lane, one outcome per attacker.
-pub fn attack_outcomes<E: Env + Clone>(
+pub fn attack_outcomes<E: VecEnv + Clone>(
     protagonist: &mut dyn Agent,
     mut trained: Option<&mut (dyn Agent + 'static)>,
     env: &E,
@@ -199,8 +199,9 @@ impl ExactAttack {
     }
 }
 
-/// An environment a run can train on, with the test it adds after training.
-pub trait RunEnv: Env + Clone + Serialize + DeserializeOwned {
+/// A vector environment a run can train on (a lane per seed), with the test it adds after
+/// training.
+pub trait RunEnv: VecEnv + Clone + Serialize + DeserializeOwned {
     /// Per lane, the exact values of the attack test at probability `p` for the final
     /// `protagonist` (and the trained `attacker`, if any); `None` for an env without an
     /// oracle (the default).
@@ -229,17 +230,17 @@ pub trait RunEnv: Env + Clone + Serialize + DeserializeOwned {
 
 /// N-Chain has an exact oracle: each agent's greedy policy, read off at every state, is
 /// evaluated by dynamic programming.
-impl RunEnv for NChain {
+impl RunEnv for EnvLanes<NChain> {
     fn exact_attack(
         &self,
         p: f64,
         protagonist: &mut dyn Agent,
         attacker: Option<&mut (dyn Agent + 'static)>,
     ) -> Result<Option<Vec<ExactAttack>>, RobustError> {
-        let chain = self.config();
-        let protagonists = chain_policies(self, protagonist)?;
+        let chain = self.lane(0).config();
+        let protagonists = chain_policies(self.lane(0), protagonist)?;
         let attackers = match attacker {
-            Some(a) => Some(chain_policies(self, a)?),
+            Some(a) => Some(chain_policies(self.lane(0), a)?),
             None => None,
         };
         let robust_optimum_return = nchain_oracle::robust_optimum_return(&chain, p)?;
@@ -277,7 +278,7 @@ fn chain_policies(chain: &NChain, agent: &mut dyn Agent) -> Result<Vec<Vec<usize
 
 /// DBS: the Fig. 3 time lines of the final controller, unattacked and, for a run with a
 /// trained attacker, under it at `p`.
-impl RunEnv for DbsEnv {
+impl RunEnv for DbsVecEnv {
     fn final_test(
         &self,
         timeline: &TimelineSpec,

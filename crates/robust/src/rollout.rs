@@ -21,7 +21,7 @@
 use rand::RngExt;
 use real_agent::rng::{StreamRng, stream};
 use real_agent::{Agent, Bootstrap, Transition};
-use real_env::{Actor, Env, PrMdp};
+use real_env::{Actor, MixedStep, PrMdp, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::delay::DelayedFeedback;
@@ -82,11 +82,11 @@ pub struct SideStreams {
     pub delay: &'static str,
 }
 
-/// One learner's training environments, one per lane, and the delayed feedback between them
-/// and the learner.
+/// One learner's training environments (a vector env, a lane per seed) and the delayed
+/// feedback between them and the learner.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Side<E> {
-    pub envs: Vec<PrMdp<E>>,
+pub struct Side<V> {
+    pub env: PrMdp<V>,
     /// Current observation of every lane, lane-major.
     pub obs: Vec<f32>,
     pub feedback: Vec<DelayedFeedback>,
@@ -96,30 +96,38 @@ pub struct Side<E> {
     pub adversary_actions: Vec<u64>,
 }
 
-impl<E: Env + Clone> Side<E> {
-    /// Fresh envs for `seeds`, PR-MDP with probability `p`; starts every lane's first episode
-    /// (`learner.begin_episode`).
+impl<V: VecEnv + Clone> Side<V> {
+    /// Fresh envs (a copy of `env`, one lane per seed), PR-MDP with probability `p`; starts
+    /// every lane's first episode (`learner.begin_episode`).
     pub fn new(
-        env: &E,
+        env: &V,
         seeds: &[u64],
         p: f64,
         delay: DelayConfig,
         streams: SideStreams,
         learner: &mut dyn Agent,
     ) -> Result<Self, RobustError> {
+        let coins = seeds
+            .iter()
+            .map(|&seed| stream(seed, streams.coin))
+            .collect();
+        let mut mixed = PrMdp::new(env.clone(), p, coins)?;
+        let resets: Vec<(usize, Option<u64>)> = seeds
+            .iter()
+            .enumerate()
+            .map(|(lane, &seed)| (lane, Some(stream(seed, streams.env).random::<u64>())))
+            .collect();
+        mixed.reset(&resets);
         let obs_dim = env.observation_dim();
         let mut side = Self {
-            envs: Vec::with_capacity(seeds.len()),
             obs: Vec::with_capacity(seeds.len() * obs_dim),
+            env: mixed,
             feedback: Vec::with_capacity(seeds.len()),
             env_steps: 0,
             adversary_actions: vec![0; seeds.len()],
         };
         for (lane, &seed) in seeds.iter().enumerate() {
-            let mut mixed = PrMdp::new(env.clone(), p, stream(seed, streams.coin))?;
-            let reset_seed = stream(seed, streams.env).random::<u64>();
-            side.obs.extend_from_slice(mixed.reset(Some(reset_seed)));
-            side.envs.push(mixed);
+            side.obs.extend_from_slice(side.env.observation(lane));
             let mut feedback = DelayedFeedback::new(delay, stream(seed, streams.delay), obs_dim);
             learner.begin_episode(lane);
             feedback.begin_episode(); // nothing is pending before the first episode
@@ -129,13 +137,13 @@ impl<E: Env + Clone> Side<E> {
     }
 }
 
-impl<E: Env> Side<E> {
+impl<V: VecEnv> Side<V> {
     pub fn lanes(&self) -> usize {
-        self.envs.len()
+        self.env.lanes()
     }
 
     pub fn observation_dim(&self) -> usize {
-        self.envs[0].observation_dim()
+        self.env.observation_dim()
     }
 }
 
@@ -149,6 +157,12 @@ pub struct Scratch {
     /// The actions the env executed.
     executed: Vec<usize>,
     rewards: Vec<f32>,
+    /// Each lane's PR-MDP step.
+    mixed: Vec<MixedStep>,
+    /// Steps this step (not waiting).
+    active: Vec<bool>,
+    /// The lanes whose episode ended, with no seed: their resets.
+    resets: Vec<(usize, Option<u64>)>,
     /// Lane-major next observations.
     next_obs: Vec<f32>,
     /// The opponent's greedy actions at the next observations.
@@ -167,6 +181,9 @@ impl Scratch {
             other: vec![0; lanes],
             executed: vec![0; lanes],
             rewards: vec![0.0; lanes],
+            mixed: vec![MixedStep::default(); lanes],
+            active: vec![false; lanes],
+            resets: Vec::with_capacity(lanes),
             next_obs: vec![0.0; lanes * obs_dim],
             next_other: vec![0; lanes],
             terminal: vec![false; lanes],
@@ -179,8 +196,8 @@ impl Scratch {
 /// One env step of every lane not `waiting`, with `learner` (playing `role`) acting to learn
 /// and `opponent` frozen, acting greedily, whenever the coin gives it the step. Without an
 /// opponent the side must be unattacked (p = 0). Sets `scratch.ended`.
-pub fn learning_step<E: Env>(
-    side: &mut Side<E>,
+pub fn learning_step<V: VecEnv>(
+    side: &mut Side<V>,
     role: Actor,
     learner: &mut dyn Agent,
     mut opponent: Option<&mut dyn Agent>,
@@ -190,8 +207,9 @@ pub fn learning_step<E: Env>(
     learner.act(&side.obs, &mut scratch.own)?;
     // Coins first, so the frozen policy runs only on the steps where it can act.
     let mut opponent_acts = false;
-    for (lane, env) in side.envs.iter_mut().enumerate() {
-        if !scratch.waiting[lane] && env.draw_actor() != role {
+    for lane in 0..side.lanes() {
+        scratch.active[lane] = !scratch.waiting[lane];
+        if scratch.active[lane] && side.env.draw_actor(lane) != role {
             opponent_acts = true;
         }
     }
@@ -199,35 +217,40 @@ pub fn learning_step<E: Env>(
         Some(opponent) if opponent_acts => opponent.act_greedy(&side.obs, &mut scratch.other)?,
         _ => scratch.other.copy_from_slice(&scratch.own),
     }
+    let (protagonist_actions, adversary_actions) = match role {
+        Actor::Protagonist => (&scratch.own, &scratch.other),
+        Actor::Adversary => (&scratch.other, &scratch.own),
+    };
+    side.env.step(
+        protagonist_actions,
+        adversary_actions,
+        &scratch.active,
+        &mut scratch.mixed,
+    )?;
     let d = side.observation_dim();
-    for (lane, env) in side.envs.iter_mut().enumerate() {
+    for lane in 0..side.lanes() {
         scratch.ended[lane] = false;
-        if scratch.waiting[lane] {
+        if !scratch.active[lane] {
             continue;
         }
-        let (own, other) = (scratch.own[lane], scratch.other[lane]);
-        let (protagonist_action, adversary_action) = match role {
-            Actor::Protagonist => (own, other),
-            Actor::Adversary => (other, own),
-        };
-        let mixed = env.step(protagonist_action, adversary_action)?;
+        let mixed = scratch.mixed[lane];
         if mixed.actor == Actor::Adversary {
             side.adversary_actions[lane] += 1;
         }
-        scratch.executed[lane] = if mixed.actor == role { own } else { other };
+        scratch.executed[lane] = mixed.executed_action;
         scratch.rewards[lane] = match role {
             Actor::Protagonist => mixed.protagonist_reward(),
             Actor::Adversary => mixed.adversary_reward(),
         } as f32;
         let step = mixed.step;
-        scratch.next_obs[lane * d..(lane + 1) * d].copy_from_slice(step.observation);
+        scratch.next_obs[lane * d..(lane + 1) * d].copy_from_slice(side.env.observation(lane));
         scratch.terminal[lane] =
             step.terminated || (step.truncated && !options.bootstrap_on_truncation);
         scratch.ended[lane] = step.done();
     }
     // The full-gap target needs the opponent's choice at every next state, unless the learner
     // acts at every step (then it is the max target).
-    let p = side.envs[0].p();
+    let p = side.env.p();
     let next_actions = match opponent {
         Some(opponent) if options.rule.bootstrap(role, p) != Bootstrap::Max => {
             opponent.act_greedy(&scratch.next_obs, &mut scratch.next_other)?;
@@ -235,8 +258,9 @@ pub fn learning_step<E: Env>(
         }
         _ => false,
     };
-    for (lane, env) in side.envs.iter_mut().enumerate() {
-        if scratch.waiting[lane] {
+    scratch.resets.clear();
+    for lane in 0..side.lanes() {
+        if !scratch.active[lane] {
             continue;
         }
         let (action, next_action) = match options.rule {
@@ -260,15 +284,20 @@ pub fn learning_step<E: Env>(
             learner.remember(lane, &transition);
         }
         if scratch.ended[lane] {
-            obs.copy_from_slice(env.reset(None));
-            learner.begin_episode(lane);
-            for trajectory in side.feedback[lane].begin_episode() {
-                for i in 0..trajectory.len() {
-                    learner.remember(lane, &trajectory.transition(i));
-                }
-            }
+            scratch.resets.push((lane, None));
         } else {
             obs.copy_from_slice(next_obs);
+        }
+    }
+    // The lanes whose episode ended start the next one together.
+    side.env.reset(&scratch.resets);
+    for &(lane, _) in &scratch.resets {
+        side.obs[lane * d..(lane + 1) * d].copy_from_slice(side.env.observation(lane));
+        learner.begin_episode(lane);
+        for trajectory in side.feedback[lane].begin_episode() {
+            for i in 0..trajectory.len() {
+                learner.remember(lane, &trajectory.transition(i));
+            }
         }
     }
     side.env_steps += 1;
@@ -288,55 +317,62 @@ pub enum Opponent<'a> {
     Greedy(&'a mut dyn Agent),
 }
 
-/// `episodes` greedy episodes of `protagonist` on `envs` (one per lane); episode `i` of lane
-/// `k` starts from `reset(seeds[k][i])`. Returns every episode's undiscounted return of the
-/// protagonist, per lane. Lanes play their episodes together.
-pub fn play_episodes<E: Env>(
+/// `episodes` greedy episodes of `protagonist` on `env`'s lanes; episode `i` of lane `k`
+/// starts from `reset(seeds[k][i])`. Returns every episode's undiscounted return of the
+/// protagonist, per lane. Lanes play their episodes together; a lane whose episode is over
+/// sits out until every lane's is.
+pub fn play_episodes<V: VecEnv>(
     protagonist: &mut dyn Agent,
     opponent: &mut Opponent,
-    envs: &mut [PrMdp<E>],
+    env: &mut PrMdp<V>,
     seeds: &[Vec<u64>],
     episodes: usize,
 ) -> Result<Vec<Vec<f64>>, RobustError> {
-    let lanes = envs.len();
-    let d = envs[0].observation_dim();
-    let n_actions = envs[0].n_actions();
+    let lanes = env.lanes();
+    let d = env.observation_dim();
+    let n_actions = env.n_actions();
     let mut returns = vec![vec![0.0; episodes]; lanes];
     let mut obs = vec![0.0; lanes * d];
     let (mut actions, mut adversary_actions) = (vec![0; lanes], vec![0; lanes]);
+    let mut mixed = vec![MixedStep::default(); lanes];
     for episode in 0..episodes {
         let mut running = vec![true; lanes];
-        for (lane, env) in envs.iter_mut().enumerate() {
-            obs[lane * d..(lane + 1) * d].copy_from_slice(env.reset(Some(seeds[lane][episode])));
+        let resets: Vec<(usize, Option<u64>)> = (0..lanes)
+            .map(|lane| (lane, Some(seeds[lane][episode])))
+            .collect();
+        env.reset(&resets);
+        for lane in 0..lanes {
+            obs[lane * d..(lane + 1) * d].copy_from_slice(env.observation(lane));
         }
         while running.iter().any(|&r| r) {
             protagonist.act_greedy(&obs, &mut actions)?;
             let attacked = !matches!(opponent, Opponent::None);
             let mut adversary_needed = false;
-            for (lane, env) in envs.iter_mut().enumerate() {
-                adversary_needed |=
-                    attacked && running[lane] && env.draw_actor() == Actor::Adversary;
+            for (lane, &running) in running.iter().enumerate() {
+                adversary_needed |= attacked && running && env.draw_actor(lane) == Actor::Adversary;
             }
             match opponent {
                 Opponent::Greedy(adversary) if adversary_needed => {
                     adversary.act_greedy(&obs, &mut adversary_actions)?
                 }
+                Opponent::Uniform(rngs) => {
+                    // Only the lanes it takes over draw, so lanes stay independent.
+                    for lane in 0..lanes {
+                        if running[lane] && env.draw_actor(lane) == Actor::Adversary {
+                            adversary_actions[lane] = rngs[lane].random_range(0..n_actions);
+                        }
+                    }
+                }
                 _ => {}
             }
-            for (lane, env) in envs.iter_mut().enumerate() {
+            env.step(&actions, &adversary_actions, &running, &mut mixed)?;
+            for lane in 0..lanes {
                 if !running[lane] {
                     continue;
                 }
-                if let Opponent::Uniform(rngs) = opponent {
-                    // Only the lanes it takes over draw, so lanes stay independent.
-                    if env.draw_actor() == Actor::Adversary {
-                        adversary_actions[lane] = rngs[lane].random_range(0..n_actions);
-                    }
-                }
-                let mixed = env.step(actions[lane], adversary_actions[lane])?;
-                returns[lane][episode] += mixed.protagonist_reward();
-                obs[lane * d..(lane + 1) * d].copy_from_slice(mixed.step.observation);
-                running[lane] = !mixed.step.done();
+                returns[lane][episode] += mixed[lane].protagonist_reward();
+                obs[lane * d..(lane + 1) * d].copy_from_slice(env.observation(lane));
+                running[lane] = !mixed[lane].step.done();
             }
         }
     }

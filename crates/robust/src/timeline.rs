@@ -2,7 +2,7 @@
 //! stimulation (a trained controller, an open-loop frequency, or none) switched on for
 //! `on_ms`, with P_beta and the sliding-window Error Index recorded at every control step.
 //!
-//! The time line is one long episode of the run's [`DbsEnv`]: the env's warm-up (not
+//! The time line is one long episode of the run's [`DbsVecEnv`] (all lanes simulated together): the env's warm-up (not
 //! recorded: it holds the model's start-up transient) is the first part of the off period,
 //! and the remaining `off_ms - warmup_ms` are recorded steps at 0 Hz, so a controller's first
 //! observation after switch-on is real untreated history, as in the paper's figure. Episode
@@ -12,7 +12,7 @@
 use rand::RngExt;
 use real_agent::rng::stream;
 use real_agent::{Agent, AgentError};
-use real_env::{DbsConfig, DbsEnv, Env, action_frequency_hz};
+use real_env::{DbsConfig, DbsVecEnv, LaneStep, VecEnv, action_frequency_hz};
 use real_results::layout;
 use real_results::stats::MeanSe;
 use serde::{Deserialize, Serialize};
@@ -279,7 +279,7 @@ pub fn dbs_timelines(
     mut stimulation: Stimulation,
     attacker: Attacker,
     trained: Option<&mut (dyn Agent + 'static)>,
-    env: &DbsEnv,
+    env: &DbsVecEnv,
     seeds: &[u64],
     spec: &TimelineSpec,
     p: f64,
@@ -304,7 +304,7 @@ pub fn dbs_timelines(
         steps_per_episode: off_steps + on_steps,
         ..base.clone()
     };
-    let mut envs = vec![DbsEnv::new(&config, env.beta_reference())?; seeds.len()];
+    let mut envs = DbsVecEnv::new(&config, env.beta_reference(), seeds.len())?;
     let mut env_seeds: Vec<_> = seeds.iter().map(|&s| stream(s, "timeline/env")).collect();
     let mut coins: Vec<_> = seeds.iter().map(|&s| stream(s, "timeline/coin")).collect();
     let mut random: Vec<_> = seeds
@@ -319,10 +319,15 @@ pub fn dbs_timelines(
     let (mut own, mut other) = (vec![0; lanes], vec![0; lanes]);
     let mut attacked = vec![false; lanes];
     let mut timelines = vec![Vec::with_capacity(spec.episodes); lanes];
+    let mut frequencies_hz = vec![None; lanes];
+    let mut lane_steps = vec![LaneStep::default(); lanes];
     for _ in 0..spec.episodes {
-        for (lane, env) in envs.iter_mut().enumerate() {
-            let seed = env_seeds[lane].random::<u64>();
-            obs[lane * d..(lane + 1) * d].copy_from_slice(env.reset(Some(seed)));
+        let resets: Vec<(usize, Option<u64>)> = (0..lanes)
+            .map(|lane| (lane, Some(env_seeds[lane].random::<u64>())))
+            .collect();
+        envs.reset(&resets);
+        for lane in 0..lanes {
+            obs[lane * d..(lane + 1) * d].copy_from_slice(envs.observation(lane));
         }
         let mut steps = vec![Vec::with_capacity(off_steps + on_steps); lanes];
         for t in 0..off_steps + on_steps {
@@ -336,25 +341,26 @@ pub fn dbs_timelines(
                 }
                 adversary_actions(&mut opponent, &obs, &attacked, &mut other)?;
             }
-            for (lane, env) in envs.iter_mut().enumerate() {
-                let frequency_hz = match (&stimulation, on) {
+            for (lane, frequency_hz) in frequencies_hz.iter_mut().enumerate() {
+                *frequency_hz = Some(match (&stimulation, on) {
                     (_, false) | (Stimulation::Off, true) => 0.0,
                     _ if attacked[lane] => action_frequency_hz(other[lane]),
                     (Stimulation::Constant(hz), true) => *hz,
                     (Stimulation::Controller(_), true) => action_frequency_hz(own[lane]),
-                };
-                let step = env.step_hz(frequency_hz)?;
-                let reward = step.reward;
-                obs[lane * d..(lane + 1) * d].copy_from_slice(step.observation);
-                let info = env.info();
+                });
+            }
+            envs.step_hz(&frequencies_hz, &mut lane_steps)?;
+            for lane in 0..lanes {
+                obs[lane * d..(lane + 1) * d].copy_from_slice(envs.observation(lane));
+                let info = envs.info(lane);
                 steps[lane].push(TimelineStep {
                     time_ms: info.time_ms,
                     on,
                     attacked: on && attacked[lane],
-                    frequency_hz,
+                    frequency_hz: info.frequency_hz,
                     beta_normalised: info.beta_normalised,
                     error_index: info.error_index,
-                    reward,
+                    reward: lane_steps[lane].reward,
                 });
             }
         }

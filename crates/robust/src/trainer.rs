@@ -4,7 +4,7 @@
 use rand::RngExt;
 use real_agent::rng::stream;
 use real_agent::{Agent, AgentSnapshot};
-use real_env::{Actor, Env, PrMdp};
+use real_env::{Actor, PrMdp, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use crate::delay::{DelayRecord, DelayedFeedback};
@@ -81,10 +81,10 @@ pub struct TrainerState<E> {
     pub eval_seeds: Vec<Vec<u64>>,
 }
 
-impl<E: Env> TrainerState<E> {
-    /// The environment of lane 0, as it is (for its sizes).
+impl<E: VecEnv> TrainerState<E> {
+    /// The training environment, as it is (for its sizes).
     pub fn env(&self) -> &E {
-        self.side.envs[0].inner()
+        self.side.env.inner()
     }
 }
 
@@ -127,15 +127,15 @@ pub struct Trainer<E> {
     agent: Box<dyn Agent>,
     side: Side<E>,
     adversary: Option<Adversarial<E>>,
-    eval_envs: Vec<PrMdp<E>>,
+    eval_env: PrMdp<E>,
     scratch: Scratch,
     evals: Vec<Vec<EvalRecord>>,
     eval_seeds: Vec<Vec<u64>>,
 }
 
-impl<E: Env + Clone + Serialize> Trainer<E> {
-    /// A fresh run: lane `k` uses `seeds[k]` for its env, coin and delay streams (the agents
-    /// have their own).
+impl<E: VecEnv + Clone + Serialize> Trainer<E> {
+    /// A fresh run on `env`, which has a lane per seed: lane `k` uses `seeds[k]` for its env,
+    /// coin and delay streams (the agents have their own).
     pub fn new(
         config: TrainConfig,
         delay: DelayConfig,
@@ -147,6 +147,12 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
         config.validate()?;
         delay.validate()?;
         check_lanes(agent.as_ref(), seeds.len())?;
+        if env.lanes() != seeds.len() {
+            return Err(RobustError::EnvLaneMismatch {
+                env: env.lanes(),
+                run: seeds.len(),
+            });
+        }
         let p = adversary.as_ref().map_or(0.0, |a| a.config.p);
         let side = Side::new(&env, seeds, p, delay, PROTAGONIST_STREAMS, agent.as_mut())?;
         let adversary = match adversary {
@@ -189,7 +195,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
         let mut adversary = adversary;
         set_bootstraps(agent.as_mut(), adversary.as_mut());
         Ok(Self {
-            eval_envs: vec![PrMdp::unattacked(env.clone()); seeds.len()],
+            eval_env: PrMdp::unattacked(env.clone()),
             scratch: Scratch::new(seeds.len(), env.observation_dim()),
             evals: vec![Vec::new(); seeds.len()],
             config,
@@ -240,12 +246,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
         let mut adversary = adversary;
         set_bootstraps(agent.as_mut(), adversary.as_mut());
         Ok(Self {
-            eval_envs: state
-                .side
-                .envs
-                .iter()
-                .map(|e| PrMdp::unattacked(e.inner().clone()))
-                .collect(),
+            eval_env: PrMdp::unattacked(state.side.env.inner().clone()),
             scratch: Scratch::new(lanes, obs_dim),
             config,
             agent,
@@ -280,9 +281,9 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
         self.agent.as_ref()
     }
 
-    /// The environment of lane 0 (for building more of the same).
+    /// The training environment (for building more of the same).
     pub fn env(&self) -> &E {
-        self.side.envs[0].inner()
+        self.side.env.inner()
     }
 
     /// The protagonist, for testing it after training.
@@ -397,7 +398,7 @@ impl<E: Env + Clone + Serialize> Trainer<E> {
         let returns = play_episodes(
             self.agent.as_mut(),
             &mut Opponent::None,
-            &mut self.eval_envs,
+            &mut self.eval_env,
             &self.eval_seeds,
             self.config.eval_episodes,
         )?;
@@ -495,7 +496,7 @@ fn end_phase_step(phase: &mut Phase, config: &RobustConfig, scratch: &Scratch) {
 
 /// Gives each learner the TD target of `robust.learning_rule` for its probability of acting
 /// (the protagonist alone: the max target).
-fn set_bootstraps(protagonist: &mut dyn Agent, adversary: Option<&mut Adversarial<impl Env>>) {
+fn set_bootstraps(protagonist: &mut dyn Agent, adversary: Option<&mut Adversarial<impl VecEnv>>) {
     if let Some(a) = adversary {
         let rule = a.config.learning_rule;
         let p = a.config.p;

@@ -2,7 +2,7 @@
 //! run resumed mid-protocol with delayed trajectories pending equals an uninterrupted one.
 
 use real_agent::{Agent, AgentConfig, Algo, BackendKind, build_agent};
-use real_env::{NChain, NChainConfig};
+use real_env::{EnvLanes, NChain, NChainConfig};
 use real_robust::{
     AdversarySetup, Attacker, AttackerTraining, DelayConfig, Event, LearningRule, RobustConfig,
     RunEnv, StepOptions, TrainConfig, Trainer, TrainerState, agent_seeds, test_protagonist,
@@ -11,12 +11,14 @@ use real_robust::{
 
 const N: usize = 10;
 
-fn chain() -> NChain {
-    NChain::new(&NChainConfig {
+/// The chain, one lane per seed.
+fn chain(seeds: &[u64]) -> EnvLanes<NChain> {
+    let chain = NChain::new(&NChainConfig {
         n: N,
         horizon: None,
     })
-    .unwrap()
+    .unwrap();
+    EnvLanes::new(chain, seeds.len()).unwrap()
 }
 
 /// DQN with the learning rate that solves N = 10 (tests/train.rs).
@@ -55,13 +57,13 @@ fn greedy_actions(agent: &mut dyn Agent, lanes: usize) -> Vec<Vec<usize>> {
 
 /// Protagonists that solve the chain (seeds 4-6, as in tests/train.rs), trained without
 /// adversary.
-fn solved_protagonists(seeds: &[u64]) -> Trainer<NChain> {
+fn solved_protagonists(seeds: &[u64]) -> Trainer<EnvLanes<NChain>> {
     let mut trainer = Trainer::new(
         train_config(20_000),
         DelayConfig::None,
         dqn(seeds),
         None,
-        chain(),
+        chain(seeds),
         seeds,
     )
     .unwrap();
@@ -89,7 +91,7 @@ fn trained_attacker(
     let training = train_attacker(
         protagonist,
         attacker.as_mut(),
-        &chain(),
+        &chain(seeds),
         seeds,
         p,
         robust.attack_schedule(),
@@ -119,7 +121,7 @@ fn the_adversary_learns_to_push_left() {
         assert!(left * 10 >= 7 * N, "seed {}: {actions:?}", seeds[lane]);
     }
     let mut test = |who: Attacker, trained: Option<&mut (dyn Agent + 'static)>| {
-        test_protagonist(protagonist, who, trained, &chain(), &seeds, p, 50).unwrap()
+        test_protagonist(protagonist, who, trained, &chain(&seeds), &seeds, p, 50).unwrap()
     };
     let random = test(Attacker::Random, None);
     let trained = test(Attacker::Trained, Some(attacker.as_mut()));
@@ -147,7 +149,7 @@ fn at_p_one_percent_the_trained_attacker_does_the_best_responses_damage() {
     let protagonist = trainer.agent_mut();
     let p = 0.01;
     let (mut attacker, training) = trained_attacker(protagonist, &seeds, p, LearningRule::FullGap);
-    let exact = chain()
+    let exact = chain(&seeds)
         .exact_attack(p, protagonist, Some(attacker.as_mut()))
         .unwrap()
         .expect("N-Chain has an oracle");
@@ -166,7 +168,7 @@ fn at_p_one_percent_the_trained_attacker_does_the_best_responses_damage() {
     }
 }
 
-fn real_trainer(seeds: &[u64], delay: DelayConfig) -> Trainer<NChain> {
+fn real_trainer(seeds: &[u64], delay: DelayConfig) -> Trainer<EnvLanes<NChain>> {
     let robust = RobustConfig {
         p: 0.2,
         episodes_per_phase: 3,
@@ -181,14 +183,14 @@ fn real_trainer(seeds: &[u64], delay: DelayConfig) -> Trainer<NChain> {
         delay,
         dqn(seeds),
         Some(adversary),
-        chain(),
+        chain(seeds),
         seeds,
     )
     .unwrap()
 }
 
 /// Stops a run at its first checkpoint and returns the state there.
-fn first_checkpoint(trainer: &mut Trainer<NChain>) -> TrainerState<NChain> {
+fn first_checkpoint(trainer: &mut Trainer<EnvLanes<NChain>>) -> TrainerState<EnvLanes<NChain>> {
     let mut saved = None;
     let result = trainer.run(&mut |event| match event {
         Event::Checkpoint(state) => {
@@ -269,7 +271,7 @@ fn iterations_alternate_k_episodes_of_each_learner() {
         DelayConfig::None,
         dqn(&seeds),
         Some(adversary),
-        chain(),
+        chain(&seeds),
         &seeds,
     )
     .unwrap();

@@ -3,7 +3,7 @@
 //! on, and bad time lines are errors naming their key.
 
 use real_agent::{Agent, AgentConfig, Algo, BackendKind, build_agent};
-use real_env::{DbsConfig, DbsEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES};
+use real_env::{DbsConfig, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES};
 use real_robust::{
     Attacker, RobustError, Stimulation, TimelineSpec, TimelineStep, TimelineSummary, dbs_timelines,
 };
@@ -12,8 +12,8 @@ use real_robust::{
 const REFERENCE: f64 = 1.775e-3;
 const SEEDS: [u64; 2] = [3, 4];
 
-fn env() -> DbsEnv {
-    DbsEnv::new(&DbsConfig::default(), REFERENCE).unwrap()
+fn env() -> DbsVecEnv {
+    DbsVecEnv::new(&DbsConfig::default(), REFERENCE, SEEDS.len()).unwrap()
 }
 
 /// 3 recorded steps off (after the 1000 ms warm-up), 5 on, one time line per seed.

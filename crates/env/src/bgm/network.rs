@@ -262,8 +262,14 @@ impl BatchedNetwork {
                 ),
             });
         }
-        self.check_lanes(lane + 1)?;
-        source.check_lanes(source_lane + 1)?;
+        for (lane, lanes) in [(lane, self.n_lanes), (source_lane, source.n_lanes)] {
+            if lane >= lanes {
+                return Err(EnvError::InvalidConfig {
+                    key: "lane".into(),
+                    message: format!("lane {lane} of a batch of {lanes}"),
+                });
+            }
+        }
         let (lanes, source_lanes) = (self.n_lanes, source.n_lanes);
         for (to, from) in state_arrays!(mut self.state)
             .into_iter()
@@ -944,7 +950,11 @@ mod tests {
             let mut alone = BatchedNetwork::new(&[setup(lane as u64 + 1)], ExpKind::Fast).unwrap();
             let mut train = [DbsTrain::new(130.0).unwrap()];
             run(&mut alone, &mut train, &[true], samples);
-            assert_eq!(lane_fingerprint(&batch, lane), lane_fingerprint(&alone, 0), "lane {lane}");
+            assert_eq!(
+                lane_fingerprint(&batch, lane),
+                lane_fingerprint(&alone, 0),
+                "lane {lane}"
+            );
         }
     }
 
@@ -953,7 +963,8 @@ mod tests {
         let mut source = BatchedNetwork::new(&[setup(7), setup(3)], ExpKind::Fast).unwrap();
         let mut source_trains = vec![DbsTrain::new(130.0).unwrap(); 2];
         run(&mut source, &mut source_trains, &[true, true], 1_000);
-        let mut batch = BatchedNetwork::new(&[setup(1), setup(2), setup(4)], ExpKind::Fast).unwrap();
+        let mut batch =
+            BatchedNetwork::new(&[setup(1), setup(2), setup(4)], ExpKind::Fast).unwrap();
         batch.copy_lane_from(2, &source, 1).unwrap();
         let mut trains = vec![DbsTrain::new(130.0).unwrap(); 3];
         trains[2] = source_trains[1].clone();
