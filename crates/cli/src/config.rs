@@ -74,6 +74,26 @@ impl EnvConfig {
     }
 }
 
+/// Deserialises `[env]` on its own, as the config its `kind` names, so that an error names
+/// the key inside it: serde's tagged enums lose the path below the tag (`env`).
+fn check_env_table(table: &toml::Table) -> Result<()> {
+    let Some(toml::Value::Table(env)) = table.get("env") else {
+        return Ok(()); // missing or not a table: the main pass says so
+    };
+    let mut fields = env.clone();
+    let kind = fields.remove("kind");
+    let fields = toml::Value::Table(fields);
+    let result = match kind.as_ref().and_then(toml::Value::as_str) {
+        Some("nchain") => serde_path_to_error::deserialize::<_, NChainConfig>(fields).map(drop),
+        Some("dbs") => serde_path_to_error::deserialize::<_, DbsConfig>(fields).map(drop),
+        _ => return Ok(()), // an unknown or missing kind: the main pass names it
+    };
+    result.map_err(|e| {
+        let path = e.path().to_string();
+        anyhow!("`env.{path}`: {}", e.into_inner())
+    })
+}
+
 impl RunConfig {
     /// Reads `path` (and the file it `extends`, if any), applies `overrides`
     /// (`key.path=value`), and validates.
@@ -92,6 +112,7 @@ impl RunConfig {
         for item in overrides {
             apply_override(&mut table, item)?;
         }
+        check_env_table(&table)?;
         let de = toml::Value::Table(table);
         let config: RunConfig = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
@@ -360,6 +381,29 @@ algo = "lmcdqn"
         assert!(err(BASE, &["train.eval_every=0"]).contains("`train.eval_every`"));
         assert!(err(BASE, &["env.bogus=3"]).contains("bogus"));
         assert!(err(BASE, &["nope=3"]).contains("nope"));
+    }
+
+    #[test]
+    fn a_bad_dbs_reading_names_its_key() {
+        let dbs = BASE.replace("kind = \"nchain\"\nn = 10", "kind = \"dbs\"");
+        let source = err(&dbs, &["env.beta_source=\"lfp\""]);
+        assert!(source.contains("`env.beta_source`"), "{source}");
+        assert!(
+            source.contains("spikes") && source.contains("potential"),
+            "{source}"
+        );
+        let normalisation = err(&dbs, &["env.beta_normalisation=\"max\""]);
+        assert!(
+            normalisation.contains("`env.beta_normalisation`"),
+            "{normalisation}"
+        );
+        let c = RunConfig::parse(&dbs, &["env.beta_source=\"potential\"".into()]).unwrap();
+        match c.env {
+            EnvConfig::Dbs(dbs) => assert_eq!(dbs.beta_source, real_env::BetaSource::Potential),
+            EnvConfig::Nchain(_) => panic!("a DBS config"),
+        }
+        let typed = err(&dbs, &["env.history_len=-1"]);
+        assert!(typed.contains("`env.history_len`"), "{typed}");
     }
 
     #[test]

@@ -20,8 +20,8 @@ mod prmdp;
 mod vec_env;
 
 pub use dbs::{
-    BetaCalibration, DbsConfig, DbsEnv, DbsStepInfo, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES,
-    action_frequency_hz,
+    BetaCalibration, BetaNormalisation, BetaSource, DbsConfig, DbsEnv, DbsStepInfo, DbsVecEnv,
+    FREQUENCY_STEP_HZ, N_FREQUENCIES, action_frequency_hz,
 };
 pub use error::{CsvProblem, EnvError};
 pub use nchain::oracle as nchain_oracle;

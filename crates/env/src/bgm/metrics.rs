@@ -172,20 +172,42 @@ impl BetaPowerEstimator {
                     self.binned[((sample - start) / SAMPLES_PER_MS) as usize] += 1.0;
                 }
             }
-            let mean = self.binned.iter().sum::<f64>() / self.n_bins as f64;
-            for (bin, w) in self.binned.iter_mut().zip(&self.hann) {
-                *bin = (*bin - mean) * w;
-            }
-            self.fft
-                .process_with_scratch(&mut self.binned, &mut self.spectrum, &mut self.scratch)
-                .expect("the buffers were made by this plan");
-            let band: f64 = self.spectrum[self.band_bins.clone()]
-                .iter()
-                .map(Complex::norm_sqr)
-                .sum();
-            total += band * self.power_scale;
+            total += self.band_power_of_binned();
         }
         Some(total / gpi_spike_samples.len() as f64)
+    }
+
+    /// The beta power of signals already binned per ms (one slice of `window_ms` bins per
+    /// neuron, e.g. mean membrane potentials), in their units squared: the same estimate as
+    /// [`BetaPowerEstimator::beta_power`] from the bins on. `None` without signals or if a
+    /// slice has another length.
+    pub fn beta_power_of_binned(&mut self, signals: &[&[f64]]) -> Option<f64> {
+        if signals.is_empty() || signals.iter().any(|s| s.len() != self.n_bins) {
+            return None;
+        }
+        let mut total = 0.0;
+        for signal in signals {
+            self.binned.copy_from_slice(signal);
+            total += self.band_power_of_binned();
+        }
+        Some(total / signals.len() as f64)
+    }
+
+    /// The band power of the bins in `self.binned` (consumed): mean removed, Hann window,
+    /// periodogram summed over the band.
+    fn band_power_of_binned(&mut self) -> f64 {
+        let mean = self.binned.iter().sum::<f64>() / self.n_bins as f64;
+        for (bin, w) in self.binned.iter_mut().zip(&self.hann) {
+            *bin = (*bin - mean) * w;
+        }
+        self.fft
+            .process_with_scratch(&mut self.binned, &mut self.spectrum, &mut self.scratch)
+            .expect("the buffers were made by this plan");
+        let band: f64 = self.spectrum[self.band_bins.clone()]
+            .iter()
+            .map(Complex::norm_sqr)
+            .sum();
+        band * self.power_scale
     }
 }
 

@@ -26,10 +26,15 @@ use serde::{Deserialize, Serialize};
 
 use crate::bgm::{
     BatchedNetwork, BetaPowerEstimator, Condition, DT_MS, DbsTrain, ExpKind, InitialState,
-    LaneSetup, Nucleus, RESPONSE_WINDOW_MS, SmcPulses, TRANSIENT_MS, TimeWindow, error_index,
-    stable_hash,
+    LaneSetup, Nucleus, RESPONSE_WINDOW_MS, SAMPLES_PER_MS, SmcPulses, TRANSIENT_MS, TimeWindow,
+    error_index, stable_hash,
 };
 use crate::{Env, EnvError, LaneStep, Step, VecEnv};
+
+mod reading;
+
+use reading::MeasuredNetwork;
+pub use reading::{BetaNormalisation, BetaSource};
 
 /// Number of actions: action `a` stimulates at `15 (a + 1)` Hz, 15 to 180 Hz (paper: i in
 /// 1..=12, F = 15 i).
@@ -93,6 +98,13 @@ pub struct DbsConfig {
     /// The sliding window of the Error Index that [`DbsEnv::info`] reports, ms, ending at
     /// the step's end (1000: about 14 SMC pulses per estimate).
     pub ei_window_ms: f64,
+    /// What P_beta is the beta power of: `"spikes"` (the default: GPi spike trains) or
+    /// `"potential"` (GPi membrane potentials); see [`BetaSource`].
+    pub beta_source: BetaSource,
+    /// What the observed and rewarded P_beta is divided by: `"untreated"` (the default: the
+    /// untreated PD model's mean), `"healthy"` (the healthy model's) or `"none"`; see
+    /// [`BetaNormalisation`]. [`BetaCalibration`] computes the constant.
+    pub beta_normalisation: BetaNormalisation,
     /// The simulator's exponential.
     pub exp: ExpKind,
 }
@@ -112,6 +124,8 @@ impl Default for DbsConfig {
             beta_window_ms: crate::bgm::DEFAULT_BETA_WINDOW_MS,
             beta_evaluations_per_step: 5,
             ei_window_ms: 1000.0,
+            beta_source: BetaSource::Spikes,
+            beta_normalisation: BetaNormalisation::Untreated,
             exp: ExpKind::Fast,
         }
     }
@@ -196,6 +210,21 @@ impl DbsConfig {
                 ),
             ));
         }
+        // The potential source reads whole-ms bins, so its windows must end on whole ms.
+        if self.beta_source == BetaSource::Potential
+            && (warmup_samples % SAMPLES_PER_MS != 0
+                || (step_samples / evaluations) % SAMPLES_PER_MS != 0)
+        {
+            return Err(invalid(
+                "beta_source",
+                format!(
+                    "\"potential\" needs a warm-up ({} ms) and evaluation spacing (step_ms / \
+                     beta_evaluations_per_step = {} ms) of whole ms",
+                    self.warmup_ms,
+                    self.step_ms / evaluations as f64
+                ),
+            ));
+        }
         if !(self.ei_window_ms.is_finite() && self.ei_window_ms > RESPONSE_WINDOW_MS) {
             return Err(invalid(
                 "ei_window_ms",
@@ -228,10 +257,11 @@ impl Timing {
 }
 
 /// P_beta of one control step, raw: the trailing-window estimate at evenly spaced ends inside
-/// the step, averaged (see the module documentation).
+/// the step, averaged (see the module documentation), from the configured source.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct StepBetaReadout {
     estimator: BetaPowerEstimator,
+    source: BetaSource,
     step_samples: u64,
     evaluations: u64,
 }
@@ -240,22 +270,36 @@ impl StepBetaReadout {
     fn new(config: &DbsConfig, timing: Timing) -> Result<Self, EnvError> {
         Ok(Self {
             estimator: BetaPowerEstimator::new(config.beta_window_ms)?,
+            source: config.beta_source,
             step_samples: timing.step_samples,
             evaluations: config.beta_evaluations_per_step as u64,
         })
     }
 
-    /// The raw P_beta, (spikes/ms)^2, of the step of `lane` that ends at `end_sample`.
-    fn step_beta(&mut self, network: &BatchedNetwork, lane: usize, end_sample: u64) -> f64 {
-        let gpi = network.nucleus_spike_samples(lane, Nucleus::Gpi);
+    /// The raw P_beta, in the source's units, of the step of `lane` that ends at
+    /// `end_sample`.
+    fn step_beta(&mut self, measured: &MeasuredNetwork, lane: usize, end_sample: u64) -> f64 {
         let stride = self.step_samples / self.evaluations;
         let window_ms = self.estimator.window_ms();
         let total: f64 = (0..self.evaluations)
             .map(|k| {
-                let window_end_ms = (end_sample - k * stride) as f64 * DT_MS;
-                self.estimator
-                    .beta_power(gpi, window_end_ms - window_ms)
-                    .expect("a validated network has at least one GPi neuron")
+                let window_end_sample = end_sample - k * stride;
+                match self.source {
+                    BetaSource::Spikes => {
+                        let gpi = measured.network.nucleus_spike_samples(lane, Nucleus::Gpi);
+                        let window_end_ms = window_end_sample as f64 * DT_MS;
+                        self.estimator.beta_power(gpi, window_end_ms - window_ms)
+                    }
+                    BetaSource::Potential => {
+                        // Evaluation ends fall on whole ms (checked with the config).
+                        let start_ms = window_end_sample / SAMPLES_PER_MS - window_ms as u64;
+                        let signals = measured
+                            .potential_window(lane, start_ms, window_ms as usize)
+                            .expect("the trailing window is recorded");
+                        self.estimator.beta_power_of_binned(&signals)
+                    }
+                }
+                .expect("a validated network has at least one GPi neuron")
             })
             .sum();
         total / self.evaluations as f64
@@ -271,14 +315,14 @@ fn episode_seed(stream_seed: u64, episode_index: u64) -> u64 {
 }
 
 /// The networks of `seeds`, warmed up without stimulation: one lane per seed, SMC pulses
-/// drawn for `total_samples`.
+/// drawn for `total_samples`, recorded for the config's P_beta source.
 fn warmed_up_network(
     config: &DbsConfig,
     condition: Condition,
     seeds: &[u64],
     timing: Timing,
     total_samples: u64,
-) -> Result<BatchedNetwork, EnvError> {
+) -> Result<MeasuredNetwork, EnvError> {
     let total_ms = total_samples as f64 * DT_MS;
     let lanes: Vec<LaneSetup> = seeds
         .iter()
@@ -288,19 +332,22 @@ fn warmed_up_network(
             smc: SmcPulses::from_seed(seed, total_ms),
         })
         .collect();
-    let mut network = BatchedNetwork::new(&lanes, config.exp)?;
+    let network = BatchedNetwork::new(&lanes, config.exp)?;
+    let mut measured = MeasuredNetwork::new(network, config.beta_source);
     let no_stimulation = vec![0.0; seeds.len()];
+    let all = vec![true; seeds.len()];
     for _ in 0..timing.warmup_samples {
-        network.step(&no_stimulation)?;
+        measured.step_some(&no_stimulation, &all)?;
     }
-    Ok(network)
+    Ok(measured)
 }
 
-/// The computation of the P_beta normalisation constant: the mean raw step P_beta of the
-/// untreated Parkinsonian model over `n_seeds` episodes of `n_steps` steps without
-/// stimulation, measured exactly as [`DbsEnv`] measures a step. It depends on the config's
-/// simulation and read-out parameters only (not on C, the observation or the episode length),
-/// so training and evaluation envs of one model share it.
+/// The computation of the P_beta normalisation constant of [`DbsConfig::beta_normalisation`]:
+/// the mean raw step P_beta of the untreated Parkinsonian (or the healthy) model over
+/// `n_seeds` episodes of `n_steps` steps without stimulation, measured exactly as [`DbsEnv`]
+/// measures a step (1 for no normalisation). It depends on the config's simulation and
+/// read-out parameters only (not on C, the observation or the episode length, nor on the
+/// config's condition), so training and evaluation envs of one model share it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BetaCalibration {
@@ -336,7 +383,8 @@ impl BetaCalibration {
         };
         format!(
             "dbs-beta-reference-v{CALIBRATION_VERSION};n_neurons={};step_ms={};warmup_ms={};\
-             beta_window_ms={};beta_evaluations_per_step={};exp={exp};n_seeds={};n_steps={}",
+             beta_window_ms={};beta_evaluations_per_step={};exp={exp};n_seeds={};n_steps={};\
+             beta_source={};beta_normalisation={}",
             config.n_neurons,
             config.step_ms,
             config.warmup_ms,
@@ -344,6 +392,8 @@ impl BetaCalibration {
             config.beta_evaluations_per_step,
             self.n_seeds,
             self.n_steps,
+            config.beta_source.name(),
+            config.beta_normalisation.name(),
         )
     }
 
@@ -352,10 +402,15 @@ impl BetaCalibration {
         stable_hash(&self.key(config))
     }
 
-    /// Runs the untreated episodes and returns the mean raw P_beta, (spikes/ms)^2: the
-    /// `beta_reference` of [`DbsEnv::new`].
+    /// Runs the reference model's episodes and returns their mean raw P_beta, in the
+    /// source's units: the `beta_reference` of [`DbsVecEnv::new`].
     pub fn run(&self, config: &DbsConfig) -> Result<f64, EnvError> {
         let timing = config.timing()?;
+        let condition = match config.beta_normalisation {
+            BetaNormalisation::Untreated => Condition::Parkinsonian,
+            BetaNormalisation::Healthy => Condition::Healthy,
+            BetaNormalisation::None => return Ok(1.0),
+        };
         if self.n_seeds == 0 {
             return Err(invalid("n_seeds", "must be at least 1, got 0".into()));
         }
@@ -367,22 +422,18 @@ impl BetaCalibration {
             .map(|index| episode_seed(stream_seed, index))
             .collect();
         let total_samples = timing.episode_samples(self.n_steps);
-        let mut network = warmed_up_network(
-            config,
-            Condition::Parkinsonian,
-            &seeds,
-            timing,
-            total_samples,
-        )?;
+        let mut measured = warmed_up_network(config, condition, &seeds, timing, total_samples)?;
         let mut readout = StepBetaReadout::new(config, timing)?;
         let no_stimulation = vec![0.0; seeds.len()];
+        let all = vec![true; seeds.len()];
         let mut total = 0.0;
         for _ in 0..self.n_steps {
             for _ in 0..timing.step_samples {
-                network.step(&no_stimulation)?;
+                measured.step_some(&no_stimulation, &all)?;
             }
             for lane in 0..seeds.len() {
-                total += readout.step_beta(&network, lane, network.sample(lane));
+                let end_sample = measured.network.sample(lane);
+                total += readout.step_beta(&measured, lane, end_sample);
             }
         }
         Ok(total / (self.n_steps * self.n_seeds) as f64)
@@ -431,7 +482,7 @@ pub struct DbsVecEnv {
     config: DbsConfig,
     timing: Timing,
     beta_reference: f64,
-    network: BatchedNetwork,
+    measured: MeasuredNetwork,
     readout: StepBetaReadout,
     lanes: Vec<DbsLane>,
     /// Per-step scratch: each lane's DBS current and whether it steps.
@@ -463,6 +514,7 @@ impl DbsVecEnv {
             smc: smc.clone(),
         };
         let network = BatchedNetwork::new(&vec![setup; lanes], config.exp)?;
+        let measured = MeasuredNetwork::new(network, config.beta_source);
         let lane = DbsLane {
             stream_seed: 0,
             next_episode: 0,
@@ -484,7 +536,7 @@ impl DbsVecEnv {
             config: config.clone(),
             timing,
             beta_reference,
-            network,
+            measured,
             readout: StepBetaReadout::new(config, timing)?,
             lanes: vec![lane; lanes],
             currents: vec![0.0; lanes],
@@ -558,12 +610,12 @@ impl DbsVecEnv {
         for _ in 0..self.timing.step_samples {
             for (index, lane) in self.lanes.iter_mut().enumerate() {
                 if self.active[index] {
-                    let current = lane.dbs.current_at(self.network.sample(index) + 1);
+                    let current = lane.dbs.current_at(self.measured.network.sample(index) + 1);
                     on_sample(index, current);
                     self.currents[index] = current;
                 }
             }
-            self.network.step_some(&self.currents, &self.active)?;
+            self.measured.step_some(&self.currents, &self.active)?;
         }
         for (index, frequency_hz) in frequencies_hz.iter().enumerate() {
             let Some(frequency_hz) = *frequency_hz else {
@@ -590,9 +642,9 @@ impl DbsVecEnv {
     /// Records the step of `lane` that just ended in its `info`, then forgets the spikes
     /// that no later read-out will look at.
     fn measure_step(&mut self, lane: usize, frequency_hz: f64) {
-        let end_sample = self.network.sample(lane);
+        let end_sample = self.measured.network.sample(lane);
         let end_ms = end_sample as f64 * DT_MS;
-        let beta_power = self.readout.step_beta(&self.network, lane, end_sample);
+        let beta_power = self.readout.step_beta(&self.measured, lane, end_sample);
         let ei_window = TimeWindow {
             start_ms: (end_ms - self.config.ei_window_ms).max(TRANSIENT_MS),
             end_ms,
@@ -603,7 +655,9 @@ impl DbsVecEnv {
             beta_power,
             beta_normalised: beta_power / self.beta_reference,
             error_index: error_index(
-                self.network.nucleus_spike_samples(lane, Nucleus::Thalamus),
+                self.measured
+                    .network
+                    .nucleus_spike_samples(lane, Nucleus::Thalamus),
                 self.lanes[lane].smc.onsets_ms(),
                 ei_window,
             ),
@@ -611,8 +665,8 @@ impl DbsVecEnv {
         // The next step's windows all start after `end_ms - lookback_ms`.
         let lookback_ms = self.config.beta_window_ms.max(self.config.ei_window_ms);
         let lookback_samples = (lookback_ms / DT_MS).ceil() as u64;
-        self.network
-            .forget_spikes_before(lane, end_sample.saturating_sub(lookback_samples));
+        self.measured
+            .forget_before(lane, end_sample.saturating_sub(lookback_samples));
     }
 }
 
@@ -671,7 +725,7 @@ impl VecEnv for DbsVecEnv {
         )
         .expect("a validated config builds a valid network");
         for (warm_lane, &(index, _)) in resets.iter().enumerate() {
-            self.network
+            self.measured
                 .copy_lane_from(index, &warm, warm_lane)
                 .expect("the same model");
             let lane = &mut self.lanes[index];
@@ -825,7 +879,7 @@ mod tests {
         let actions = [8, 0, 11, 3, 3, 5, 1, 10, 0, 0, 7, 2];
         let mut env = DbsVecEnv::new(&config(actions.len()), 1.0, 1).unwrap();
         env.reset(&[(0, Some(11))]);
-        let first_sample = env.network.sample(0) + 1;
+        let first_sample = env.measured.network.sample(0) + 1;
         // Per sample: the DBS current the network got and the frequency in force.
         let mut currents = Vec::new();
         let mut in_force_hz = Vec::new();
@@ -892,6 +946,35 @@ mod tests {
                 treated < 0.3 * untreated,
                 "seed {seed}: {treated} vs {untreated}"
             );
+        }
+    }
+
+    /// Per source: the raw mean step P_beta of steps 5-20 (after the 1 s warm-up), healthy, untreated PD and
+    /// PD under 45 and 130 Hz, for seeds 3 and 4 (the ordering the paper's Fig. 3 rests on).
+    #[test]
+    fn each_beta_source_orders_healthy_dbs_and_untreated_pd() {
+        for source in [BetaSource::Spikes, BetaSource::Potential] {
+            let mean_raw = |condition: Condition, hz: f64, seed: u64| {
+                let config = DbsConfig {
+                    condition,
+                    beta_source: source,
+                    ..config(20)
+                };
+                let mut env = DbsEnv::new(&config, 1.0).unwrap();
+                mean_beta(&run(&mut env, seed, &[hz; 20])[5..])
+            };
+            for seed in [3, 4] {
+                let healthy = mean_raw(Condition::Healthy, 0.0, seed);
+                let pd = mean_raw(Condition::Parkinsonian, 0.0, seed);
+                let pd_45 = mean_raw(Condition::Parkinsonian, 45.0, seed);
+                let pd_130 = mean_raw(Condition::Parkinsonian, 130.0, seed);
+                eprintln!(
+                    "{source:?} seed {seed}: healthy {healthy:.4e}, PD {pd:.4e}, \
+                     45 Hz {pd_45:.4e}, 130 Hz {pd_130:.4e}"
+                );
+                assert!(healthy < pd, "{source:?} seed {seed}");
+                assert!(pd_130 < pd, "{source:?} seed {seed}");
+            }
         }
     }
 
@@ -1218,7 +1301,8 @@ mod tests {
         assert_eq!(
             calibration.key(&base),
             "dbs-beta-reference-v1;n_neurons=10;step_ms=100;warmup_ms=1000;beta_window_ms=500;\
-             beta_evaluations_per_step=5;exp=fast;n_seeds=16;n_steps=50"
+             beta_evaluations_per_step=5;exp=fast;n_seeds=16;n_steps=50;beta_source=spikes;\
+             beta_normalisation=untreated"
         );
         let unaffected = DbsConfig {
             stimulation_cost: 0.17,
@@ -1233,11 +1317,35 @@ mod tests {
             calibration.key_hash(&unaffected),
             calibration.key_hash(&base)
         );
-        let affected = DbsConfig {
-            step_ms: 50.0,
+        for affected in [
+            DbsConfig {
+                step_ms: 50.0,
+                ..base.clone()
+            },
+            DbsConfig {
+                beta_source: BetaSource::Potential,
+                ..base.clone()
+            },
+            DbsConfig {
+                beta_normalisation: BetaNormalisation::Healthy,
+                ..base.clone()
+            },
+        ] {
+            assert_ne!(calibration.key_hash(&affected), calibration.key_hash(&base));
+        }
+        let raw = DbsConfig {
+            beta_normalisation: BetaNormalisation::None,
             ..base.clone()
         };
-        assert_ne!(calibration.key_hash(&affected), calibration.key_hash(&base));
+        assert_eq!(calibration.run(&raw).unwrap(), 1.0, "nothing to divide by");
+        let misaligned = DbsConfig {
+            beta_source: BetaSource::Potential,
+            step_ms: 100.5,
+            beta_evaluations_per_step: 1,
+            ..base.clone()
+        };
+        let error = misaligned.validate().unwrap_err().to_string();
+        assert!(error.contains("`beta_source`"), "{error}");
         assert!(
             BetaCalibration {
                 n_seeds: 0,
