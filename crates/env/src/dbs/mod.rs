@@ -212,8 +212,8 @@ impl DbsConfig {
         }
         // The potential source reads whole-ms bins, so its windows must end on whole ms.
         if self.beta_source == BetaSource::Potential
-            && (warmup_samples % SAMPLES_PER_MS != 0
-                || (step_samples / evaluations) % SAMPLES_PER_MS != 0)
+            && !(warmup_samples.is_multiple_of(SAMPLES_PER_MS)
+                && (step_samples / evaluations).is_multiple_of(SAMPLES_PER_MS))
         {
             return Err(invalid(
                 "beta_source",
