@@ -1,7 +1,7 @@
 //! The DBS environment's P_beta calibration, cached on disk, and `real calibrate-dbs`.
 //!
-//! `DbsEnv` normalises P_beta by the mean of untreated Parkinsonian runs of the same model
-//! configuration. Computing it takes a few seconds, so it is done once per configuration and
+//! The DBS gym normalises P_beta by the mean of untreated Parkinsonian (or healthy) runs of
+//! the same model configuration and reading. Computing it takes a few seconds, so it is done once per configuration and
 //! kept under `results/cache/`, in a file named by the hash of everything it depends on (the
 //! key is stored inside too and checked on every read).
 
@@ -51,12 +51,16 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
 /// A `DbsVecEnv` of `lanes` lanes for `config`, its P_beta reference read from the cache or
 /// computed and cached.
 pub fn calibrated_env(config: &DbsConfig, lanes: usize) -> Result<DbsVecEnv> {
+    Ok(DbsVecEnv::new(config, beta_reference(config)?, lanes)?)
+}
+
+/// The P_beta reference of `config`, read from the cache or computed and cached.
+pub fn beta_reference(config: &DbsConfig) -> Result<f64> {
     let cache = Path::new(CACHE_DIR);
-    let reference = match cached(config, cache)? {
-        Some(value) => value,
-        None => calibrate(config, cache)?,
-    };
-    Ok(DbsVecEnv::new(config, reference, lanes)?)
+    match cached(config, cache)? {
+        Some(value) => Ok(value),
+        None => calibrate(config, cache),
+    }
 }
 
 fn cache_file(config: &DbsConfig, dir: &Path) -> PathBuf {
@@ -82,8 +86,11 @@ fn cached(config: &DbsConfig, dir: &Path) -> Result<Option<f64>> {
 fn calibrate(config: &DbsConfig, dir: &Path) -> Result<f64> {
     let calibration = BetaCalibration::default();
     eprintln!(
-        "calibrating P_beta: {} untreated Parkinsonian episodes of {} steps...",
-        calibration.n_seeds, calibration.n_steps
+        "calibrating P_beta ({} / {}): {} episodes of {} steps...",
+        config.beta_source.name(),
+        config.beta_normalisation.name(),
+        calibration.n_seeds,
+        calibration.n_steps
     );
     let value = calibration.run(config)?;
     let entry = CachedReference {

@@ -5,6 +5,7 @@ mod checkpoint;
 mod config;
 mod dbs;
 mod eval;
+mod landscape;
 mod output;
 mod sweep;
 mod train;
@@ -40,10 +41,14 @@ enum Command {
     /// processes, and tabulate the final returns.
     Sweep(sweep::SweepArgs),
     /// Recompute and cache the P_beta normalisation of a DBS config's model (untreated
-    /// Parkinsonian runs); `real train` computes it on first use.
+    /// Parkinsonian or healthy runs, as `env.beta_normalisation` says); `real train`
+    /// computes it on first use.
     CalibrateDbs(dbs::CalibrateArgs),
     /// Simulate the basal-ganglia model open loop and print EI, beta power and firing rates.
     Bgm(bgm::BgmArgs),
+    /// Map the DBS reward: P_beta and EI of every constant frequency and the reward-optimal
+    /// one for each C, under every reading of P_beta (source x normalisation).
+    DbsLandscape(landscape::LandscapeArgs),
 }
 
 fn main() -> ExitCode {
@@ -54,6 +59,7 @@ fn main() -> ExitCode {
         Command::Sweep(args) => sweep::run(args),
         Command::CalibrateDbs(args) => dbs::run(args),
         Command::Bgm(args) => bgm::run(args),
+        Command::DbsLandscape(args) => landscape::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
