@@ -944,7 +944,11 @@ mod tests {
             let mut alone = BatchedNetwork::new(&[setup(lane as u64 + 1)], ExpKind::Fast).unwrap();
             let mut train = [DbsTrain::new(130.0).unwrap()];
             run(&mut alone, &mut train, &[true], samples);
-            assert_eq!(lane_fingerprint(&batch, lane), lane_fingerprint(&alone, 0), "lane {lane}");
+            assert_eq!(
+                lane_fingerprint(&batch, lane),
+                lane_fingerprint(&alone, 0),
+                "lane {lane}"
+            );
         }
     }
 
@@ -953,7 +957,8 @@ mod tests {
         let mut source = BatchedNetwork::new(&[setup(7), setup(3)], ExpKind::Fast).unwrap();
         let mut source_trains = vec![DbsTrain::new(130.0).unwrap(); 2];
         run(&mut source, &mut source_trains, &[true, true], 1_000);
-        let mut batch = BatchedNetwork::new(&[setup(1), setup(2), setup(4)], ExpKind::Fast).unwrap();
+        let mut batch =
+            BatchedNetwork::new(&[setup(1), setup(2), setup(4)], ExpKind::Fast).unwrap();
         batch.copy_lane_from(2, &source, 1).unwrap();
         let mut trains = vec![DbsTrain::new(130.0).unwrap(); 3];
         trains[2] = source_trains[1].clone();
@@ -970,5 +975,124 @@ mod tests {
         )
         .unwrap();
         assert!(batch.copy_lane_from(0, &other_size, 0).is_err());
+    }
+
+    /// Every instruction set this machine can run the kernel with.
+    fn available_isas() -> Vec<Isa> {
+        let mut isas = vec![Isa::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                isas.push(Isa::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                isas.push(Isa::Avx512);
+            }
+        }
+        isas
+    }
+
+    /// FNV-1a over the bytes of 64-bit words.
+    fn fnv1a(hash: u64, word: u64) -> u64 {
+        word.to_le_bytes()
+            .iter()
+            .fold(hash, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    }
+
+    /// A lane of [`exact_hash`]: seed, condition, DBS frequency (Hz).
+    type ExactLane = (u64, Condition, f64);
+
+    /// Runs 200 ms of one lane per `(seed, condition, DBS Hz)` with `n_neurons` per nucleus
+    /// on `isa`, and hashes the bits of every potential at every sample, then every spike
+    /// sample. Lane 1 (if any) is held back for 10 ms by `step_some`, and the network goes
+    /// through a serde round trip midway, so both paths are covered too.
+    fn exact_hash(lanes: &[ExactLane], n_neurons: usize, exp: ExpKind, isa: Isa) -> u64 {
+        const SAMPLES: u64 = 20_000;
+        let setups: Vec<LaneSetup> = lanes
+            .iter()
+            .map(|&(seed, condition, _)| LaneSetup {
+                condition,
+                initial: InitialState::from_seed(seed, n_neurons),
+                smc: SmcPulses::from_seed(seed, SAMPLES as f64 * DT_MS),
+            })
+            .collect();
+        let mut network = BatchedNetwork::new(&setups, exp).unwrap();
+        network.kernel.isa = isa;
+        let mut trains: Vec<DbsTrain> = lanes
+            .iter()
+            .map(|&(_, _, hz)| DbsTrain::new(hz).unwrap())
+            .collect();
+        let mut current = vec![0.0; lanes.len()];
+        let mut active = vec![true; lanes.len()];
+        let mut potentials = vec![0.0; n_neurons];
+        let mut hash = 0xcbf2_9ce4_8422_2325_u64;
+        for step in 1..=SAMPLES {
+            if lanes.len() > 1 {
+                active[1] = !(8_000..9_000).contains(&step);
+            }
+            if step == 12_000 {
+                let bytes = postcard::to_allocvec(&network).unwrap();
+                network = postcard::from_bytes(&bytes).unwrap();
+                network.kernel.isa = isa;
+            }
+            for (lane, train) in trains.iter_mut().enumerate() {
+                if active[lane] {
+                    current[lane] = train.current_at(network.sample(lane) + 1);
+                }
+            }
+            network.step_some(&current, &active).unwrap();
+            for lane in 0..lanes.len() {
+                hash = fnv1a(hash, network.sample(lane));
+                for nucleus in Nucleus::ALL {
+                    network.potentials_into(nucleus, lane, &mut potentials);
+                    hash = potentials.iter().fold(hash, |h, v| fnv1a(h, v.to_bits()));
+                }
+            }
+        }
+        for lane in 0..lanes.len() {
+            for nucleus in Nucleus::ALL {
+                for samples in network.nucleus_spike_samples(lane, nucleus) {
+                    hash = fnv1a(hash, samples.len() as u64);
+                    hash = samples.iter().fold(hash, |h, &k| fnv1a(h, k));
+                }
+            }
+        }
+        hash
+    }
+
+    /// The simulator's results to the bit, on every instruction set: the hashes were recorded
+    /// from the kernel as of commit 67714e6, before the speed work of issue 15. A change of
+    /// any operation's rounding anywhere changes them. (The libm cases also depend on the
+    /// platform's `exp`; they were recorded with this machine's glibc.)
+    #[test]
+    fn every_bit_is_as_recorded_on_every_instruction_set() {
+        use Condition::{Healthy, Parkinsonian};
+        let one = [(1, Parkinsonian, 130.0)];
+        let three = [
+            (2, Parkinsonian, 0.0),
+            (3, Healthy, 45.0),
+            (4, Parkinsonian, 130.0),
+        ];
+        let odd = [(5, Parkinsonian, 130.0), (6, Healthy, 0.0)];
+        let cases: [(&[ExactLane], usize, ExpKind, u64); 5] = [
+            (&one, 10, ExpKind::Fast, 0x1562_d144_8c86_2424),
+            (&one, 10, ExpKind::Libm, 0x8b5a_a3c6_a90c_9b03),
+            (&three, 10, ExpKind::Fast, 0xd274_31ff_cec1_6e1e),
+            (&three, 10, ExpKind::Libm, 0xd386_97bd_e11b_f2de),
+            (&odd, 7, ExpKind::Fast, 0xa602_3984_561a_ba4d),
+        ];
+        let mut wrong = Vec::new();
+        for isa in available_isas() {
+            for &(lanes, n_neurons, exp, expected) in &cases {
+                let hash = exact_hash(lanes, n_neurons, exp, isa);
+                if hash != expected {
+                    wrong.push(format!(
+                        "{isa:?}, {} lanes, n = {n_neurons}, {exp:?}: {hash:#018x}",
+                        lanes.len()
+                    ));
+                }
+            }
+        }
+        assert!(wrong.is_empty(), "changed bits:\n{}", wrong.join("\n"));
     }
 }
