@@ -16,32 +16,51 @@
 /// (the model never gets near it) and NaN stays NaN.
 #[inline(always)]
 pub fn fast_exp(x: f64) -> f64 {
+    let [y] = fast_exp_lockstep([x]);
+    y
+}
+
+/// [`fast_exp`] of N arguments, every step taken for all N before the next. Each value gets
+/// exactly the operations of [`fast_exp`], so the same bits; only the instruction order
+/// differs. That order matters: one exponential is a chain of about 30 dependent operations
+/// (some 130 cycles), and chains emitted one after another fill the CPU's scheduler with
+/// operations waiting on their predecessor, so few chains progress at once. In lockstep,
+/// N chains advance together.
+#[inline(always)]
+pub(crate) fn fast_exp_lockstep<const N: usize>(x: [f64; N]) -> [f64; N] {
     // ln 2 split so that k * LN2_HI is exact for |k| < 2^20 (fdlibm's ln2_hi, ln2_lo).
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
     // Adding 1.5 * 2^52 rounds to the nearest integer and leaves it in the low mantissa bits.
     const SHIFTER: f64 = 6_755_399_441_055_744.0;
-    let x = x.clamp(-708.0, 709.0);
-    let shifted = x * std::f64::consts::LOG2_E + SHIFTER;
-    let k = shifted - SHIFTER;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
-    // exp(r) for |r| <= ln(2)/2: Taylor to r^12, whose remainder is below 2e-16 there.
-    let mut p = 1.0 / 479_001_600.0;
-    p = p * r + 1.0 / 39_916_800.0;
-    p = p * r + 1.0 / 3_628_800.0;
-    p = p * r + 1.0 / 362_880.0;
-    p = p * r + 1.0 / 40_320.0;
-    p = p * r + 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    // exp(r) for |r| <= ln(2)/2: Taylor to r^12, whose remainder is below 2e-16 there; the
+    // coefficients of Horner's scheme after the leading 1/12!.
+    const HORNER: [f64; 12] = [
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ];
+    let x = x.map(|x| x.clamp(-708.0, 709.0));
+    let shifted = x.map(|x| x * std::f64::consts::LOG2_E + SHIFTER);
+    let k = shifted.map(|shifted| shifted - SHIFTER);
+    let r: [f64; N] = std::array::from_fn(|i| (x[i] - k[i] * LN2_HI) - k[i] * LN2_LO);
+    let mut p = [1.0 / 479_001_600.0; N];
+    for c in HORNER {
+        for i in 0..N {
+            p[i] = p[i] * r[i] + c;
+        }
+    }
     // 2^k: the low 12 bits of (bits(shifted) + 1023) are k + 1023, the biased exponent.
-    let scale = f64::from_bits(shifted.to_bits().wrapping_add(1023) << 52);
-    p * scale
+    std::array::from_fn(|i| p[i] * f64::from_bits(shifted[i].to_bits().wrapping_add(1023) << 52))
 }
 
 /// Which exponential the simulator uses.
@@ -58,16 +77,18 @@ pub enum ExpKind {
 }
 
 /// The exponential as a type, so the kernel is compiled once per kind with the call inlined.
+/// `exp` takes the N exponentials a gating function needs at once (see
+/// [`fast_exp_lockstep`]).
 pub(crate) trait Exponential {
-    fn exp(x: f64) -> f64;
+    fn exp<const N: usize>(x: [f64; N]) -> [f64; N];
 }
 
 pub(crate) struct FastExponential;
 
 impl Exponential for FastExponential {
     #[inline(always)]
-    fn exp(x: f64) -> f64 {
-        fast_exp(x)
+    fn exp<const N: usize>(x: [f64; N]) -> [f64; N] {
+        fast_exp_lockstep(x)
     }
 }
 
@@ -75,8 +96,8 @@ pub(crate) struct LibmExponential;
 
 impl Exponential for LibmExponential {
     #[inline(always)]
-    fn exp(x: f64) -> f64 {
-        x.exp()
+    fn exp<const N: usize>(x: [f64; N]) -> [f64; N] {
+        x.map(f64::exp)
     }
 }
 

@@ -541,15 +541,22 @@ struct ThGates {
 
 #[inline(always)]
 fn th_gates<E: Exponential>(v: f64) -> ThGates {
-    let e_h = E::exp((v + 41.0) * 0.25);
-    let a_h = 0.128 * E::exp((v + 46.0) * (-1.0 / 18.0));
-    let m_inf = 1.0 / (1.0 + E::exp((v + 37.0) * (-1.0 / 7.0)));
+    let [e_h, e_a_h, e_m, e_p, e_b_h, e_tau_r] = E::exp([
+        (v + 41.0) * 0.25,
+        (v + 46.0) * (-1.0 / 18.0),
+        (v + 37.0) * (-1.0 / 7.0),
+        (v + 60.0) * (-1.0 / 6.2),
+        (v + 23.0) * (-1.0 / 5.0),
+        (v + 25.0) * (-1.0 / 10.5),
+    ]);
+    let a_h = 0.128 * e_a_h;
+    let m_inf = 1.0 / (1.0 + e_m);
     let h_inf = 1.0 / (1.0 + e_h);
-    let p_inf = 1.0 / (1.0 + E::exp((v + 60.0) * (-1.0 / 6.2)));
+    let p_inf = 1.0 / (1.0 + e_p);
     // exp((V+84)/4) = exp((V+41)/4) e^(43/4).
     let r_inf = 1.0 / (1.0 + e_h * 46_630.028_453_524_326);
-    let inv_b_h_denominator = 1.0 / (1.0 + E::exp((v + 23.0) * (-1.0 / 5.0)));
-    let inv_tau_r = 1.0 / (0.15 * (28.0 + E::exp((v + 25.0) * (-1.0 / 10.5))));
+    let inv_b_h_denominator = 1.0 / (1.0 + e_b_h);
+    let inv_tau_r = 1.0 / (0.15 * (28.0 + e_tau_r));
     ThGates {
         m_inf,
         h_inf,
@@ -582,17 +589,24 @@ const STN_B_INF_OFFSET: f64 = 0.017_986_209_962_091_56;
 
 #[inline(always)]
 fn stn_gates<E: Exponential>(v: f64, r: f64, ca: f64) -> StnGates {
-    let e_n = E::exp((v + 32.0) * (-1.0 / 8.0));
-    // tau_n and tau_c share exp((V+80)/26).
-    let e_80 = E::exp((v + 80.0) * (1.0 / 26.0));
-    let e_57 = E::exp((v + 57.0) * (1.0 / 3.0));
-    let e_68 = E::exp((v - 68.0) * (1.0 / 2.2));
-    let m_inf = 1.0 / (1.0 + E::exp((v + 30.0) * (-1.0 / 15.0)));
-    let h_inf = 1.0 / (1.0 + E::exp((v + 39.0) * (1.0 / 3.1)));
+    // tau_n and tau_c share e_80 = exp((V+80)/26).
+    let [e_n, e_80, e_57, e_68, e_m, e_h, e_r, e_a, e_b] = E::exp([
+        (v + 32.0) * (-1.0 / 8.0),
+        (v + 80.0) * (1.0 / 26.0),
+        (v + 57.0) * (1.0 / 3.0),
+        (v - 68.0) * (1.0 / 2.2),
+        (v + 30.0) * (-1.0 / 15.0),
+        (v + 39.0) * (1.0 / 3.1),
+        (v + 67.0) * 0.5,
+        (v + 63.0) * (-1.0 / 7.8),
+        (r - 0.4) * -10.0,
+    ]);
+    let m_inf = 1.0 / (1.0 + e_m);
+    let h_inf = 1.0 / (1.0 + e_h);
     let n_inf = 1.0 / (1.0 + e_n);
-    let r_inf = 1.0 / (1.0 + E::exp((v + 67.0) * 0.5));
-    let a_inf = 1.0 / (1.0 + E::exp((v + 63.0) * (-1.0 / 7.8)));
-    let b_sig = 1.0 / (1.0 + E::exp((r - 0.4) * -10.0));
+    let r_inf = 1.0 / (1.0 + e_r);
+    let a_inf = 1.0 / (1.0 + e_a);
+    let b_sig = 1.0 / (1.0 + e_b);
     // exp(-(V+20)/8) = exp(-(V+32)/8) e^1.5.
     let c_inf = 1.0 / (1.0 + e_n * 4.481_689_070_338_064_5);
     let inv_ca_k1 = 1.0 / (ca + STN_K1);
@@ -634,16 +648,20 @@ struct GpGates {
 
 #[inline(always)]
 fn gp_gates<E: Exponential>(v: f64, ca: f64) -> GpGates {
-    let e_h = E::exp((v + 58.0) * (1.0 / 12.0));
+    // r_inf, a_inf, s_inf and H_inf(V - 20) all have slope 1/2: one exponential,
+    // e_half = exp((V+57)/2), with exp((V+70)/2) = e e^6.5, exp(-(V+35)/2) = e^11 / e and
+    // exp(-(V+37)/2) = e^10 / e.
+    let [e_h, e_half, e_m, e_n] = E::exp([
+        (v + 58.0) * (1.0 / 12.0),
+        (v + 57.0) * 0.5,
+        (v + 37.0) * (-1.0 / 10.0),
+        (v + 50.0) * (-1.0 / 14.0),
+    ]);
     // exp((V+40)/12) = exp((V+58)/12) e^-1.5; tau = 0.05 + 0.27/(1+e) = (0.32 + 0.05 e)/(1+e).
     let e_tau = e_h * 0.223_130_160_148_429_82;
-    // r_inf, a_inf, s_inf and H_inf(V - 20) all have slope 1/2: one exponential,
-    // e = exp((V+57)/2), with exp((V+70)/2) = e e^6.5, exp(-(V+35)/2) = e^11 / e and
-    // exp(-(V+37)/2) = e^10 / e.
-    let e_half = E::exp((v + 57.0) * 0.5);
-    let m_inf = 1.0 / (1.0 + E::exp((v + 37.0) * (-1.0 / 10.0)));
+    let m_inf = 1.0 / (1.0 + e_m);
     let h_inf = 1.0 / (1.0 + e_h);
-    let n_inf = 1.0 / (1.0 + E::exp((v + 50.0) * (-1.0 / 14.0)));
+    let n_inf = 1.0 / (1.0 + e_n);
     let r_inf = 1.0 / (1.0 + e_half * 665.141_633_044_361_8);
     let inv_a = 1.0 / (1.0 + e_half);
     let inv_s = 1.0 / (e_half + 59_874.141_715_197_82);
