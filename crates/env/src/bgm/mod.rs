@@ -65,7 +65,7 @@ impl Nucleus {
     /// A spike is an upward crossing of this potential, mV: -40 for the thalamus (the Error
     /// Index's definition) and -20 for the basal-ganglia nuclei (the beta power's definition
     /// for GPi, used for STN and GPe alike).
-    pub fn spike_threshold_mv(self) -> f64 {
+    pub const fn spike_threshold_mv(self) -> f64 {
         match self {
             Nucleus::Thalamus => -40.0,
             Nucleus::Stn | Nucleus::Gpe | Nucleus::Gpi => -20.0,

@@ -74,8 +74,6 @@ pub struct BatchedNetwork {
     /// except those a [`BatchedNetwork::step_some`] holds back.
     samples: Vec<u64>,
     state: NetworkState,
-    /// The potentials at the start of the last step, for spike detection.
-    v_before: [Vec<f64>; 4],
     smc: Vec<SmcInput>,
     /// Spike samples, indexed by `(lane * 4 + nucleus) * n_neurons + neuron`.
     spikes: Vec<Vec<u64>>,
@@ -133,7 +131,6 @@ impl BatchedNetwork {
             n_lanes,
             samples: vec![0; n_lanes],
             state,
-            v_before: std::array::from_fn(|_| vec![0.0; len]),
             smc: lanes
                 .iter()
                 .map(|setup| SmcInput::new(&setup.smc))
@@ -202,20 +199,24 @@ impl BatchedNetwork {
     fn advance_lanes(&mut self, dbs_current: &[f64], active: Option<&[bool]>) {
         let lanes = self.n_lanes;
         let is_active = |lane: usize| active.is_none_or(|active| active[lane]);
+        // The per-element currents are rewritten only for the lanes whose current changed:
+        // the pulses change it a few times per period, and the copies cost more than
+        // the comparison. (A held lane's current does not matter: its state is put back.)
+        let n_neurons = self.n_neurons;
+        let set_lane = |per_element: &mut [f64], lane: usize, current: f64| {
+            if per_element[lane].to_bits() != current.to_bits() {
+                for neuron in 0..n_neurons {
+                    per_element[neuron * lanes + lane] = current;
+                }
+            }
+        };
         for (lane, smc) in self.smc.iter_mut().enumerate() {
             if is_active(lane) {
-                self.state.i_stim[lane] = smc.current_at(self.samples[lane] + 1);
+                set_lane(&mut self.state.i_stim, lane, smc.current_at(self.samples[lane] + 1));
             }
         }
-        for neuron in 1..self.n_neurons {
-            let (first, rest) = self.state.i_stim.split_at_mut(lanes);
-            rest[(neuron - 1) * lanes..neuron * lanes].copy_from_slice(first);
-        }
-        for neuron in 0..self.n_neurons {
-            self.state.i_dbs[neuron * lanes..(neuron + 1) * lanes].copy_from_slice(dbs_current);
-        }
-        for nucleus in Nucleus::ALL {
-            self.v_before[nucleus as usize].copy_from_slice(self.state.potentials(nucleus));
+        for (lane, &current) in dbs_current.iter().enumerate() {
+            set_lane(&mut self.state.i_dbs, lane, current);
         }
         let held_lanes = || (0..lanes).filter(|&lane| !is_active(lane));
         self.held.clear();
@@ -225,7 +226,7 @@ impl BatchedNetwork {
                     .extend((0..self.n_neurons).map(|neuron| array[neuron * lanes + lane]));
             }
         }
-        self.kernel.run(&mut self.state);
+        let fired = self.kernel.run(&mut self.state);
         let mut held = self.held.iter();
         for lane in held_lanes() {
             for array in state_arrays!(mut self.state) {
@@ -241,7 +242,16 @@ impl BatchedNetwork {
         }
         // A held-back lane's potentials are back at their values before the step, so no
         // spike is recorded for it.
-        self.record_spikes();
+        for nucleus in Nucleus::ALL.into_iter().filter(|&n| fired[n as usize] > 0) {
+            let flags = &self.state.fired[nucleus as usize][..n_neurons * lanes];
+            for element in flags.iter().enumerate().filter_map(|(e, &f)| f.then_some(e)) {
+                let (neuron, lane) = (element / lanes, element % lanes);
+                if is_active(lane) {
+                    let index = self.spike_index(lane, nucleus, neuron);
+                    self.spikes[index].push(self.samples[lane]);
+                }
+            }
+        }
     }
 
     /// Makes `lane` a copy of `source_lane` of `source` (state, SMC train, spikes, sample),
@@ -327,21 +337,6 @@ impl BatchedNetwork {
     fn spike_index(&self, lane: usize, nucleus: Nucleus, neuron: usize) -> usize {
         (lane * Nucleus::ALL.len() + nucleus as usize) * self.n_neurons + neuron
     }
-
-    fn record_spikes(&mut self) {
-        for nucleus in Nucleus::ALL {
-            let threshold = nucleus.spike_threshold_mv();
-            let before = &self.v_before[nucleus as usize];
-            let after = self.state.potentials(nucleus);
-            for (element, (&v0, &v1)) in before.iter().zip(after).enumerate() {
-                if v0 < threshold && v1 > threshold {
-                    let (neuron, lane) = (element / self.n_lanes, element % self.n_lanes);
-                    let index = self.spike_index(lane, nucleus, neuron);
-                    self.spikes[index].push(self.samples[lane]);
-                }
-            }
-        }
-    }
 }
 
 /// The element arrays are padded to a multiple of this, the number of f64 in an AVX-512
@@ -368,6 +363,9 @@ struct NetworkState {
     stn_to_gp: Vec<f64>,
     /// `S3_{i+1} + S3_{i-2}`, the GPe input of GPe and GPi neuron i.
     gpe_to_gp: Vec<f64>,
+    /// Per nucleus, whether each element spiked in the last step (see
+    /// [`Nucleus::spike_threshold_mv`]), set by the kernel, which sees V before and after.
+    fired: [Vec<bool>; 4],
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -445,6 +443,7 @@ impl NetworkState {
             gpe_to_stn: zeros(),
             stn_to_gp: zeros(),
             gpe_to_gp: zeros(),
+            fired: std::array::from_fn(|_| vec![false; padded_len]),
         }
     }
 
@@ -687,11 +686,17 @@ fn gpe_synaptic_activation(e_half: f64) -> f64 {
     e_half / (e_half + 22_026.465_794_806_718)
 }
 
+/// Whether a potential went from `v` to `v_new` across `threshold` upward (below, then above).
+#[inline(always)]
+fn crossed_upward(v: f64, v_new: f64, threshold: f64) -> bool {
+    v < threshold && v_new > threshold
+}
+
 /// One Euler step of an alpha synapse (S, Z) driven by a spike between `v` and `v_new`:
 /// S <- S + dt Z, then Z <- Z + dt (u - 2Z/tau - S/tau^2) with the new S.
 #[inline(always)]
 fn alpha_synapse(s: &mut f64, z: &mut f64, v: f64, v_new: f64, impulse: f64) {
-    let u = if v < ALPHA_TRIGGER_MV && v_new > ALPHA_TRIGGER_MV {
+    let u = if crossed_upward(v, v_new, ALPHA_TRIGGER_MV) {
         impulse
     } else {
         0.0
@@ -702,10 +707,16 @@ fn alpha_synapse(s: &mut f64, z: &mut f64, v: f64, v_new: f64, impulse: f64) {
 }
 
 #[inline(always)]
-fn step_thalamus<E: Exponential>(th: &mut Thalamus, gpi_s: &[f64], i_stim: &[f64]) {
+fn step_thalamus<E: Exponential>(
+    th: &mut Thalamus,
+    gpi_s: &[f64],
+    i_stim: &[f64],
+    fired: &mut [bool],
+) -> usize {
     let len = th.v.len();
     let (v, h, r) = (&mut th.v[..len], &mut th.h[..len], &mut th.r[..len]);
-    let (gpi_s, i_stim) = (&gpi_s[..len], &i_stim[..len]);
+    let (gpi_s, i_stim, fired) = (&gpi_s[..len], &i_stim[..len], &mut fired[..len]);
+    let mut n_fired = 0;
     for i in 0..len {
         let g = th_gates::<E>(v[i]);
         let i_l = TH_G_L * (v[i] - TH_E_L);
@@ -714,19 +725,29 @@ fn step_thalamus<E: Exponential>(th: &mut Thalamus, gpi_s: &[f64], i_stim: &[f64
         let i_k = TH_G_K * (k_gate * k_gate * k_gate * k_gate) * (v[i] - TH_E_K);
         let i_t = TH_G_T * (g.p_inf * g.p_inf) * r[i] * (v[i] - TH_E_T);
         let i_gpi = 1.4 * G_GPI_TH * (v[i] - E_GPI_TH) * gpi_s[i];
-        v[i] += DT_MS * (-i_l - i_k - i_na - i_t - i_gpi + i_stim[i]);
+        let v_new = v[i] + DT_MS * (-i_l - i_k - i_na - i_t - i_gpi + i_stim[i]);
         h[i] += DT_MS * ((g.h_inf - h[i]) * g.inv_tau_h);
         r[i] += DT_MS * ((g.r_inf - r[i]) * g.inv_tau_r);
+        fired[i] = crossed_upward(v[i], v_new, Nucleus::Thalamus.spike_threshold_mv());
+        n_fired += usize::from(fired[i]);
+        v[i] = v_new;
     }
+    n_fired
 }
 
 #[inline(always)]
-fn step_stn<E: Exponential>(stn: &mut Subthalamic, gpe_to_stn: &[f64], i_dbs: &[f64]) {
+fn step_stn<E: Exponential>(
+    stn: &mut Subthalamic,
+    gpe_to_stn: &[f64],
+    i_dbs: &[f64],
+    fired: &mut [bool],
+) -> usize {
     let len = stn.v.len();
     let (v, n, h) = (&mut stn.v[..len], &mut stn.n[..len], &mut stn.h[..len]);
     let (r, c, ca) = (&mut stn.r[..len], &mut stn.c[..len], &mut stn.ca[..len]);
     let (s, z, i_app) = (&mut stn.s[..len], &mut stn.z[..len], &stn.i_app[..len]);
-    let (gpe_to_stn, i_dbs) = (&gpe_to_stn[..len], &i_dbs[..len]);
+    let (gpe_to_stn, i_dbs, fired) = (&gpe_to_stn[..len], &i_dbs[..len], &mut fired[..len]);
+    let mut n_fired = 0;
     for i in 0..len {
         let v_old = v[i];
         let g = stn_gates::<E>(v_old, r[i], ca[i]);
@@ -746,8 +767,11 @@ fn step_stn<E: Exponential>(stn: &mut Subthalamic, gpe_to_stn: &[f64], i_dbs: &[
         ca[i] += DT_MS * (3.75e-5 * (-i_ca - i_t - STN_K_CA * ca[i]));
         c[i] += DT_MS * (0.08 * (g.c_inf - c[i]) * g.inv_tau_c);
         alpha_synapse(&mut s[i], &mut z[i], v_old, v_new, STN_ALPHA_IMPULSE);
+        fired[i] = crossed_upward(v_old, v_new, Nucleus::Stn.spike_threshold_mv());
+        n_fired += usize::from(fired[i]);
         v[i] = v_new;
     }
+    n_fired
 }
 
 /// The output synapse of a pallidal nucleus.
@@ -765,7 +789,11 @@ fn step_pallidal<E: Exponential>(
     stn_to_gp: &[f64],
     gpe_to_gp: &[f64],
     output: PallidalOutput,
-) {
+    fired: &mut [bool],
+) -> usize {
+    const _: () = assert!(
+        Nucleus::Gpe.spike_threshold_mv() == Nucleus::Gpi.spike_threshold_mv()
+    );
     // GPe and GPi receive the same conductances and reversal potentials.
     const _: () = assert!(G_STN_GPE == G_STN_GPI && E_STN_GPE == E_STN_GPI);
     const _: () = assert!(G_GPE_GPE == G_GPE_GPI && E_GPE_GPE == E_GPE_GPI);
@@ -774,6 +802,8 @@ fn step_pallidal<E: Exponential>(
     let (r, ca, s) = (&mut gp.r[..len], &mut gp.ca[..len], &mut gp.s[..len]);
     let (z, i_app) = (&mut gp.z[..len], &gp.i_app[..len]);
     let (stn_to_gp, gpe_to_gp) = (&stn_to_gp[..len], &gpe_to_gp[..len]);
+    let fired = &mut fired[..len];
+    let mut n_fired = 0;
     for i in 0..len {
         let v_old = v[i];
         let g = gp_gates::<E>(v_old, ca[i]);
@@ -801,30 +831,39 @@ fn step_pallidal<E: Exponential>(
                 alpha_synapse(&mut s[i], &mut z[i], v_old, v_new, GPI_ALPHA_IMPULSE)
             }
         }
+        fired[i] = crossed_upward(v_old, v_new, Nucleus::Gpe.spike_threshold_mv());
+        n_fired += usize::from(fired[i]);
         v[i] = v_new;
     }
+    n_fired
 }
 
 /// One Euler step of the whole state. The thalamus reads S4 and the pallidal nuclei read the
 /// couplings before any nucleus updates its synapse, so every current uses start-of-step
-/// values.
+/// values. Returns, per nucleus, how many elements spiked (padding included), so that the
+/// caller looks at the spike flags only when there are some.
 #[inline(always)]
-fn advance<E: Exponential>(state: &mut NetworkState) {
+fn advance<E: Exponential>(state: &mut NetworkState) -> [usize; 4] {
     state.couple();
-    step_thalamus::<E>(&mut state.th, &state.gpi.s, &state.i_stim);
-    step_stn::<E>(&mut state.stn, &state.gpe_to_stn, &state.i_dbs);
-    step_pallidal::<E>(
-        &mut state.gpe,
-        &state.stn_to_gp,
-        &state.gpe_to_gp,
-        PallidalOutput::FirstOrder,
-    );
-    step_pallidal::<E>(
-        &mut state.gpi,
-        &state.stn_to_gp,
-        &state.gpe_to_gp,
-        PallidalOutput::Alpha,
-    );
+    let [th_fired, stn_fired, gpe_fired, gpi_fired] = &mut state.fired;
+    [
+        step_thalamus::<E>(&mut state.th, &state.gpi.s, &state.i_stim, th_fired),
+        step_stn::<E>(&mut state.stn, &state.gpe_to_stn, &state.i_dbs, stn_fired),
+        step_pallidal::<E>(
+            &mut state.gpe,
+            &state.stn_to_gp,
+            &state.gpe_to_gp,
+            PallidalOutput::FirstOrder,
+            gpe_fired,
+        ),
+        step_pallidal::<E>(
+            &mut state.gpi,
+            &state.stn_to_gp,
+            &state.gpe_to_gp,
+            PallidalOutput::Alpha,
+            gpi_fired,
+        ),
+    ]
 }
 
 /// The compiled step chosen for this machine and exponential. It is stored as its
@@ -877,7 +916,7 @@ impl Kernel {
         Self { exp, isa }
     }
 
-    fn run(self, state: &mut NetworkState) {
+    fn run(self, state: &mut NetworkState) -> [usize; 4] {
         match (self.isa, self.exp) {
             // SAFETY: `detect` chose these only after checking that the CPU has the feature.
             #[cfg(target_arch = "x86_64")]
@@ -896,13 +935,13 @@ impl Kernel {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn advance_avx512<E: Exponential>(state: &mut NetworkState) {
+fn advance_avx512<E: Exponential>(state: &mut NetworkState) -> [usize; 4] {
     advance::<E>(state)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn advance_avx2<E: Exponential>(state: &mut NetworkState) {
+fn advance_avx2<E: Exponential>(state: &mut NetworkState) -> [usize; 4] {
     advance::<E>(state)
 }
 
