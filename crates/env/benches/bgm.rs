@@ -1,9 +1,15 @@
-//! Speed of the BGM: one second of simulated time (100 000 Euler steps) of a network of
-//! n = 10 neurons per nucleus, alone and in a batch of 16.
+//! Speed of the BGM: one second of simulated time (100 000 Euler steps) of networks of
+//! n = 10 neurons per nucleus under 130 Hz DBS, alone and in batches of 10 and 16. Criterion
+//! reports the time of the whole batch; divide by the batch size for the time per
+//! network-second.
 //!
-//! Expected on the 2-core dev machine (AMD EPYC, AVX-512): `one_network_1s` at most 0.1 s
-//! (the issue's target; the NumPy port needs about 30 s), and `batch_of_16_1s` under
-//! 16 x 0.05 s = 0.8 s, i.e. under 0.05 s per network-second.
+//! Targets (issue 15), on an idle machine: `one_network_1s` at most 0.05 s, and at most
+//! 0.03 s per network-second in a batch of 10 or more (`batch_of_10_1s` at most 0.3 s,
+//! `batch_of_16_1s` at most 0.48 s). Measured on the 2-core dev machine (Xeon, AVX-512) with
+//! a second long job running on the other core: one network 0.080 s, and 0.042 and 0.040 s
+//! per network-second in batches of 10 and 16 (0.094 s and 0.047 s per network-second for
+//! one network and 16 before the lockstep exponentials and the in-loop spike flags). The
+//! targets are not reached: see `network.rs` for what the kernel already does.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use real_env::bgm::{
@@ -39,6 +45,7 @@ fn bench_bgm(c: &mut Criterion) {
     let mut group = c.benchmark_group("bgm");
     group.sample_size(10);
     group.bench_function("one_network_1s", |b| b.iter(|| run_one_second(1)));
+    group.bench_function("batch_of_10_1s", |b| b.iter(|| run_one_second(10)));
     group.bench_function("batch_of_16_1s", |b| b.iter(|| run_one_second(16)));
     group.finish();
 }

@@ -5,12 +5,24 @@
 //! `j * n_lanes + b`, so the lanes of one neuron are contiguous and the per-element loops run
 //! over one flat index. Each nucleus is one such loop: every current from the values at the
 //! start of the step, then every state advanced in place. The loops hold no branches (the
-//! spike test of the alpha synapses is a select), so LLVM vectorises them; [`BatchedNetwork`]
-//! compiles them three times (AVX-512, AVX2, baseline x86-64) and picks one at construction.
-//! Every lane computes exactly what it would compute alone: the lanes never mix, and
-//! vectorisation does not reorder floating-point operations.
+//! spike tests are selects), so LLVM vectorises them; [`BatchedNetwork`] compiles them three
+//! times (AVX-512, AVX2, baseline x86-64) and picks one at construction. Every lane computes
+//! exactly what it would compute alone: the lanes never mix, and vectorisation does not
+//! reorder floating-point operations.
 //!
-//! Nothing is allocated per step, except when a spike list outgrows its capacity.
+//! The kernel is the time: about 90% of a step for a batch of 10, more for one network. What
+//! lies around it is kept small: the loops flag the spikes themselves (they hold V before
+//! and after), so a step neither copies the potentials nor scans every element for
+//! crossings, only the flags of a nucleus that had one; and the per-element SMC and DBS
+//! currents are rewritten only for a lane whose current changed. Nothing is allocated per
+//! step, except when a spike list outgrows its capacity.
+//!
+//! Speed work keeps every bit: the test `every_bit_is_as_recorded_on_every_instruction_set`
+//! hashes every potential and spike of a few runs on each instruction set the machine has and
+//! compares them with hashes recorded before the work of issue 15 began. An operation may be
+//! reordered against independent ones (the exponentials of each gating function run in
+//! lockstep, see `fast_exp_lockstep`) or skipped when its result is already in place, but
+//! every value is computed by the same operations as before.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
@@ -212,7 +224,11 @@ impl BatchedNetwork {
         };
         for (lane, smc) in self.smc.iter_mut().enumerate() {
             if is_active(lane) {
-                set_lane(&mut self.state.i_stim, lane, smc.current_at(self.samples[lane] + 1));
+                set_lane(
+                    &mut self.state.i_stim,
+                    lane,
+                    smc.current_at(self.samples[lane] + 1),
+                );
             }
         }
         for (lane, &current) in dbs_current.iter().enumerate() {
@@ -244,7 +260,11 @@ impl BatchedNetwork {
         // spike is recorded for it.
         for nucleus in Nucleus::ALL.into_iter().filter(|&n| fired[n as usize] > 0) {
             let flags = &self.state.fired[nucleus as usize][..n_neurons * lanes];
-            for element in flags.iter().enumerate().filter_map(|(e, &f)| f.then_some(e)) {
+            for element in flags
+                .iter()
+                .enumerate()
+                .filter_map(|(e, &f)| f.then_some(e))
+            {
                 let (neuron, lane) = (element / lanes, element % lanes);
                 if is_active(lane) {
                     let index = self.spike_index(lane, nucleus, neuron);
@@ -791,9 +811,7 @@ fn step_pallidal<E: Exponential>(
     output: PallidalOutput,
     fired: &mut [bool],
 ) -> usize {
-    const _: () = assert!(
-        Nucleus::Gpe.spike_threshold_mv() == Nucleus::Gpi.spike_threshold_mv()
-    );
+    const _: () = assert!(Nucleus::Gpe.spike_threshold_mv() == Nucleus::Gpi.spike_threshold_mv());
     // GPe and GPi receive the same conductances and reversal potentials.
     const _: () = assert!(G_STN_GPE == G_STN_GPI && E_STN_GPE == E_STN_GPI);
     const _: () = assert!(G_GPE_GPE == G_GPE_GPI && E_GPE_GPE == E_GPE_GPI);
