@@ -5,12 +5,24 @@
 //! `j * n_lanes + b`, so the lanes of one neuron are contiguous and the per-element loops run
 //! over one flat index. Each nucleus is one such loop: every current from the values at the
 //! start of the step, then every state advanced in place. The loops hold no branches (the
-//! spike test of the alpha synapses is a select), so LLVM vectorises them; [`BatchedNetwork`]
-//! compiles them three times (AVX-512, AVX2, baseline x86-64) and picks one at construction.
-//! Every lane computes exactly what it would compute alone: the lanes never mix, and
-//! vectorisation does not reorder floating-point operations.
+//! spike tests are selects), so LLVM vectorises them; [`BatchedNetwork`] compiles them three
+//! times (AVX-512, AVX2, baseline x86-64) and picks one at construction. Every lane computes
+//! exactly what it would compute alone: the lanes never mix, and vectorisation does not
+//! reorder floating-point operations.
 //!
-//! Nothing is allocated per step, except when a spike list outgrows its capacity.
+//! The kernel is the time: about 90% of a step for a batch of 10, more for one network. What
+//! lies around it is kept small: the loops flag the spikes themselves (they hold V before
+//! and after), so a step neither copies the potentials nor scans every element for
+//! crossings, only the flags of a nucleus that had one; and the per-element SMC and DBS
+//! currents are rewritten only for a lane whose current changed. Nothing is allocated per
+//! step, except when a spike list outgrows its capacity.
+//!
+//! Speed work keeps every bit: the test `every_bit_is_as_recorded_on_every_instruction_set`
+//! hashes every potential and spike of a few runs on each instruction set the machine has and
+//! compares them with hashes recorded before the work of issue 15 began. An operation may be
+//! reordered against independent ones (the exponentials of each gating function run in
+//! lockstep, see `fast_exp_lockstep`) or skipped when its result is already in place, but
+//! every value is computed by the same operations as before.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
@@ -74,8 +86,6 @@ pub struct BatchedNetwork {
     /// except those a [`BatchedNetwork::step_some`] holds back.
     samples: Vec<u64>,
     state: NetworkState,
-    /// The potentials at the start of the last step, for spike detection.
-    v_before: [Vec<f64>; 4],
     smc: Vec<SmcInput>,
     /// Spike samples, indexed by `(lane * 4 + nucleus) * n_neurons + neuron`.
     spikes: Vec<Vec<u64>>,
@@ -133,7 +143,6 @@ impl BatchedNetwork {
             n_lanes,
             samples: vec![0; n_lanes],
             state,
-            v_before: std::array::from_fn(|_| vec![0.0; len]),
             smc: lanes
                 .iter()
                 .map(|setup| SmcInput::new(&setup.smc))
@@ -202,20 +211,28 @@ impl BatchedNetwork {
     fn advance_lanes(&mut self, dbs_current: &[f64], active: Option<&[bool]>) {
         let lanes = self.n_lanes;
         let is_active = |lane: usize| active.is_none_or(|active| active[lane]);
+        // The per-element currents are rewritten only for the lanes whose current changed:
+        // the pulses change it a few times per period, and the copies cost more than
+        // the comparison. (A held lane's current does not matter: its state is put back.)
+        let n_neurons = self.n_neurons;
+        let set_lane = |per_element: &mut [f64], lane: usize, current: f64| {
+            if per_element[lane].to_bits() != current.to_bits() {
+                for neuron in 0..n_neurons {
+                    per_element[neuron * lanes + lane] = current;
+                }
+            }
+        };
         for (lane, smc) in self.smc.iter_mut().enumerate() {
             if is_active(lane) {
-                self.state.i_stim[lane] = smc.current_at(self.samples[lane] + 1);
+                set_lane(
+                    &mut self.state.i_stim,
+                    lane,
+                    smc.current_at(self.samples[lane] + 1),
+                );
             }
         }
-        for neuron in 1..self.n_neurons {
-            let (first, rest) = self.state.i_stim.split_at_mut(lanes);
-            rest[(neuron - 1) * lanes..neuron * lanes].copy_from_slice(first);
-        }
-        for neuron in 0..self.n_neurons {
-            self.state.i_dbs[neuron * lanes..(neuron + 1) * lanes].copy_from_slice(dbs_current);
-        }
-        for nucleus in Nucleus::ALL {
-            self.v_before[nucleus as usize].copy_from_slice(self.state.potentials(nucleus));
+        for (lane, &current) in dbs_current.iter().enumerate() {
+            set_lane(&mut self.state.i_dbs, lane, current);
         }
         let held_lanes = || (0..lanes).filter(|&lane| !is_active(lane));
         self.held.clear();
@@ -225,7 +242,7 @@ impl BatchedNetwork {
                     .extend((0..self.n_neurons).map(|neuron| array[neuron * lanes + lane]));
             }
         }
-        self.kernel.run(&mut self.state);
+        let fired = self.kernel.run(&mut self.state);
         let mut held = self.held.iter();
         for lane in held_lanes() {
             for array in state_arrays!(mut self.state) {
@@ -241,7 +258,20 @@ impl BatchedNetwork {
         }
         // A held-back lane's potentials are back at their values before the step, so no
         // spike is recorded for it.
-        self.record_spikes();
+        for nucleus in Nucleus::ALL.into_iter().filter(|&n| fired[n as usize] > 0) {
+            let flags = &self.state.fired[nucleus as usize][..n_neurons * lanes];
+            for element in flags
+                .iter()
+                .enumerate()
+                .filter_map(|(e, &f)| f.then_some(e))
+            {
+                let (neuron, lane) = (element / lanes, element % lanes);
+                if is_active(lane) {
+                    let index = self.spike_index(lane, nucleus, neuron);
+                    self.spikes[index].push(self.samples[lane]);
+                }
+            }
+        }
     }
 
     /// Makes `lane` a copy of `source_lane` of `source` (state, SMC train, spikes, sample),
@@ -333,21 +363,6 @@ impl BatchedNetwork {
     fn spike_index(&self, lane: usize, nucleus: Nucleus, neuron: usize) -> usize {
         (lane * Nucleus::ALL.len() + nucleus as usize) * self.n_neurons + neuron
     }
-
-    fn record_spikes(&mut self) {
-        for nucleus in Nucleus::ALL {
-            let threshold = nucleus.spike_threshold_mv();
-            let before = &self.v_before[nucleus as usize];
-            let after = self.state.potentials(nucleus);
-            for (element, (&v0, &v1)) in before.iter().zip(after).enumerate() {
-                if v0 < threshold && v1 > threshold {
-                    let (neuron, lane) = (element / self.n_lanes, element % self.n_lanes);
-                    let index = self.spike_index(lane, nucleus, neuron);
-                    self.spikes[index].push(self.samples[lane]);
-                }
-            }
-        }
-    }
 }
 
 /// The element arrays are padded to a multiple of this, the number of f64 in an AVX-512
@@ -374,6 +389,9 @@ struct NetworkState {
     stn_to_gp: Vec<f64>,
     /// `S3_{i+1} + S3_{i-2}`, the GPe input of GPe and GPi neuron i.
     gpe_to_gp: Vec<f64>,
+    /// Per nucleus, whether each element spiked in the last step (see
+    /// [`Nucleus::spike_threshold_mv`]), set by the kernel, which sees V before and after.
+    fired: [Vec<bool>; 4],
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -451,6 +469,7 @@ impl NetworkState {
             gpe_to_stn: zeros(),
             stn_to_gp: zeros(),
             gpe_to_gp: zeros(),
+            fired: std::array::from_fn(|_| vec![false; padded_len]),
         }
     }
 
@@ -547,15 +566,22 @@ struct ThGates {
 
 #[inline(always)]
 fn th_gates<E: Exponential>(v: f64) -> ThGates {
-    let e_h = E::exp((v + 41.0) * 0.25);
-    let a_h = 0.128 * E::exp((v + 46.0) * (-1.0 / 18.0));
-    let m_inf = 1.0 / (1.0 + E::exp((v + 37.0) * (-1.0 / 7.0)));
+    let [e_h, e_a_h, e_m, e_p, e_b_h, e_tau_r] = E::exp([
+        (v + 41.0) * 0.25,
+        (v + 46.0) * (-1.0 / 18.0),
+        (v + 37.0) * (-1.0 / 7.0),
+        (v + 60.0) * (-1.0 / 6.2),
+        (v + 23.0) * (-1.0 / 5.0),
+        (v + 25.0) * (-1.0 / 10.5),
+    ]);
+    let a_h = 0.128 * e_a_h;
+    let m_inf = 1.0 / (1.0 + e_m);
     let h_inf = 1.0 / (1.0 + e_h);
-    let p_inf = 1.0 / (1.0 + E::exp((v + 60.0) * (-1.0 / 6.2)));
+    let p_inf = 1.0 / (1.0 + e_p);
     // exp((V+84)/4) = exp((V+41)/4) e^(43/4).
     let r_inf = 1.0 / (1.0 + e_h * 46_630.028_453_524_326);
-    let inv_b_h_denominator = 1.0 / (1.0 + E::exp((v + 23.0) * (-1.0 / 5.0)));
-    let inv_tau_r = 1.0 / (0.15 * (28.0 + E::exp((v + 25.0) * (-1.0 / 10.5))));
+    let inv_b_h_denominator = 1.0 / (1.0 + e_b_h);
+    let inv_tau_r = 1.0 / (0.15 * (28.0 + e_tau_r));
     ThGates {
         m_inf,
         h_inf,
@@ -588,17 +614,24 @@ const STN_B_INF_OFFSET: f64 = 0.017_986_209_962_091_56;
 
 #[inline(always)]
 fn stn_gates<E: Exponential>(v: f64, r: f64, ca: f64) -> StnGates {
-    let e_n = E::exp((v + 32.0) * (-1.0 / 8.0));
-    // tau_n and tau_c share exp((V+80)/26).
-    let e_80 = E::exp((v + 80.0) * (1.0 / 26.0));
-    let e_57 = E::exp((v + 57.0) * (1.0 / 3.0));
-    let e_68 = E::exp((v - 68.0) * (1.0 / 2.2));
-    let m_inf = 1.0 / (1.0 + E::exp((v + 30.0) * (-1.0 / 15.0)));
-    let h_inf = 1.0 / (1.0 + E::exp((v + 39.0) * (1.0 / 3.1)));
+    // tau_n and tau_c share e_80 = exp((V+80)/26).
+    let [e_n, e_80, e_57, e_68, e_m, e_h, e_r, e_a, e_b] = E::exp([
+        (v + 32.0) * (-1.0 / 8.0),
+        (v + 80.0) * (1.0 / 26.0),
+        (v + 57.0) * (1.0 / 3.0),
+        (v - 68.0) * (1.0 / 2.2),
+        (v + 30.0) * (-1.0 / 15.0),
+        (v + 39.0) * (1.0 / 3.1),
+        (v + 67.0) * 0.5,
+        (v + 63.0) * (-1.0 / 7.8),
+        (r - 0.4) * -10.0,
+    ]);
+    let m_inf = 1.0 / (1.0 + e_m);
+    let h_inf = 1.0 / (1.0 + e_h);
     let n_inf = 1.0 / (1.0 + e_n);
-    let r_inf = 1.0 / (1.0 + E::exp((v + 67.0) * 0.5));
-    let a_inf = 1.0 / (1.0 + E::exp((v + 63.0) * (-1.0 / 7.8)));
-    let b_sig = 1.0 / (1.0 + E::exp((r - 0.4) * -10.0));
+    let r_inf = 1.0 / (1.0 + e_r);
+    let a_inf = 1.0 / (1.0 + e_a);
+    let b_sig = 1.0 / (1.0 + e_b);
     // exp(-(V+20)/8) = exp(-(V+32)/8) e^1.5.
     let c_inf = 1.0 / (1.0 + e_n * 4.481_689_070_338_064_5);
     let inv_ca_k1 = 1.0 / (ca + STN_K1);
@@ -640,16 +673,20 @@ struct GpGates {
 
 #[inline(always)]
 fn gp_gates<E: Exponential>(v: f64, ca: f64) -> GpGates {
-    let e_h = E::exp((v + 58.0) * (1.0 / 12.0));
+    // r_inf, a_inf, s_inf and H_inf(V - 20) all have slope 1/2: one exponential,
+    // e_half = exp((V+57)/2), with exp((V+70)/2) = e e^6.5, exp(-(V+35)/2) = e^11 / e and
+    // exp(-(V+37)/2) = e^10 / e.
+    let [e_h, e_half, e_m, e_n] = E::exp([
+        (v + 58.0) * (1.0 / 12.0),
+        (v + 57.0) * 0.5,
+        (v + 37.0) * (-1.0 / 10.0),
+        (v + 50.0) * (-1.0 / 14.0),
+    ]);
     // exp((V+40)/12) = exp((V+58)/12) e^-1.5; tau = 0.05 + 0.27/(1+e) = (0.32 + 0.05 e)/(1+e).
     let e_tau = e_h * 0.223_130_160_148_429_82;
-    // r_inf, a_inf, s_inf and H_inf(V - 20) all have slope 1/2: one exponential,
-    // e = exp((V+57)/2), with exp((V+70)/2) = e e^6.5, exp(-(V+35)/2) = e^11 / e and
-    // exp(-(V+37)/2) = e^10 / e.
-    let e_half = E::exp((v + 57.0) * 0.5);
-    let m_inf = 1.0 / (1.0 + E::exp((v + 37.0) * (-1.0 / 10.0)));
+    let m_inf = 1.0 / (1.0 + e_m);
     let h_inf = 1.0 / (1.0 + e_h);
-    let n_inf = 1.0 / (1.0 + E::exp((v + 50.0) * (-1.0 / 14.0)));
+    let n_inf = 1.0 / (1.0 + e_n);
     let r_inf = 1.0 / (1.0 + e_half * 665.141_633_044_361_8);
     let inv_a = 1.0 / (1.0 + e_half);
     let inv_s = 1.0 / (e_half + 59_874.141_715_197_82);
@@ -675,11 +712,17 @@ fn gpe_synaptic_activation(e_half: f64) -> f64 {
     e_half / (e_half + 22_026.465_794_806_718)
 }
 
+/// Whether a potential went from `v` to `v_new` across `threshold` upward (below, then above).
+#[inline(always)]
+fn crossed_upward(v: f64, v_new: f64, threshold: f64) -> bool {
+    v < threshold && v_new > threshold
+}
+
 /// One Euler step of an alpha synapse (S, Z) driven by a spike between `v` and `v_new`:
 /// S <- S + dt Z, then Z <- Z + dt (u - 2Z/tau - S/tau^2) with the new S.
 #[inline(always)]
 fn alpha_synapse(s: &mut f64, z: &mut f64, v: f64, v_new: f64, impulse: f64) {
-    let u = if v < ALPHA_TRIGGER_MV && v_new > ALPHA_TRIGGER_MV {
+    let u = if crossed_upward(v, v_new, ALPHA_TRIGGER_MV) {
         impulse
     } else {
         0.0
@@ -690,10 +733,16 @@ fn alpha_synapse(s: &mut f64, z: &mut f64, v: f64, v_new: f64, impulse: f64) {
 }
 
 #[inline(always)]
-fn step_thalamus<E: Exponential>(th: &mut Thalamus, gpi_s: &[f64], i_stim: &[f64]) {
+fn step_thalamus<E: Exponential>(
+    th: &mut Thalamus,
+    gpi_s: &[f64],
+    i_stim: &[f64],
+    fired: &mut [bool],
+) -> usize {
     let len = th.v.len();
     let (v, h, r) = (&mut th.v[..len], &mut th.h[..len], &mut th.r[..len]);
-    let (gpi_s, i_stim) = (&gpi_s[..len], &i_stim[..len]);
+    let (gpi_s, i_stim, fired) = (&gpi_s[..len], &i_stim[..len], &mut fired[..len]);
+    let mut n_fired = 0;
     for i in 0..len {
         let g = th_gates::<E>(v[i]);
         let i_l = TH_G_L * (v[i] - TH_E_L);
@@ -702,19 +751,29 @@ fn step_thalamus<E: Exponential>(th: &mut Thalamus, gpi_s: &[f64], i_stim: &[f64
         let i_k = TH_G_K * (k_gate * k_gate * k_gate * k_gate) * (v[i] - TH_E_K);
         let i_t = TH_G_T * (g.p_inf * g.p_inf) * r[i] * (v[i] - TH_E_T);
         let i_gpi = 1.4 * G_GPI_TH * (v[i] - E_GPI_TH) * gpi_s[i];
-        v[i] += DT_MS * (-i_l - i_k - i_na - i_t - i_gpi + i_stim[i]);
+        let v_new = v[i] + DT_MS * (-i_l - i_k - i_na - i_t - i_gpi + i_stim[i]);
         h[i] += DT_MS * ((g.h_inf - h[i]) * g.inv_tau_h);
         r[i] += DT_MS * ((g.r_inf - r[i]) * g.inv_tau_r);
+        fired[i] = crossed_upward(v[i], v_new, Nucleus::Thalamus.spike_threshold_mv());
+        n_fired += usize::from(fired[i]);
+        v[i] = v_new;
     }
+    n_fired
 }
 
 #[inline(always)]
-fn step_stn<E: Exponential>(stn: &mut Subthalamic, gpe_to_stn: &[f64], i_dbs: &[f64]) {
+fn step_stn<E: Exponential>(
+    stn: &mut Subthalamic,
+    gpe_to_stn: &[f64],
+    i_dbs: &[f64],
+    fired: &mut [bool],
+) -> usize {
     let len = stn.v.len();
     let (v, n, h) = (&mut stn.v[..len], &mut stn.n[..len], &mut stn.h[..len]);
     let (r, c, ca) = (&mut stn.r[..len], &mut stn.c[..len], &mut stn.ca[..len]);
     let (s, z, i_app) = (&mut stn.s[..len], &mut stn.z[..len], &stn.i_app[..len]);
-    let (gpe_to_stn, i_dbs) = (&gpe_to_stn[..len], &i_dbs[..len]);
+    let (gpe_to_stn, i_dbs, fired) = (&gpe_to_stn[..len], &i_dbs[..len], &mut fired[..len]);
+    let mut n_fired = 0;
     for i in 0..len {
         let v_old = v[i];
         let g = stn_gates::<E>(v_old, r[i], ca[i]);
@@ -734,8 +793,11 @@ fn step_stn<E: Exponential>(stn: &mut Subthalamic, gpe_to_stn: &[f64], i_dbs: &[
         ca[i] += DT_MS * (3.75e-5 * (-i_ca - i_t - STN_K_CA * ca[i]));
         c[i] += DT_MS * (0.08 * (g.c_inf - c[i]) * g.inv_tau_c);
         alpha_synapse(&mut s[i], &mut z[i], v_old, v_new, STN_ALPHA_IMPULSE);
+        fired[i] = crossed_upward(v_old, v_new, Nucleus::Stn.spike_threshold_mv());
+        n_fired += usize::from(fired[i]);
         v[i] = v_new;
     }
+    n_fired
 }
 
 /// The output synapse of a pallidal nucleus.
@@ -753,7 +815,9 @@ fn step_pallidal<E: Exponential>(
     stn_to_gp: &[f64],
     gpe_to_gp: &[f64],
     output: PallidalOutput,
-) {
+    fired: &mut [bool],
+) -> usize {
+    const _: () = assert!(Nucleus::Gpe.spike_threshold_mv() == Nucleus::Gpi.spike_threshold_mv());
     // GPe and GPi receive the same conductances and reversal potentials.
     const _: () = assert!(G_STN_GPE == G_STN_GPI && E_STN_GPE == E_STN_GPI);
     const _: () = assert!(G_GPE_GPE == G_GPE_GPI && E_GPE_GPE == E_GPE_GPI);
@@ -762,6 +826,8 @@ fn step_pallidal<E: Exponential>(
     let (r, ca, s) = (&mut gp.r[..len], &mut gp.ca[..len], &mut gp.s[..len]);
     let (z, i_app) = (&mut gp.z[..len], &gp.i_app[..len]);
     let (stn_to_gp, gpe_to_gp) = (&stn_to_gp[..len], &gpe_to_gp[..len]);
+    let fired = &mut fired[..len];
+    let mut n_fired = 0;
     for i in 0..len {
         let v_old = v[i];
         let g = gp_gates::<E>(v_old, ca[i]);
@@ -789,30 +855,39 @@ fn step_pallidal<E: Exponential>(
                 alpha_synapse(&mut s[i], &mut z[i], v_old, v_new, GPI_ALPHA_IMPULSE)
             }
         }
+        fired[i] = crossed_upward(v_old, v_new, Nucleus::Gpe.spike_threshold_mv());
+        n_fired += usize::from(fired[i]);
         v[i] = v_new;
     }
+    n_fired
 }
 
 /// One Euler step of the whole state. The thalamus reads S4 and the pallidal nuclei read the
 /// couplings before any nucleus updates its synapse, so every current uses start-of-step
-/// values.
+/// values. Returns, per nucleus, how many elements spiked (padding included), so that the
+/// caller looks at the spike flags only when there are some.
 #[inline(always)]
-fn advance<E: Exponential>(state: &mut NetworkState) {
+fn advance<E: Exponential>(state: &mut NetworkState) -> [usize; 4] {
     state.couple();
-    step_thalamus::<E>(&mut state.th, &state.gpi.s, &state.i_stim);
-    step_stn::<E>(&mut state.stn, &state.gpe_to_stn, &state.i_dbs);
-    step_pallidal::<E>(
-        &mut state.gpe,
-        &state.stn_to_gp,
-        &state.gpe_to_gp,
-        PallidalOutput::FirstOrder,
-    );
-    step_pallidal::<E>(
-        &mut state.gpi,
-        &state.stn_to_gp,
-        &state.gpe_to_gp,
-        PallidalOutput::Alpha,
-    );
+    let [th_fired, stn_fired, gpe_fired, gpi_fired] = &mut state.fired;
+    [
+        step_thalamus::<E>(&mut state.th, &state.gpi.s, &state.i_stim, th_fired),
+        step_stn::<E>(&mut state.stn, &state.gpe_to_stn, &state.i_dbs, stn_fired),
+        step_pallidal::<E>(
+            &mut state.gpe,
+            &state.stn_to_gp,
+            &state.gpe_to_gp,
+            PallidalOutput::FirstOrder,
+            gpe_fired,
+        ),
+        step_pallidal::<E>(
+            &mut state.gpi,
+            &state.stn_to_gp,
+            &state.gpe_to_gp,
+            PallidalOutput::Alpha,
+            gpi_fired,
+        ),
+    ]
 }
 
 /// The compiled step chosen for this machine and exponential. It is stored as its
@@ -865,7 +940,7 @@ impl Kernel {
         Self { exp, isa }
     }
 
-    fn run(self, state: &mut NetworkState) {
+    fn run(self, state: &mut NetworkState) -> [usize; 4] {
         match (self.isa, self.exp) {
             // SAFETY: `detect` chose these only after checking that the CPU has the feature.
             #[cfg(target_arch = "x86_64")]
@@ -884,13 +959,13 @@ impl Kernel {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn advance_avx512<E: Exponential>(state: &mut NetworkState) {
+fn advance_avx512<E: Exponential>(state: &mut NetworkState) -> [usize; 4] {
     advance::<E>(state)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn advance_avx2<E: Exponential>(state: &mut NetworkState) {
+fn advance_avx2<E: Exponential>(state: &mut NetworkState) -> [usize; 4] {
     advance::<E>(state)
 }
 
@@ -981,5 +1056,124 @@ mod tests {
         )
         .unwrap();
         assert!(batch.copy_lane_from(0, &other_size, 0).is_err());
+    }
+
+    /// Every instruction set this machine can run the kernel with.
+    fn available_isas() -> Vec<Isa> {
+        let mut isas = vec![Isa::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                isas.push(Isa::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                isas.push(Isa::Avx512);
+            }
+        }
+        isas
+    }
+
+    /// FNV-1a over the bytes of 64-bit words.
+    fn fnv1a(hash: u64, word: u64) -> u64 {
+        word.to_le_bytes()
+            .iter()
+            .fold(hash, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    }
+
+    /// A lane of [`exact_hash`]: seed, condition, DBS frequency (Hz).
+    type ExactLane = (u64, Condition, f64);
+
+    /// Runs 200 ms of one lane per `(seed, condition, DBS Hz)` with `n_neurons` per nucleus
+    /// on `isa`, and hashes the bits of every potential at every sample, then every spike
+    /// sample. Lane 1 (if any) is held back for 10 ms by `step_some`, and the network goes
+    /// through a serde round trip midway, so both paths are covered too.
+    fn exact_hash(lanes: &[ExactLane], n_neurons: usize, exp: ExpKind, isa: Isa) -> u64 {
+        const SAMPLES: u64 = 20_000;
+        let setups: Vec<LaneSetup> = lanes
+            .iter()
+            .map(|&(seed, condition, _)| LaneSetup {
+                condition,
+                initial: InitialState::from_seed(seed, n_neurons),
+                smc: SmcPulses::from_seed(seed, SAMPLES as f64 * DT_MS),
+            })
+            .collect();
+        let mut network = BatchedNetwork::new(&setups, exp).unwrap();
+        network.kernel.isa = isa;
+        let mut trains: Vec<DbsTrain> = lanes
+            .iter()
+            .map(|&(_, _, hz)| DbsTrain::new(hz).unwrap())
+            .collect();
+        let mut current = vec![0.0; lanes.len()];
+        let mut active = vec![true; lanes.len()];
+        let mut potentials = vec![0.0; n_neurons];
+        let mut hash = 0xcbf2_9ce4_8422_2325_u64;
+        for step in 1..=SAMPLES {
+            if lanes.len() > 1 {
+                active[1] = !(8_000..9_000).contains(&step);
+            }
+            if step == 12_000 {
+                let bytes = postcard::to_allocvec(&network).unwrap();
+                network = postcard::from_bytes(&bytes).unwrap();
+                network.kernel.isa = isa;
+            }
+            for (lane, train) in trains.iter_mut().enumerate() {
+                if active[lane] {
+                    current[lane] = train.current_at(network.sample(lane) + 1);
+                }
+            }
+            network.step_some(&current, &active).unwrap();
+            for lane in 0..lanes.len() {
+                hash = fnv1a(hash, network.sample(lane));
+                for nucleus in Nucleus::ALL {
+                    network.potentials_into(nucleus, lane, &mut potentials);
+                    hash = potentials.iter().fold(hash, |h, v| fnv1a(h, v.to_bits()));
+                }
+            }
+        }
+        for lane in 0..lanes.len() {
+            for nucleus in Nucleus::ALL {
+                for samples in network.nucleus_spike_samples(lane, nucleus) {
+                    hash = fnv1a(hash, samples.len() as u64);
+                    hash = samples.iter().fold(hash, |h, &k| fnv1a(h, k));
+                }
+            }
+        }
+        hash
+    }
+
+    /// The simulator's results to the bit, on every instruction set: the hashes were recorded
+    /// from the kernel as of commit 67714e6, before the speed work of issue 15. A change of
+    /// any operation's rounding anywhere changes them. (The libm cases also depend on the
+    /// platform's `exp`; they were recorded with this machine's glibc.)
+    #[test]
+    fn every_bit_is_as_recorded_on_every_instruction_set() {
+        use Condition::{Healthy, Parkinsonian};
+        let one = [(1, Parkinsonian, 130.0)];
+        let three = [
+            (2, Parkinsonian, 0.0),
+            (3, Healthy, 45.0),
+            (4, Parkinsonian, 130.0),
+        ];
+        let odd = [(5, Parkinsonian, 130.0), (6, Healthy, 0.0)];
+        let cases: [(&[ExactLane], usize, ExpKind, u64); 5] = [
+            (&one, 10, ExpKind::Fast, 0x1562_d144_8c86_2424),
+            (&one, 10, ExpKind::Libm, 0x8b5a_a3c6_a90c_9b03),
+            (&three, 10, ExpKind::Fast, 0xd274_31ff_cec1_6e1e),
+            (&three, 10, ExpKind::Libm, 0xd386_97bd_e11b_f2de),
+            (&odd, 7, ExpKind::Fast, 0xa602_3984_561a_ba4d),
+        ];
+        let mut wrong = Vec::new();
+        for isa in available_isas() {
+            for &(lanes, n_neurons, exp, expected) in &cases {
+                let hash = exact_hash(lanes, n_neurons, exp, isa);
+                if hash != expected {
+                    wrong.push(format!(
+                        "{isa:?}, {} lanes, n = {n_neurons}, {exp:?}: {hash:#018x}",
+                        lanes.len()
+                    ));
+                }
+            }
+        }
+        assert!(wrong.is_empty(), "changed bits:\n{}", wrong.join("\n"));
     }
 }
