@@ -1141,10 +1141,11 @@ mod tests {
         hash
     }
 
-    /// The simulator's results to the bit, on every instruction set: the hashes were recorded
-    /// from the kernel as of commit 67714e6, before the speed work of issue 15. A change of
-    /// any operation's rounding anywhere changes them. (The libm cases also depend on the
-    /// platform's `exp`; they were recorded with this machine's glibc.)
+    /// The simulator's results to the bit, on every instruction set: the hashes of the fast
+    /// exponential were recorded from the kernel as of commit 67714e6, before the speed work of
+    /// issue 15; a change of any operation's rounding anywhere changes them. The libm cases
+    /// depend on the platform's `exp` as well, so they are checked for being the same on every
+    /// instruction set, not against a constant (the clone must pass on any machine).
     #[test]
     fn every_bit_is_as_recorded_on_every_instruction_set() {
         use Condition::{Healthy, Parkinsonian};
@@ -1155,16 +1156,18 @@ mod tests {
             (4, Parkinsonian, 130.0),
         ];
         let odd = [(5, Parkinsonian, 130.0), (6, Healthy, 0.0)];
-        let cases: [(&[ExactLane], usize, ExpKind, u64); 5] = [
-            (&one, 10, ExpKind::Fast, 0x1562_d144_8c86_2424),
-            (&one, 10, ExpKind::Libm, 0x8b5a_a3c6_a90c_9b03),
-            (&three, 10, ExpKind::Fast, 0xd274_31ff_cec1_6e1e),
-            (&three, 10, ExpKind::Libm, 0xd386_97bd_e11b_f2de),
-            (&odd, 7, ExpKind::Fast, 0xa602_3984_561a_ba4d),
+        let cases: [(&[ExactLane], usize, ExpKind, Option<u64>); 5] = [
+            (&one, 10, ExpKind::Fast, Some(0x1562_d144_8c86_2424)),
+            (&one, 10, ExpKind::Libm, None),
+            (&three, 10, ExpKind::Fast, Some(0xd274_31ff_cec1_6e1e)),
+            (&three, 10, ExpKind::Libm, None),
+            (&odd, 7, ExpKind::Fast, Some(0xa602_3984_561a_ba4d)),
         ];
         let mut wrong = Vec::new();
-        for isa in available_isas() {
-            for &(lanes, n_neurons, exp, expected) in &cases {
+        for &(lanes, n_neurons, exp, recorded) in &cases {
+            let expected =
+                recorded.unwrap_or_else(|| exact_hash(lanes, n_neurons, exp, Isa::Baseline));
+            for isa in available_isas() {
                 let hash = exact_hash(lanes, n_neurons, exp, isa);
                 if hash != expected {
                     wrong.push(format!(
