@@ -297,3 +297,67 @@ out = "b"
         "{stderr}"
     );
 }
+
+/// `--plans-from-stdin`: a plan named on stdin while the queue runs joins it (here once the
+/// first sweep's table is announced on stdout, as xtask queues stage 2), the queue starts
+/// higher priorities first, and a plan that cannot be read fails the sweep by its name
+/// after the other jobs have run.
+#[test]
+fn plans_from_stdin_join_the_running_queue_by_priority() {
+    use std::io::{BufRead, BufReader, Write};
+    let tmp = tempfile::tempdir().unwrap();
+    let spec = |out: &str, n: usize, priority: i64| {
+        format!(
+            "[[sweep]]\nconfig = \"{}\"\nset = [\"env.n={n}\", \"train.env_steps=1000\"]\n\
+             seeds = \"1\"\nout = \"{out}\"\npriority = {priority}\n\n",
+            config("nchain/dqn.toml").display()
+        )
+    };
+    std::fs::write(
+        tmp.path().join("plan.toml"),
+        spec("low", 5, 0) + &spec("high", 6, 1),
+    )
+    .unwrap();
+    std::fs::write(tmp.path().join("more.toml"), spec("more", 7, 0)).unwrap();
+    let mut child = real()
+        .current_dir(tmp.path())
+        .args([
+            "sweep",
+            "--plan",
+            "plan.toml",
+            "--jobs",
+            "1",
+            "--plans-from-stdin",
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the real binary runs");
+    let mut stdin = child.stdin.take();
+    let mut announced = Vec::new();
+    for line in BufReader::new(child.stdout.take().unwrap()).lines() {
+        let line = line.unwrap();
+        let Some(table) = line.strip_prefix(real_results::layout::TABLE_WRITTEN) else {
+            continue;
+        };
+        announced.push(table.to_string());
+        if table == "high/table.csv" {
+            let mut input = stdin.take().expect("high is announced once");
+            writeln!(input, "missing.toml\nmore.toml").unwrap();
+        }
+    }
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        announced,
+        ["high/table.csv", "low/table.csv", "more/table.csv"],
+        "{stderr}"
+    );
+    for sweep in ["high", "low", "more"] {
+        let (_, rows) = table(&tmp.path().join(sweep));
+        assert!(rows[0].contains(&"ok".to_string()), "{sweep}: {rows:?}");
+    }
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("missing.toml"), "{stderr}");
+}

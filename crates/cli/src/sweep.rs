@@ -51,9 +51,18 @@ pub struct SweepArgs {
     out: Option<PathBuf>,
     /// Several sweeps as one queue of jobs, `--jobs` at once: a TOML file of `[[sweep]]`
     /// tables with the keys `config`, `grid`, `set`, `seeds` and `out` of the flags above
-    /// (paths relative to the current folder). Each sweep writes its own table.
+    /// (paths relative to the current folder), and optionally `priority` (an integer,
+    /// default 0: the queue always starts a job of the highest priority next, in plan order
+    /// among equals). Each sweep writes its own table as soon as its last job ends, and
+    /// prints `table: <path>` on stdout.
     #[arg(long)]
     plan: Option<PathBuf>,
+    /// With `--plan`: read further plan files from stdin, one path per line, while the
+    /// queue runs; their sweeps join the queue as they arrive (by priority), and the sweep
+    /// ends when stdin is closed and every job has ended. A driver uses it to queue work
+    /// that depends on a table written earlier in the same run.
+    #[arg(long, requires = "plan")]
+    plans_from_stdin: bool,
 }
 
 /// One sweep: what the flags (or one `[[sweep]]` table of a plan) say.
@@ -67,6 +76,9 @@ struct SweepSpec {
     #[serde(default)]
     set: Vec<String>,
     out: Option<PathBuf>,
+    /// The queue starts jobs of higher priority first.
+    #[serde(default)]
+    priority: i64,
 }
 
 /// `--plan`: several sweeps.
@@ -91,17 +103,23 @@ impl SweepArgs {
                     .expect("clap requires --seeds without --plan"),
                 set: self.set.clone(),
                 out: self.out.clone(),
+                priority: 0,
             }]);
         };
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read plan {}", path.display()))?;
-        let plan: Plan = toml::from_str(&text)
-            .map_err(|e| anyhow!("plan {}: {}", path.display(), e.message()))?;
-        if plan.sweep.is_empty() {
-            bail!("plan {}: no [[sweep]] table", path.display());
-        }
-        Ok(plan.sweep)
+        read_plan(path)
     }
+}
+
+/// The sweeps of a plan file.
+fn read_plan(path: &Path) -> Result<Vec<SweepSpec>> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read plan {}", path.display()))?;
+    let plan: Plan =
+        toml::from_str(&text).map_err(|e| anyhow!("plan {}: {}", path.display(), e.message()))?;
+    if plan.sweep.is_empty() {
+        bail!("plan {}: no [[sweep]] table", path.display());
+    }
+    Ok(plan.sweep)
 }
 
 /// A sweep ready to run: its seeds, axes, output folder and combinations.
@@ -163,47 +181,36 @@ struct SweepRecord<'a> {
 }
 
 pub fn run(args: SweepArgs) -> Result<()> {
-    let mut sweeps = args
-        .specs()?
-        .into_iter()
-        .map(prepare)
-        .collect::<Result<Vec<_>>>()?;
-    let named = sweeps.len() > 1;
+    let specs = args.specs()?;
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let mut queue = VecDeque::new();
-    for (s, sweep) in sweeps.iter().enumerate() {
-        for (c, combo) in sweep.combos.iter().enumerate() {
-            let label = sweep.label(combo, named);
-            match &combo.config {
-                Err(e) => eprintln!("{label}: invalid config: {e}"),
-                Ok(config) => match work(config, &combo.dir, &sweep.seeds)? {
-                    Work::Complete => eprintln!("{label}: complete, skipped"),
-                    work => queue.push_back((s, c, work)),
-                },
-            }
-        }
+    let mut scheduler = Scheduler {
+        sweeps: Vec::new(),
+        queue: Vec::new(),
+        outstanding: Vec::new(),
+        named: specs.len() > 1 || args.plans_from_stdin,
+        multi: MultiProgress::new(),
+        failed_plans: Vec::new(),
+    };
+    for spec in specs {
+        scheduler.add(spec)?;
     }
-    execute(&mut sweeps, queue, jobs)?;
+    let (tx, rx) = mpsc::channel::<Report>();
+    if args.plans_from_stdin {
+        read_plans_from_stdin(tx.clone());
+    }
+    execute(&mut scheduler, &rx, &tx, jobs, args.plans_from_stdin)?;
 
     // Invalid, failed now, or failed before (a recorded divergence is not run again).
     let mut not_ok = 0;
-    for sweep in &sweeps {
-        let recorded: Vec<Vec<Option<SeedSummary>>> = sweep
-            .combos
-            .iter()
-            .map(|c| seed_summaries(c, &sweep.seeds))
-            .collect();
-        let table = table_csv(&sweep.axes, &sweep.combos, &recorded, &sweep.seeds);
-        let path = sweep.root.join(TABLE);
-        write_atomic(&path, table.as_bytes())?;
+    for sweep in &scheduler.sweeps {
+        let recorded = sweep.recorded();
         print!(
             "{}",
             table_text(&sweep.combos, &recorded, sweep.seeds.len())
         );
-        eprintln!("table: {}", path.display());
         not_ok += sweep
             .combos
             .iter()
@@ -211,9 +218,16 @@ pub fn run(args: SweepArgs) -> Result<()> {
             .filter(|(c, r)| status(c, r, sweep.seeds.len()) != "ok")
             .count();
     }
-    let total: usize = sweeps.iter().map(|s| s.combos.len()).sum();
+    if !scheduler.failed_plans.is_empty() {
+        bail!(
+            "plans read from stdin could not be queued: {}",
+            scheduler.failed_plans.join("; ")
+        );
+    }
+    let total: usize = scheduler.sweeps.iter().map(|s| s.combos.len()).sum();
     if not_ok > 0 {
-        let tables: Vec<String> = sweeps
+        let tables: Vec<String> = scheduler
+            .sweeps
             .iter()
             .map(|s| s.root.join(TABLE).display().to_string())
             .collect();
@@ -225,6 +239,109 @@ pub fn run(args: SweepArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The sweeps of a run and the jobs not started yet.
+struct Scheduler {
+    sweeps: Vec<Sweep>,
+    /// In arrival order; [`Scheduler::next`] picks by priority.
+    queue: Vec<Job>,
+    /// Per sweep, its jobs queued or running: its table is written when none is left.
+    outstanding: Vec<usize>,
+    /// Several sweeps share the queue: progress lines name the sweep.
+    named: bool,
+    /// The progress bars, which lines on stdout must not tear.
+    multi: MultiProgress,
+    /// Plans read from stdin that could not be queued, with their errors.
+    failed_plans: Vec<String>,
+}
+
+/// One `real train` process to start: a combination of a sweep and what it needs.
+struct Job {
+    priority: i64,
+    sweep: usize,
+    combo: usize,
+    work: Work,
+}
+
+impl Scheduler {
+    /// Prepares the sweep of `spec` and queues what its combinations still need; a sweep
+    /// with nothing to do writes its table at once.
+    fn add(&mut self, spec: SweepSpec) -> Result<()> {
+        let sweep = prepare(spec)?;
+        let s = self.sweeps.len();
+        let mut queued = 0;
+        for (c, combo) in sweep.combos.iter().enumerate() {
+            let label = sweep.label(combo, self.named);
+            match &combo.config {
+                Err(e) => eprintln!("{label}: invalid config: {e}"),
+                Ok(config) => match work(config, &combo.dir, &sweep.seeds)? {
+                    Work::Complete => eprintln!("{label}: complete, skipped"),
+                    work => {
+                        self.queue.push(Job {
+                            priority: sweep.spec.priority,
+                            sweep: s,
+                            combo: c,
+                            work,
+                        });
+                        queued += 1;
+                    }
+                },
+            }
+        }
+        self.sweeps.push(sweep);
+        self.outstanding.push(queued);
+        if queued == 0 {
+            self.write_table(s)?;
+        }
+        Ok(())
+    }
+
+    /// The next job to start: the first queued of the highest priority.
+    fn next(&mut self) -> Option<Job> {
+        let best = self.queue.iter().map(|j| j.priority).max()?;
+        let i = self.queue.iter().position(|j| j.priority == best)?;
+        Some(self.queue.remove(i))
+    }
+
+    /// A job of sweep `s` has ended: once it was the last, the sweep's table is written.
+    fn job_ended(&mut self, s: usize) -> Result<()> {
+        self.outstanding[s] -= 1;
+        match self.outstanding[s] {
+            0 => self.write_table(s),
+            _ => Ok(()),
+        }
+    }
+
+    /// Writes sweep `s`'s table and announces it on stdout ([`layout::TABLE_WRITTEN`]).
+    fn write_table(&self, s: usize) -> Result<()> {
+        let sweep = &self.sweeps[s];
+        let table = table_csv(&sweep.axes, &sweep.combos, &sweep.recorded(), &sweep.seeds);
+        let path = sweep.root.join(TABLE);
+        write_atomic(&path, table.as_bytes())?;
+        self.multi
+            .suspend(|| println!("{}{}", layout::TABLE_WRITTEN, path.display()));
+        Ok(())
+    }
+}
+
+/// Reads plan paths from stdin, one a line, and sends each plan's sweeps (or why it cannot
+/// be read) until stdin closes.
+fn read_plans_from_stdin(tx: mpsc::Sender<Report>) {
+    std::thread::spawn(move || {
+        for line in std::io::stdin().lines() {
+            let Ok(line) = line else { break };
+            let path = line.trim();
+            if path.is_empty() {
+                continue;
+            }
+            let plan = read_plan(Path::new(path)).map_err(|e| format!("{e:#}"));
+            if tx.send(Report::Plan(plan)).is_err() {
+                return;
+            }
+        }
+        let _ = tx.send(Report::PlansEnd);
+    });
 }
 
 /// Parses a sweep's flags, resolves every combination's config and writes `sweep.json`.
@@ -278,6 +395,14 @@ fn prepare(spec: SweepSpec) -> Result<Sweep> {
 }
 
 impl Sweep {
+    /// Per combination, the summaries its seeds have recorded.
+    fn recorded(&self) -> Vec<Vec<Option<SeedSummary>>> {
+        self.combos
+            .iter()
+            .map(|c| seed_summaries(c, &self.seeds))
+            .collect()
+    }
+
     /// How a combination is named in progress lines: prefixed by the sweep's folder name
     /// when several sweeps share the queue.
     fn label(&self, combo: &Combination, named: bool) -> String {
@@ -390,33 +515,40 @@ fn records(dir: &Path, config: &RunConfig, seed: u64) -> bool {
     RunConfig::load(&dir.join(CONFIG), &[]).is_ok_and(|recorded| recorded.resolved() == expected)
 }
 
-/// What a job's reader thread reports.
+/// What the main loop hears from its threads.
 enum Report {
+    /// A job's reader thread: its process ended.
     Done {
         sweep: usize,
         combo: usize,
         result: Result<(), String>,
         seconds: f64,
     },
+    /// `--plans-from-stdin`: the sweeps of one more plan, or why it cannot be read.
+    Plan(Result<Vec<SweepSpec>, String>),
+    /// `--plans-from-stdin`: stdin is closed.
+    PlansEnd,
 }
 
-/// Runs the queued work (sweep, combination, what it needs), `jobs` processes at once; a
-/// failed job's error goes to its combination.
+/// Runs the queued jobs, `jobs` processes at once, and while `plans_open` the sweeps of the
+/// plans that arrive; a failed job's error goes to its combination.
 fn execute(
-    sweeps: &mut [Sweep],
-    mut queue: VecDeque<(usize, usize, Work)>,
+    scheduler: &mut Scheduler,
+    rx: &mpsc::Receiver<Report>,
+    tx: &mpsc::Sender<Report>,
     jobs: usize,
+    mut plans_open: bool,
 ) -> Result<()> {
-    let total = queue.len();
-    if total == 0 {
+    let mut total = scheduler.queue.len();
+    if total == 0 && !plans_open {
         return Ok(());
     }
-    let named = sweeps.len() > 1;
     let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
     let terminal = std::io::stderr().is_terminal();
-    let multi = MultiProgress::new();
     let overall = terminal.then(|| {
-        let bar = multi.add(ProgressBar::new(total as u64 * PER_JOB));
+        let bar = scheduler
+            .multi
+            .add(ProgressBar::new(total as u64 * PER_JOB));
         bar.set_style(
             ProgressStyle::with_template(
                 "sweep [{elapsed_precise}] {wide_bar} {percent}% eta {eta} {msg}",
@@ -425,14 +557,20 @@ fn execute(
         );
         bar
     });
-    let (tx, rx) = mpsc::channel::<Report>();
     let (mut running, mut finished, mut failed) = (0, 0, 0);
     loop {
         while running < jobs {
-            let Some((s, idx, work)) = queue.pop_front() else {
+            let Some(Job {
+                sweep: s,
+                combo: idx,
+                work,
+                ..
+            }) = scheduler.next()
+            else {
                 break;
             };
-            let sweep = &sweeps[s];
+            let named = scheduler.named;
+            let sweep = &scheduler.sweeps[s];
             let combo = &sweep.combos[idx];
             let config = combo.config.as_ref().expect("only valid combos are queued");
             let mut cmd = Command::new(&exe);
@@ -458,7 +596,7 @@ fn execute(
             }
             let label = sweep.label(combo, named);
             let bar = terminal.then(|| {
-                let bar = multi.add(ProgressBar::new(1));
+                let bar = scheduler.multi.add(ProgressBar::new(1));
                 bar.set_style(
                     ProgressStyle::with_template(
                         "  {prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}",
@@ -488,35 +626,53 @@ fn execute(
             });
             running += 1;
         }
-        if running == 0 {
+        if running == 0 && !plans_open {
             break;
         }
-        let Report::Done {
-            sweep,
-            combo,
-            result,
-            seconds,
-        } = rx.recv().expect("job threads report before exiting");
-        running -= 1;
-        finished += 1;
-        let label = sweeps[sweep].label(&sweeps[sweep].combos[combo], named);
-        match result {
-            Ok(()) => {
-                let line = format!("{label}: done in {seconds:.0} s");
-                match &overall {
-                    Some(bar) => bar.println(line),
-                    None => eprintln!("{line}"),
+        let say = |line: String| match &overall {
+            Some(bar) => bar.println(line),
+            None => eprintln!("{line}"),
+        };
+        match rx.recv().expect("the loop holds a sender") {
+            Report::Done {
+                sweep,
+                combo,
+                result,
+                seconds,
+            } => {
+                running -= 1;
+                finished += 1;
+                let label = scheduler.sweeps[sweep]
+                    .label(&scheduler.sweeps[sweep].combos[combo], scheduler.named);
+                match result {
+                    Ok(()) => say(format!("{label}: done in {seconds:.0} s")),
+                    Err(e) => {
+                        failed += 1;
+                        say(format!("{label}: FAILED: {e}"));
+                        scheduler.sweeps[sweep].combos[combo].failure = Some(e);
+                    }
+                }
+                scheduler.job_ended(sweep)?;
+            }
+            Report::Plan(Ok(specs)) => {
+                let before = scheduler.queue.len();
+                for spec in specs {
+                    let config = spec.config.display().to_string();
+                    if let Err(e) = scheduler.add(spec) {
+                        say(format!("plan sweep of {config}: not queued: {e:#}"));
+                        scheduler.failed_plans.push(format!("{config}: {e:#}"));
+                    }
+                }
+                total += scheduler.queue.len() - before;
+                if let Some(bar) = &overall {
+                    bar.set_length(total as u64 * PER_JOB);
                 }
             }
-            Err(e) => {
-                failed += 1;
-                let line = format!("{label}: FAILED: {e}");
-                match &overall {
-                    Some(bar) => bar.println(line),
-                    None => eprintln!("{line}"),
-                }
-                sweeps[sweep].combos[combo].failure = Some(e);
+            Report::Plan(Err(e)) => {
+                say(format!("plan not queued: {e}"));
+                scheduler.failed_plans.push(e);
             }
+            Report::PlansEnd => plans_open = false,
         }
         if let Some(bar) = &overall {
             bar.set_position(finished as u64 * PER_JOB);

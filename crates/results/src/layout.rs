@@ -31,6 +31,10 @@ pub const TABLE: &str = "table.csv";
 pub const SWEEP: &str = "sweep.json";
 /// A sweep's run folders, one per combination, live here.
 pub const RUNS: &str = "runs";
+/// What `real sweep` prints on stdout, followed by the table's path, as soon as a sweep's
+/// last job has ended and its [`TABLE`] is written: the line a driver (xtask) waits for
+/// before it plans work that depends on the table.
+pub const TABLE_WRITTEN: &str = "table: ";
 
 /// Folder of one seed's results.
 pub fn seed_dir_name(name: &str, seed: u64) -> String {
