@@ -20,7 +20,9 @@ use real_results::stats::{
 };
 
 use crate::plots::strategy_label;
-use crate::tables::{CHAIN_LENGTH, SOLVED_RETURN, SweepTable, split_csv_line, sweep_table};
+use crate::tables::{
+    CHAIN_LENGTH, SOLVED_RETURN, SweepTable, TRAINED, UNATTACKED, split_csv_line, sweep_table,
+};
 
 /// Which way a difference went under a rule.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,15 +81,20 @@ damage a trained attacker did. `tables/fig1-p0.1.csv` and `tables/fig1-p0.1-seed
 same at p = 0.1 (`--only fig1-p0.1`, sweeps `fig1b-p0.1-<algo>`, `fig1c-p0.1-<algo>`), where run.
 - `tables/dbs-c.csv`: the DBS controllers trained without adversary at each C \
 (`configs/dbs/real-<algo>.toml --set robust.adversarial_training=false --grid \
-env.stimulation_cost=...`, `sweeps/dbs-c-<algo>`): final return, and after switch-on of the \
-Fig. 3 time lines (4000 ms untreated, then the controller for 6000 ms, 10 test networks) the \
-mean EI, frequency (Hz), normalised P_beta and reward with standard errors over test networks, \
+env.stimulation_cost=...`, `sweeps/dbs-c-<algo>`, several training seeds per C): the final \
+return, and after switch-on of the Fig. 3 time lines (4000 ms untreated, then the controller \
+for 6000 ms, 10 test networks per seed) the EI, frequency (Hz), normalised P_beta and reward, \
 unattacked (`none_*`) and under an adversary trained against the controller (`trained_*`, \
-p = 0.1).
+p = 0.1). Each seed's value is its mean over its test networks; `_mean`, `_se`, `_ci95_low`, \
+`_ci95_high` are the mean, standard error and 95% bootstrap interval over seeds, and \
+`_seed_<k>` each seed's value.
 - `tables/fig3.csv`: per strategy, at its chosen C (the lowest mean frequency among the C whose \
-EI stays below 0.1, else the lowest EI), the standard and the REAL controller (`sweeps/fig3-<algo>`), \
-unattacked and attacked; and the baselines (untreated PD, healthy, open loop 130 Hz) on the same \
-test networks.
+mean EI over seeds stays below 0.1, else the lowest EI), the standard and the REAL controller \
+(`sweeps/fig3-<algo>`), unattacked and attacked, with the same columns over seeds; and the \
+baselines (untreated PD, healthy, open loop 130 Hz), which are not trained (`n_seeds` 0): \
+recorded on the test networks of the first chosen run's first seed, their statistics are over \
+those networks.
+- `tables/fig3-seeds.csv`: the controllers of `tables/fig3.csv`, one row per training seed.
 - `sweeps/*/table.csv`: every sweep's own table (status, mean, standard error, 95% bootstrap \
 interval, IQM, throughput, attack and time-line columns, each seed's value).
 ";
@@ -110,15 +117,6 @@ fn read_keyed(path: &Path, key_columns: usize) -> Result<BTreeMap<String, BTreeM
         out.insert(key, values);
     }
     Ok(out)
-}
-
-/// `mean (se)` of `<prefix>_mean` and `<prefix>_se`: columns of this task's own tables
-/// (`tables/fig1.csv`, `tables/fig3.csv`, written by [`crate::tables`]), not of a sweep's.
-fn cell(row: &BTreeMap<String, f64>, prefix: &str) -> Option<(f64, f64)> {
-    Some((
-        *row.get(&format!("{prefix}_mean"))?,
-        *row.get(&format!("{prefix}_se"))?,
-    ))
 }
 
 /// The seeds' final returns (`seed_<k>` columns) of a sweep table row.
@@ -161,9 +159,10 @@ fn verdict(held: usize, of: usize) -> &'static str {
 /// The rows of one cell of `tables/fig1-seeds.csv`, one per seed: column -> value.
 type SeedRows = Vec<BTreeMap<String, f64>>;
 
-/// Per `(algo, n)`, the seeds' rows of `tables/fig1-seeds.csv`.
-fn fig1_seeds(path: &Path) -> Result<BTreeMap<(String, usize), SeedRows>> {
-    let mut out: BTreeMap<(String, usize), SeedRows> = BTreeMap::new();
+/// The rows of a long per-seed table (`tables/fig1-seeds.csv`, `tables/fig3-seeds.csv`),
+/// grouped by their first `key_columns` fields.
+fn seed_rows(path: &Path, key_columns: usize) -> Result<BTreeMap<Vec<String>, SeedRows>> {
+    let mut out: BTreeMap<Vec<String>, SeedRows> = BTreeMap::new();
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(out);
     };
@@ -172,17 +171,27 @@ fn fig1_seeds(path: &Path) -> Result<BTreeMap<(String, usize), SeedRows>> {
         return Ok(out);
     };
     for row in lines {
-        let (Some(algo), Some(n)) = (row.first(), row.get(1).and_then(|n| n.parse().ok())) else {
+        if row.len() < key_columns {
             continue;
-        };
+        }
         let values = header
             .iter()
             .zip(&row)
             .filter_map(|(h, v)| v.parse::<f64>().ok().map(|v| (h.clone(), v)))
             .collect();
-        out.entry((algo.clone(), n)).or_default().push(values);
+        out.entry(row[..key_columns].to_vec())
+            .or_default()
+            .push(values);
     }
     Ok(out)
+}
+
+/// Per `(algo, n)`, the seeds' rows of `tables/fig1-seeds.csv`.
+fn fig1_seeds(path: &Path) -> Result<BTreeMap<(String, usize), SeedRows>> {
+    Ok(seed_rows(path, 2)?
+        .into_iter()
+        .filter_map(|(key, rows)| Some(((key[0].clone(), key[1].parse().ok()?), rows)))
+        .collect())
 }
 
 /// The Fig. 1 sentences from the per-seed table of the experiment `prefix`
@@ -378,54 +387,7 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
         "fig1-p0.1",
         "At the stronger p = 0.1 (`--only fig1-p0.1`, tables/fig1-p0.1.csv): ",
     )?);
-    let fig3 = read_keyed(&results.join("tables/fig3.csv"), 4)?;
-    let ei = |algo: &str, training: &str, test: &str| {
-        fig3.iter()
-            .find(|(k, _)| {
-                let parts: Vec<&str> = k.split('/').collect();
-                parts.first() == Some(&algo)
-                    && parts.get(1) == Some(&training)
-                    && parts.get(3) == Some(&test)
-            })
-            .and_then(|(_, row)| Some((cell(row, "ei")?, cell(row, "hz")?)))
-    };
-    let fmt_ei = |x: Option<((f64, f64), (f64, f64))>| {
-        x.map_or("-".into(), |((e, s), (h, _))| {
-            format!("EI {e:.3} ({s:.3}) at {h:.0} Hz")
-        })
-    };
-    if !fig3.is_empty() {
-        let lmc = ei("lmcdqn", "standard", "none");
-        let others: Vec<_> = ["dqn", "bootstrapped"]
-            .iter()
-            .filter_map(|a| ei(a, "standard", "none"))
-            .collect();
-        let lowest = lmc.is_some_and(|l| others.iter().all(|o| l.0.0 <= o.0.0));
-        out.push(format!(
-            "Fig. 3 (a, b), controllers trained and tested without adversary: the paper finds Adam \
-             LMCDQN reaching the lowest P_beta and EI. Here: Adam LMCDQN {}, DQN {}, Bootstrapped DQN \
-             {} (untreated PD {}, open loop 130 Hz {}): by the mean EI over test networks (one training \
-             seed, so no interval over seeds), Adam LMCDQN's EI is {}the lowest: {}.",
-            fmt_ei(lmc),
-            fmt_ei(ei("dqn", "standard", "none")),
-            fmt_ei(ei("bootstrapped", "standard", "none")),
-            fmt_ei(ei("untreated", "none", "none")),
-            fmt_ei(ei("130", "none", "none")),
-            if lowest { "" } else { "not " },
-            verdict(usize::from(lowest), usize::from(lmc.is_some()))
-        ));
-        let real = ei("lmcdqn", "real", "trained");
-        let around = real.is_some_and(|((e, _), _)| (0.05..=0.15).contains(&e));
-        out.push(format!(
-            "Fig. 3 (c, d), REAL controllers under a trained adversary (p = 0.1): the paper finds \
-             REAL with Adam LMCDQN keeping EI around 0.1. Here: Adam LMCDQN {}, DQN {}, \
-             Bootstrapped DQN {} (\"around 0.1\" read as 0.05-0.15): {}.",
-            fmt_ei(real),
-            fmt_ei(ei("dqn", "real", "trained")),
-            fmt_ei(ei("bootstrapped", "real", "trained")),
-            verdict(usize::from(around), usize::from(real.is_some()))
-        ));
-    }
+    out.extend(fig3_sentences(results)?);
 
     let sweeps = results.join("sweeps");
     let delay = |name: &str| per_seed_returns(&sweep_table(&sweeps, name), 0);
@@ -486,6 +448,173 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
             verdict(usize::from(tested && real_lower == 0), usize::from(tested))
         ));
     }
+    Ok(out)
+}
+
+/// The Fig. 3 controllers of `tables/fig3-seeds.csv`: per (strategy, training, test), each
+/// seed's value of a metric (its mean over its test networks).
+struct Fig3Seeds(BTreeMap<Vec<String>, SeedRows>);
+
+impl Fig3Seeds {
+    /// `(seed, value)` of `metric` of the controller `(algo, training)` under `test`.
+    fn values(&self, algo: &str, training: &str, test: &str, metric: &str) -> Vec<(u64, f64)> {
+        let key: Vec<String> = [algo, training, test].map(String::from).to_vec();
+        let rows = self.0.get(&key).map_or(&[][..], Vec::as_slice);
+        rows.iter()
+            .filter_map(|r| Some((*r.get("seed")? as u64, *r.get(metric)?)))
+            .collect()
+    }
+}
+
+/// The values of `values`, without their seeds.
+fn plain(values: &[(u64, f64)]) -> Vec<f64> {
+    values.iter().map(|(_, v)| *v).collect()
+}
+
+/// The values of the seeds that both `a` and `b` have, in seed order: the pairs of the
+/// paired rule.
+fn paired_by_seed(a: &[(u64, f64)], b: &[(u64, f64)]) -> (Vec<f64>, Vec<f64>) {
+    a.iter()
+        .filter_map(|(seed, x)| Some((*x, b.iter().find(|(s, _)| s == seed)?.1)))
+        .unzip()
+}
+
+/// `0.123 [0.100, 0.150]`: a mean over seeds and its 95% bootstrap interval.
+fn show_ci(values: &[f64], digits: usize) -> String {
+    real_results::stats::mean_ci(values).map_or("-".into(), |(m, lo, hi)| {
+        format!("{m:.digits$} [{lo:.digits$}, {hi:.digits$}]")
+    })
+}
+
+/// The Fig. 3 sentences, from `tables/fig3-seeds.csv` (the controllers, per training seed)
+/// and `tables/fig3.csv` (the baselines' means over their test networks).
+fn fig3_sentences(results: &Path) -> Result<Vec<String>> {
+    let seeds = Fig3Seeds(
+        seed_rows(&results.join("tables/fig3-seeds.csv"), 4)?
+            .into_iter()
+            // Key: (stimulation, training, test), without the cost.
+            .map(|(k, rows)| (vec![k[0].clone(), k[1].clone(), k[3].clone()], rows))
+            .collect(),
+    );
+    let mut out = Vec::new();
+    if seeds.0.is_empty() {
+        return Ok(out);
+    }
+    let baselines = read_keyed(&results.join("tables/fig3.csv"), 4)?;
+    let baseline = |name: &str| {
+        baselines
+            .get(&format!("{name}/none//none"))
+            .and_then(|row| Some((*row.get("ei_mean")?, *row.get("hz_mean")?)))
+            .map_or("-".into(), |(ei, hz)| format!("EI {ei:.3} at {hz:.0} Hz"))
+    };
+    let controller = |algo: &str, training: &str, test: &str| {
+        let metric = |m: &str| plain(&seeds.values(algo, training, test, m));
+        let ei = metric("ei");
+        format!(
+            "{} EI {} at {} Hz, P_beta {} ({} seeds)",
+            strategy_label(algo),
+            show_ci(&ei, 3),
+            show_ci(&metric("hz"), 0),
+            show_ci(&metric("beta"), 2),
+            ei.len()
+        )
+    };
+    let others = ["dqn", "bootstrapped"];
+
+    // (a, b): Adam LMCDQN reaches the lowest P_beta and EI.
+    let (mut lower, mut compared, mut shown) = (0, 0, Vec::new());
+    for metric in ["ei", "beta"] {
+        let lmc = plain(&seeds.values("lmcdqn", "standard", UNATTACKED, metric));
+        for other in others {
+            let other_values = plain(&seeds.values(other, "standard", UNATTACKED, metric));
+            if let Some((change, d, p)) = unpaired_change(&lmc, &other_values) {
+                compared += 1;
+                lower += usize::from(change == Change::Higher);
+                shown.push(format!(
+                    "{metric} {} - Adam LMCDQN: {}, P = {p:.2}",
+                    strategy_label(other),
+                    show(&d)
+                ));
+            }
+        }
+    }
+    let listed: Vec<String> = ["lmcdqn", "dqn", "bootstrapped"]
+        .iter()
+        .map(|a| controller(a, "standard", UNATTACKED))
+        .collect();
+    out.push(format!(
+        "Fig. 3 (a, b), controllers trained and tested without adversary: the paper finds Adam \
+         LMCDQN reaching the lowest P_beta and EI. Here (per training seed, the controller's \
+         mean over its test networks; the mean over seeds with a 95% bootstrap interval over \
+         seeds): {} (untreated PD {}, open loop 130 Hz {}, on one seed's test networks). By \
+         the unpaired rule (strategies trained apart: the difference of means with a 95% \
+         bootstrap interval, and P(the other is higher)), Adam LMCDQN is lower in {lower} of \
+         {compared} comparisons ({}): {}.",
+        listed.join("; "),
+        baseline("untreated"),
+        baseline("130"),
+        shown.join("; "),
+        verdict(lower, compared)
+    ));
+
+    // (c, d): REAL with Adam LMCDQN keeps EI around 0.1 under attack.
+    let real_ei = plain(&seeds.values("lmcdqn", "real", TRAINED, "ei"));
+    let around = real_results::stats::mean_ci(&real_ei).map(|(_, lo, hi)| {
+        if (0.05..=0.15).contains(&lo) && (0.05..=0.15).contains(&hi) {
+            "reproduced"
+        } else if hi < 0.05 || lo > 0.15 {
+            "not reproduced"
+        } else {
+            "not decided by these seeds"
+        }
+    });
+    let listed: Vec<String> = ["lmcdqn", "dqn", "bootstrapped"]
+        .iter()
+        .map(|a| controller(a, "real", TRAINED))
+        .collect();
+    out.push(format!(
+        "Fig. 3 (c, d), REAL controllers under an adversary trained against them (p = 0.1): \
+         the paper finds REAL with Adam LMCDQN keeping EI around 0.1. Here: {}. \"Around \
+         0.1\" read as 0.05-0.15, by the 95% interval over seeds (within it: reproduced; \
+         wholly outside: not reproduced): {}.",
+        listed.join("; "),
+        around.unwrap_or("not testable here")
+    ));
+
+    // REAL against standard training, both under their trained attackers.
+    let (mut improved, mut compared, mut shown) = (0, 0, Vec::new());
+    for algo in ["lmcdqn", "dqn", "bootstrapped"] {
+        let ei = |training: &str, test: &str| seeds.values(algo, training, test, "ei");
+        let standard_attacked = ei("standard", TRAINED);
+        let (unattacked, attacked) =
+            paired_by_seed(&ei("standard", UNATTACKED), &standard_attacked);
+        let attack = paired_change(&unattacked, &attacked).map_or("-".into(), |(_, d)| show(&d));
+        if let Some((change, d, p)) =
+            unpaired_change(&plain(&standard_attacked), &plain(&ei("real", TRAINED)))
+        {
+            compared += 1;
+            improved += usize::from(change == Change::Lower);
+            shown.push(format!(
+                "{}: the attack moves the standard controller's EI by {attack}; REAL - \
+                 standard under attack {}, P(REAL higher) = {p:.2}",
+                strategy_label(algo),
+                show(&d)
+            ));
+        }
+    }
+    out.push(format!(
+        "Robustness of the DBS controllers: REAL should lower the EI under attack. Per \
+         strategy, the attack's effect on the standard controller by the paired rule (the same \
+         controllers, attacked - unattacked, paired by seed) and REAL against standard \
+         training under attack by the unpaired rule: {}. REAL lowers the attacked EI in \
+         {improved} of {compared} strategies: {}.",
+        if shown.is_empty() {
+            "-".to_string()
+        } else {
+            shown.join("; ")
+        },
+        verdict(improved, compared)
+    ));
     Ok(out)
 }
 

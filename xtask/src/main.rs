@@ -1,7 +1,9 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
 mod claims;
+mod fig3;
 mod figures;
+mod ledger;
 mod plots;
 mod reproduce;
 mod tables;
@@ -58,14 +60,15 @@ enum Task {
         )]
         algos: Vec<String>,
     },
-    /// Collect the DBS results (paper Fig. 3): the C-tuning sweeps `results/sweeps/dbs-c-<algo>`
-    /// (trained without adversary at several C; each run's final controller recorded on the
-    /// Fig. 3 time lines, unattacked and under an attacker trained against it) into
-    /// results/tables/dbs-c.csv; per strategy the C with the lowest mean frequency whose EI
-    /// stays below 0.1 (else the lowest EI); at that C, that run and the REAL run of
-    /// `results/sweeps/fig3-<algo>`, unattacked and attacked, plus the baselines (untreated,
-    /// healthy, open-loop 130 Hz, recorded with `real eval --timeline` on the same test
-    /// networks if missing) into results/tables/fig3.csv.
+    /// Collect the DBS results (paper Fig. 3) over training seeds: the C-tuning sweeps
+    /// `results/sweeps/dbs-c-<algo>` (trained without adversary at several C; each seed's final
+    /// controller recorded on the Fig. 3 time lines, unattacked and under an attacker trained
+    /// against it) into results/tables/dbs-c.csv; per strategy the C with the lowest mean
+    /// frequency whose mean EI stays below 0.1 (else the lowest EI), means over seeds; at that
+    /// C, those runs and the REAL runs of `results/sweeps/fig3-<algo>`, unattacked and
+    /// attacked, plus the baselines (untreated, healthy, open-loop 130 Hz, recorded with `real
+    /// eval --timeline` on the test networks of the first chosen run if missing) into
+    /// results/tables/fig3.csv and, one row per seed, fig3-seeds.csv.
     Fig3Table {
         /// Strategies, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "dqn,bootstrapped,lmcdqn")]
@@ -116,7 +119,7 @@ fn main() -> Result<()> {
             jobs,
             only,
         } => reproduce::reproduce(profile, jobs, only),
-        Task::Fig3Table { algos } => tables::fig3_table(&repo().join("results"), &algos).map(drop),
+        Task::Fig3Table { algos } => fig3::fig3_table(&repo().join("results"), &algos).map(drop),
     }
 }
 
@@ -134,31 +137,24 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
     for (prefix, _, _) in reproduce::FIG1_SETTINGS {
         tables::fig1_table(results, prefix, &fig1_algos, ns)?;
     }
-    let choices = tables::fig3_table(results, &fig3_algos)?;
+    let choices = fig3::fig3_table(results, &fig3_algos)?;
     let sweeps = results.join("sweeps");
     let mut figures = plots::fig1(&sweeps, &fig1_algos, ns)?;
-    if let Some(first) = choices.first() {
-        let baselines: Vec<(String, PathBuf)> = tables::BASELINES
+    // The baselines were recorded on the first chosen run's first seed.
+    if let Some(first) = choices.first().and_then(|c| c.standard.first()) {
+        let baselines: Vec<(String, PathBuf)> = fig3::BASELINES
             .iter()
             .map(|(name, label)| {
                 let stem = tables::baseline_stem(name);
-                (
-                    label.to_string(),
-                    first.standard.join(format!("{stem}.csv")),
-                )
+                (label.to_string(), first.join(format!("{stem}.csv")))
             })
             .collect();
-        // The controller's time lines, as its run's summary.json names them.
-        let csv = |run: &Path, adversary: &str| -> Result<Option<PathBuf>> {
-            let stem = tables::timeline_stem_of(run, adversary)?;
-            Ok(stem.map(|stem| run.join(format!("{stem}.csv"))))
-        };
         let mut controllers = Vec::new();
         for c in &choices {
             controllers.push((
                 format!("{} (C = {})", plots::strategy_label(&c.algo), c.cost),
-                csv(&c.standard, tables::UNATTACKED)?,
-                csv(&c.real, tables::TRAINED)?,
+                fig3::timeline_csvs(&c.standard, tables::UNATTACKED)?,
+                fig3::timeline_csvs(&c.real, tables::TRAINED)?,
             ));
         }
         figures.extend(plots::fig3(&baselines, &controllers, SWITCH_ON_MS)?);

@@ -2,8 +2,8 @@
 //! tables, `evals.csv` files and time-line CSVs, as [`Panel`]s for [`crate::figures`].
 //!
 //! Every interval is a 95% percentile-bootstrap confidence interval of the mean
-//! ([`mean_ci`]): over seeds for returns and learning curves, over test time lines for the
-//! DBS time lines.
+//! ([`mean_ci`]): over seeds for returns, learning curves and the DBS controllers' time lines
+//! (each seed's mean over its test networks), over test networks for the DBS baselines.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -248,14 +248,32 @@ fn read_timelines(path: &Path) -> Result<[BTreeMap<OrderedX, Vec<f64>>; 2]> {
     Ok(out)
 }
 
+/// Per metric of [`read_timelines`], the samples at each time of the controllers of several
+/// seeds (one CSV each): each seed's mean over its test time lines, so that a band over them
+/// is over training seeds.
+fn seed_means(paths: &[PathBuf]) -> Result<[BTreeMap<OrderedX, Vec<f64>>; 2]> {
+    let mut out: [BTreeMap<OrderedX, Vec<f64>>; 2] = [BTreeMap::new(), BTreeMap::new()];
+    for path in paths {
+        for (metric, points) in read_timelines(path)?.into_iter().enumerate() {
+            for (t, samples) in points {
+                if !samples.is_empty() {
+                    let mean = real_results::stats::mean(&samples);
+                    out[metric].entry(t).or_default().push(mean);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Fig. 3: P_beta and EI over time for the baselines and each strategy's controller; (a, b)
 /// controllers trained and tested without adversary, (c, d) trained with REAL and tested
-/// under an adversary trained against them. `controllers[i] = (label, csv without attack,
-/// csv under attack)` (`None` if the run recorded no such time lines); `baselines = (label,
-/// csv)`. Files that do not exist are left out.
+/// under an adversary trained against them. `controllers[i] = (label, CSVs without attack,
+/// CSVs under attack)`, one CSV per training seed (bands over seeds); `baselines = (label,
+/// CSV)`, untrained (bands over its test networks). Files that do not exist are left out.
 pub fn fig3(
     baselines: &[(String, PathBuf)],
-    controllers: &[(String, Option<PathBuf>, Option<PathBuf>)],
+    controllers: &[(String, Vec<PathBuf>, Vec<PathBuf>)],
     switch_on_ms: f64,
 ) -> Result<Vec<(String, Vec<Panel>, usize)>> {
     let mut baseline_series = Vec::new();
@@ -272,9 +290,16 @@ pub fn fig3(
     for (beta_stem, ei_stem, which, condition) in rows {
         let mut series = baseline_series.clone();
         for (label, plain, attacked) in controllers {
-            let path = if which == 1 { plain } else { attacked };
-            if let Some(path) = path.as_ref().filter(|p| p.is_file()) {
-                series.push((label.clone(), read_timelines(path)?));
+            let paths: Vec<PathBuf> = match which {
+                1 => plain,
+                _ => attacked,
+            }
+            .iter()
+            .filter(|p| p.is_file())
+            .cloned()
+            .collect();
+            if !paths.is_empty() {
+                series.push((label.clone(), seed_means(&paths)?));
             }
         }
         if series.is_empty() {
@@ -385,7 +410,9 @@ pub fn caption(stem: &str) -> &'static str {
         "fig3a" => {
             "Fig. 3 (a): normalised GPi beta power over time; 4000 ms untreated, then the \
             stimulation switched on (dashed line). Controllers trained and tested without adversary at \
-            their chosen C; baselines on the same test networks. Mean over test networks, 95% band."
+            their chosen C: the mean over training seeds of each seed's mean over its test networks, \
+            with a 95% bootstrap band over seeds. Baselines (untrained) on the test networks of the \
+            first chosen run: mean and 95% band over those networks."
         }
         "fig3b" => {
             "Fig. 3 (b): the Error Index on sliding 1000 ms windows, same time lines as (a)."

@@ -1,23 +1,29 @@
 //! `cargo xtask reproduce-figures`: every experiment of the paper through the `real`
 //! binary, then the tables, the figures and `README.md` of the results folder.
 //!
-//! The experiments are `real sweep` plans (one queue of `real train` processes, `--jobs` at
-//! once, with an overall progress bar and one per job; finished runs are skipped and
-//! interrupted ones resume). Stage 1 holds everything that depends on nothing else; stage 2
-//! is REAL on the DBS gym at the stimulation cost C that stage 1 chose per strategy.
+//! The experiments run as one `real sweep --plan` queue (`--jobs` processes at once, with an
+//! overall progress bar and one per job; finished runs are skipped and interrupted ones
+//! resume). Stage 1 holds everything that depends on nothing else; stage 2 is REAL on the DBS
+//! gym at the stimulation cost C that stage 1 chose per strategy. A strategy's stage-2 sweep
+//! joins the same queue (`--plans-from-stdin`) as soon as `real sweep` reports its C-tuning
+//! table written, so it does not wait for the rest of stage 1; the queue starts the longest
+//! jobs first (sweep `priority`: REAL on DBS, then the C tuning, then N-Chain), so the last
+//! jobs to end are short ones. Each invocation adds its wall and CPU time to the results'
+//! [`crate::ledger`].
 
 use std::fmt::Write as _;
+use std::io::{BufRead, BufReader, Write as _};
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::time::Instant;
+use std::process::{Command, Stdio};
+use std::time::{Instant, SystemTime};
 
 use anyhow::{Context, Result, bail};
-use real_results::layout::{RUNS, SUMMARY};
+use clap::ValueEnum;
+use real_results::layout::{RUNS, SUMMARY, TABLE, TABLE_WRITTEN};
 
-use crate::tables::{
-    ADVERSARIAL_TRAINING, CHAIN_LENGTH, DELAY_LAMBDA, STIMULATION_COST, SweepTable, choose_cost,
-    sweep_table,
-};
+use crate::fig3::{chosen_cost, real_sweep, tuning_sweep};
+use crate::ledger::{self, Entry};
+use crate::tables::{ADVERSARIAL_TRAINING, CHAIN_LENGTH, DELAY_LAMBDA, STIMULATION_COST};
 use crate::{FIG1_ALGOS, FIG3_ALGOS, plots, real_binary, render_figures, repo};
 
 /// The scale of a reproduction.
@@ -54,7 +60,11 @@ pub struct Scale {
     /// Where the sweeps, tables, figures and README go, relative to the repository.
     pub results: &'static str,
     pub ns: Vec<usize>,
+    /// The training seeds of every N-Chain cell.
     pub seeds: &'static str,
+    /// The training seeds of every DBS controller (C tuning and REAL), batched in one
+    /// process per C.
+    pub dbs_seeds: &'static str,
     /// Extra overrides of every N-Chain run.
     pub nchain_set: Vec<&'static str>,
     /// Extra overrides of every DBS run.
@@ -71,6 +81,10 @@ impl Profile {
                 results: "results",
                 ns: vec![25, 50, 75],
                 seeds: "1..10",
+                // A DBS seed costs about 265 CPU-s of standard training and twice that under
+                // REAL (issue 15): 5 seeds of 9 tuning runs and 3 REAL runs are about 5.5
+                // CPU-hours with today's simulator.
+                dbs_seeds: "1..5",
                 nchain_set: vec![],
                 dbs_set: vec![],
                 costs: "0.09,0.13,0.17",
@@ -81,6 +95,8 @@ impl Profile {
                 results: "results/quick",
                 ns: vec![5, 8],
                 seeds: "1..2",
+                // Two, so that the statistics over DBS training seeds run.
+                dbs_seeds: "1..2",
                 nchain_set: vec![
                     "train.env_steps=2000",
                     "train.eval_every=500",
@@ -121,6 +137,20 @@ struct SweepSpec {
     set: Vec<String>,
     seeds: String,
     out: PathBuf,
+    /// The queue starts jobs of higher priority first ([`Priority`]).
+    priority: Priority,
+}
+
+/// The queue's order of the experiments: longest jobs first, so that the queue does not end
+/// on one long job with the other cores idle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Priority {
+    /// N-Chain runs: minutes each.
+    NChain = 0,
+    /// DBS C tuning: the longest runs of stage 1, and each strategy's stage 2 waits for its.
+    DbsTuning = 1,
+    /// REAL on DBS: twice a standard DBS run.
+    DbsReal = 2,
 }
 
 impl SweepSpec {
@@ -131,12 +161,13 @@ impl SweepSpec {
             format!("[{}]", items.join(", "))
         };
         format!(
-            "[[sweep]]\nconfig = {}\ngrid = {}\nset = {}\nseeds = {}\nout = {}\n\n",
+            "[[sweep]]\nconfig = {}\ngrid = {}\nset = {}\nseeds = {}\nout = {}\npriority = {}\n\n",
             quote(&self.config),
             list(&self.grid),
             list(&self.set),
             quote(&self.seeds),
-            quote(&self.out.display().to_string())
+            quote(&self.out.display().to_string()),
+            self.priority as i64
         )
     }
 }
@@ -183,6 +214,7 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
                     set,
                     seeds: scale.seeds.into(),
                     out: sweeps.join(fig1_sweep(prefix, setting, algo)),
+                    priority: Priority::NChain,
                 });
             }
         }
@@ -195,8 +227,9 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
                 config: configs(&format!("dbs/real-{algo}.toml")),
                 grid: vec![format!("{STIMULATION_COST}={}", scale.costs)],
                 set,
-                seeds: "1".into(),
-                out: sweeps.join(format!("dbs-c-{algo}")),
+                seeds: scale.dbs_seeds.into(),
+                out: tuning_sweep(sweeps, algo),
+                priority: Priority::DbsTuning,
             });
         }
     }
@@ -217,84 +250,147 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
                 set,
                 seeds: scale.seeds.into(),
                 out: sweeps.join(name),
+                priority: Priority::NChain,
             });
         }
     }
     specs
 }
 
-/// Stage 2: REAL on the DBS gym at each strategy's chosen C.
-fn stage2(scale: &Scale, sweeps: &Path) -> Result<Vec<SweepSpec>> {
-    let mut specs = Vec::new();
-    for algo in FIG3_ALGOS {
-        let Some(table) = SweepTable::read(&sweep_table(sweeps, &format!("dbs-c-{algo}")))? else {
-            continue;
-        };
-        let Some(cost) = choose_cost(&table.dbs_candidates()).map(str::to_string) else {
-            continue;
-        };
-        let mut set: Vec<String> = scale.dbs_set.iter().map(|s| s.to_string()).collect();
-        set.push(format!("{STIMULATION_COST}={cost}"));
-        specs.push(SweepSpec {
-            config: configs(&format!("dbs/real-{algo}.toml")),
-            // One combination, whose folder `tables::fig3_table` reads.
-            grid: vec![format!("{ADVERSARIAL_TRAINING}=true")],
-            set,
-            seeds: "1".into(),
-            out: sweeps.join(format!("fig3-{algo}")),
-        });
-    }
-    Ok(specs)
+/// Stage 2 of `algo`: REAL on the DBS gym at its chosen C (none while no C is tuned).
+fn stage2(scale: &Scale, sweeps: &Path, algo: &str) -> Result<Option<SweepSpec>> {
+    let Some(cost) = chosen_cost(sweeps, algo)? else {
+        return Ok(None);
+    };
+    let mut set: Vec<String> = scale.dbs_set.iter().map(|s| s.to_string()).collect();
+    set.push(format!("{STIMULATION_COST}={cost}"));
+    Ok(Some(SweepSpec {
+        config: configs(&format!("dbs/real-{algo}.toml")),
+        // One combination, whose folder `fig3::fig3_table` reads.
+        grid: vec![format!("{ADVERSARIAL_TRAINING}=true")],
+        set,
+        seeds: scale.dbs_seeds.into(),
+        out: real_sweep(sweeps, algo),
+        priority: Priority::DbsReal,
+    }))
 }
 
-/// Runs a plan through `real sweep --plan`; returns whether every combination completed.
-fn run_plan(
+/// Writes `specs` as `<results>/plan-<name>.toml`; returns its path.
+fn write_plan(results: &Path, name: &str, specs: &[SweepSpec]) -> Result<PathBuf> {
+    let plan: String = specs.iter().map(SweepSpec::toml).collect();
+    let path = results.join(format!("plan-{name}.toml"));
+    let tmp = results.join(format!(".plan-{name}.toml.tmp"));
+    std::fs::create_dir_all(results)?;
+    std::fs::write(&tmp, plan).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, &path)
+        .with_context(|| format!("cannot move {} into place", path.display()))?;
+    Ok(path)
+}
+
+/// Runs `stage1` as one `real sweep` queue, `jobs` processes at once, and for each strategy
+/// of `fig3_algos`, as soon as the queue reports its C-tuning table written, queues its
+/// stage 2 on the same queue. Returns whether every combination completed.
+fn run_sweeps(
     real: &Path,
     results: &Path,
-    stage: &str,
-    specs: &[SweepSpec],
+    scale: &Scale,
+    stage1: &[SweepSpec],
+    fig3_algos: &[&str],
     jobs: usize,
 ) -> Result<bool> {
-    if specs.is_empty() {
+    if stage1.is_empty() {
         return Ok(true);
     }
-    let plan: String = specs.iter().map(SweepSpec::toml).collect();
-    std::fs::create_dir_all(results)?;
-    let path = results.join(format!("plan-{stage}.toml"));
-    std::fs::write(&path, plan).with_context(|| format!("cannot write {}", path.display()))?;
-    eprintln!("{stage}: {} sweeps ({})", specs.len(), path.display());
-    let status = Command::new(real)
+    let plan = write_plan(results, "stage1", stage1)?;
+    eprintln!("stage 1: {} sweeps ({})", stage1.len(), plan.display());
+    let sweeps = results.join("sweeps");
+    // The C-tuning tables whose stage 2 is still to queue.
+    let mut waiting: Vec<(&str, PathBuf)> = fig3_algos
+        .iter()
+        .map(|&algo| (algo, tuning_sweep(&sweeps, algo).join(TABLE)))
+        .collect();
+    let mut command = Command::new(real);
+    command
         .args(["sweep", "--jobs", &jobs.to_string(), "--plan"])
-        .arg(&path)
+        .arg(&plan)
         .current_dir(repo())
-        .status()
-        .context("cannot start `real sweep`")?;
+        .stdout(Stdio::piped());
+    if !waiting.is_empty() {
+        command.arg("--plans-from-stdin").stdin(Stdio::piped());
+    }
+    let mut child = command.spawn().context("cannot start `real sweep`")?;
+    let mut stdin = child.stdin.take();
+    let stdout = child.stdout.take().expect("stdout is piped");
+    for line in BufReader::new(stdout).lines() {
+        let line = line.context("cannot read the output of `real sweep`")?;
+        println!("{line}");
+        let Some(table) = line.strip_prefix(TABLE_WRITTEN) else {
+            continue;
+        };
+        let Some(i) = waiting.iter().position(|(_, t)| t == Path::new(table)) else {
+            continue;
+        };
+        let (algo, _) = waiting.remove(i);
+        match stage2(scale, &sweeps, algo)? {
+            Some(spec) => {
+                let plan = write_plan(results, &format!("stage2-{algo}"), &[spec])?;
+                eprintln!("stage 2 of {algo}: queued ({})", plan.display());
+                if let Some(stdin) = stdin.as_mut() {
+                    writeln!(stdin, "{}", plan.display())
+                        .context("cannot queue stage 2 on `real sweep`")?;
+                }
+            }
+            None => eprintln!("{algo}: no C-tuning run completed, so no REAL run"),
+        }
+        if waiting.is_empty() {
+            // Closing stdin lets the queue end when its jobs do.
+            stdin = None;
+        }
+    }
+    drop(stdin);
+    let status = child.wait().context("cannot wait for `real sweep`")?;
     Ok(status.success())
 }
 
 pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> Result<()> {
-    let started = Instant::now();
+    let (started, started_at) = (Instant::now(), SystemTime::now());
     let root = repo();
     let scale = profile.scale();
     let results = root.join(scale.results);
     let sweeps = results.join("sweeps");
+    let fresh = recorded_runs(&sweeps).summaries == 0;
     let jobs = jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
     let real = real_binary(&root, &[])?;
-    let mut complete = run_plan(
+    let fig3_algos: &[&str] = match only.is_none_or(|o| o == Only::Fig3) {
+        true => &FIG3_ALGOS,
+        false => &[],
+    };
+    let complete = run_sweeps(
         &real,
         &results,
-        "stage1",
+        &scale,
         &stage1(&scale, only, &sweeps),
+        fig3_algos,
         jobs,
     )?;
-    if only.is_none_or(|o| o == Only::Fig3) {
-        complete &= run_plan(&real, &results, "stage2", &stage2(&scale, &sweeps)?, jobs)?;
-    }
     let figures = render_figures(&results, &scale.ns)?;
-    let wall_s = started.elapsed().as_secs_f64();
-    write_readme(&results, profile, &figures, wall_s)?;
+    let name = |v: Option<clap::builder::PossibleValue>| {
+        v.map_or(String::new(), |v| v.get_name().to_string())
+    };
+    let entry = Entry {
+        commit: commit(),
+        profile: name(profile.to_possible_value()),
+        only: name(only.and_then(|o| o.to_possible_value())),
+        started: ledger::iso8601(started_at),
+        wall_s: started.elapsed().as_secs_f64(),
+        cpu_s: ledger::cpu_s(),
+        fresh,
+    };
+    let wall_s = entry.wall_s;
+    let entries = ledger::append(&results, entry)?;
+    write_readme(&results, profile, &figures, ledger::current(&entries))?;
     eprintln!(
         "reproduction took {:.0} s; figures in {}",
         wall_s,
@@ -322,9 +418,17 @@ fn commit() -> String {
         })
 }
 
-/// CPU seconds of every training process under `sweeps` (`sweeps/<sweep>/runs/<combination>/`;
-/// the seeds of one combination share a process, whose time each seed's summary repeats).
-fn runs_cpu_s(sweeps: &Path) -> f64 {
+/// What the training runs under a sweeps folder recorded.
+struct RecordedRuns {
+    /// Seed folders with a summary.json.
+    summaries: usize,
+    /// CPU seconds of their processes.
+    cpu_s: f64,
+}
+
+/// The runs under `sweeps` (`sweeps/<sweep>/runs/<combination>/<seed>/`; the seeds of one
+/// combination share a process, whose time each seed's summary repeats).
+fn recorded_runs(sweeps: &Path) -> RecordedRuns {
     let dirs = |p: &Path| -> Vec<PathBuf> {
         std::fs::read_dir(p)
             .map(|e| {
@@ -335,7 +439,10 @@ fn runs_cpu_s(sweeps: &Path) -> f64 {
             })
             .unwrap_or_default()
     };
-    let mut total = 0.0;
+    let mut runs = RecordedRuns {
+        summaries: 0,
+        cpu_s: 0.0,
+    };
     for sweep in dirs(sweeps) {
         for combination in dirs(&sweep.join(RUNS)) {
             // One process per combination normally; a resumed or partly rerun one may have
@@ -348,37 +455,70 @@ fn runs_cpu_s(sweeps: &Path) -> f64 {
                 let Ok(json) = serde_json::from_str::<serde_json::Value>(&text) else {
                     continue;
                 };
+                runs.summaries += 1;
                 if let Some(cpu) = json["cpu_s"].as_f64()
                     && !seen.contains(&cpu)
                 {
                     seen.push(cpu);
                 }
             }
-            total += seen.iter().sum::<f64>();
+            runs.cpu_s += seen.iter().sum::<f64>();
         }
     }
-    total
+    runs
 }
 
-/// `<results>/README.md`: each figure with the tables and configs behind it, the commit,
-/// the wall time, and a sentence per claim of the paper.
-fn write_readme(results: &Path, profile: Profile, figures: &[PathBuf], wall_s: f64) -> Result<()> {
+/// `1 h 58 min`, `7 min 29 s`, `12 s`.
+fn duration(seconds: f64) -> String {
+    let s = seconds.round() as u64;
+    match (s / 3600, s / 60 % 60, s % 60) {
+        (0, 0, sec) => format!("{sec} s"),
+        (0, min, sec) => format!("{min} min {sec} s"),
+        (h, min, _) => format!("{h} h {min} min"),
+    }
+}
+
+/// `<results>/README.md`: each figure with the tables and configs behind it, the commits,
+/// the time of the invocations behind the results (`invocations`, the ledger's current rows,
+/// the last one this invocation), and a sentence per claim of the paper.
+fn write_readme(
+    results: &Path,
+    profile: Profile,
+    figures: &[PathBuf],
+    invocations: &[Entry],
+) -> Result<()> {
     let mut out = String::new();
     let _ = writeln!(out, "# Results\n");
+    let mut commits: Vec<&str> = Vec::new();
+    for e in invocations {
+        if !commits.contains(&e.commit.as_str()) {
+            commits.push(&e.commit);
+        }
+    }
+    let commits: Vec<String> = commits.iter().map(|c| format!("`{c}`")).collect();
+    let wall_s: f64 = invocations.iter().map(|e| e.wall_s).sum();
+    let cpu_s: f64 = invocations.iter().map(|e| e.cpu_s).sum();
+    let last = invocations.last().map_or(0.0, |e| e.wall_s);
     let _ = writeln!(
         out,
-        "Generated by `cargo xtask reproduce-figures --profile {}` at commit `{}`; this \
-         invocation took {:.0} s of wall time on this machine ({} cores), and the training \
-         runs behind the results (those it reused included) took {:.1} CPU-hours. Run \
-         folders (`sweeps/*/runs/`) are not committed; the tables and figures are.\n",
-        match profile {
-            Profile::Quick => "quick",
-            Profile::Full => "full",
-        },
-        commit(),
-        wall_s,
+        "Generated by `cargo xtask reproduce-figures --profile {}` at commit(s) {}. The results \
+         come from {} invocation(s) (`{}`: each one's wall and CPU time, since the last that \
+         began with no run), which took {} of wall time in total on this machine ({} cores) \
+         and {:.1} CPU-hours (every process they started and saw end: the build of `real`, \
+         the training runs, the tables and figures); the last took {}. The training runs \
+         behind the results took {:.1} CPU-hours by their own summaries. Run folders \
+         (`sweeps/*/runs/`) are not committed; the tables and figures are.\n",
+        profile
+            .to_possible_value()
+            .map_or(String::new(), |v| v.get_name().to_string()),
+        commits.join(", "),
+        invocations.len(),
+        ledger::LEDGER,
+        duration(wall_s),
         std::thread::available_parallelism().map_or(1, |n| n.get()),
-        runs_cpu_s(&results.join("sweeps")) / 3600.0,
+        cpu_s / 3600.0,
+        duration(last),
+        recorded_runs(&results.join("sweeps")).cpu_s / 3600.0,
     );
     let _ = writeln!(out, "## The paper's claims\n");
     for sentence in crate::claims::sentences(results, profile.scale().delay_n)? {
@@ -413,9 +553,10 @@ fn write_readme(results: &Path, profile: Profile, figures: &[PathBuf], wall_s: f
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fig3::BASELINES;
     use crate::figures::tests::png_size;
     use crate::tables::{
-        BASELINES, TRAINED, UNATTACKED, baseline_stem, dbs_run_name, seed_dir, sweep_table,
+        SweepTable, TRAINED, UNATTACKED, baseline_stem, dbs_run_name, seed_dir, sweep_table,
     };
     use real_results::layout::columns::{
         BETA, CI95_HIGH, CI95_LOW, EI, ENV_STEPS_PER_CPU_S, HZ, IQM, MEAN, REWARD, SE, SEEDS,
@@ -511,8 +652,15 @@ mod tests {
                 report["adversary"].as_str().unwrap(),
                 report["p"].as_f64().unwrap(),
             );
+            // The two time lines' own means, around the report's.
+            let line = |episode: u64, shift: f64| {
+                let mean = |field: &str| report[field]["mean"].as_f64().unwrap() + shift;
+                json!({"seed": 1, "episode": episode, "error_index": mean("error_index"),
+                       "frequency_hz": mean("frequency_hz"),
+                       "beta_normalised": mean("beta_normalised"), "reward": mean("reward")})
+            };
             let mut full = report.clone();
-            full["per_timeline"] = json!([{"label": "1/0"}, {"label": "1/1"}]);
+            full["per_timeline"] = json!([line(0, -0.01), line(1, 0.01)]);
             write(&dir.join(format!("{stem}.json")), &full.to_string());
             write(&dir.join(format!("{stem}.csv")), &timeline_csv(*level));
         }
@@ -568,47 +716,64 @@ mod tests {
                 }
             }
         }
-        let dbs_header = table_header(STIMULATION_COST, &[TRAINED], &[UNATTACKED, TRAINED], &[1]);
+        // DBS: two training seeds per C. At C = 0.09 every strategy's seeds have EI 0.05 and
+        // 0.06 (mean 0.055 < 0.1, the only C below the threshold: chosen), 0.01 more under
+        // attack; REAL at that C has EI 0.09 and 0.11 under attack.
+        let dbs_seeds = [1, 2];
+        let dbs_header = table_header(
+            STIMULATION_COST,
+            &[TRAINED],
+            &[UNATTACKED, TRAINED],
+            &dbs_seeds,
+        );
+        let tests_of = |ei: f64, hz: f64, level: f64| {
+            [
+                (report("agent", UNATTACKED, ei, hz), level),
+                (report("agent", TRAINED, ei + 0.05, hz), 0.5),
+            ]
+        };
         for (i, algo) in FIG3_ALGOS.iter().enumerate() {
             let run = dbs_run_name(algo);
-            let tuning = sweeps.join(format!("dbs-c-{algo}"));
+            let tuning = tuning_sweep(&sweeps, algo);
             let mut table = dbs_header.clone();
             for (cost, ei, hz) in [("0.09", 0.05, 120.0), ("0.17", 0.3, 40.0)] {
                 let none = format!("{ei},0.01,{hz},1,0.5,0.1,-1,0.1");
                 let trained = format!("{},0.01,{hz},1,0.6,0.1,-1.1,0.1", ei + 0.05);
                 table += &format!(
-                    "{cost},ok,1,-90,0,-90,-90,-90,50,-95,0,-95,-95,{none},{trained},-90\n"
+                    "{cost},ok,2,-90,0,-90,-90,-90,50,-95,0,-95,-95,{none},{trained},-90,-90\n"
                 );
-                let standard = seed_dir(&tuning, STIMULATION_COST, cost, &run, 1);
-                let tests = [
-                    (report("agent", UNATTACKED, ei, hz), 0.3 + 0.1 * i as f64),
-                    (report("agent", TRAINED, ei + 0.05, hz), 0.5),
-                ];
-                write_timelines(&standard, &tests);
-                write(&standard.join(SUMMARY), &summary(&run, 1, -90.0, &tests));
+                for seed in dbs_seeds {
+                    let dir = seed_dir(&tuning, STIMULATION_COST, cost, &run, seed);
+                    let shift = 0.01 * (seed - 1) as f64;
+                    let tests = tests_of(ei + shift, hz, 0.3 + 0.1 * i as f64);
+                    write_timelines(&dir, &tests);
+                    write(&dir.join(SUMMARY), &summary(&run, seed, -90.0, &tests));
+                }
             }
             write(&tuning.join(TABLE), &table);
-            let standard = seed_dir(&tuning, STIMULATION_COST, "0.09", &run, 1);
-            let fig3 = sweeps.join(format!("fig3-{algo}"));
+            let fig3 = real_sweep(&sweeps, algo);
             let mut table = table_header(
                 ADVERSARIAL_TRAINING,
                 &[TRAINED],
                 &[UNATTACKED, TRAINED],
-                &[1],
+                &dbs_seeds,
             );
-            table += "true,ok,1,-95,0,-95,-95,-95,40,-96,0,-96,-96,\
-                      0.08,0.01,90,1,0.5,0.1,-1,0.1,0.1,0.01,100,1,0.5,0.1,-1,0.1,-95\n";
+            table += "true,ok,2,-95,0,-95,-95,-95,40,-96,0,-96,-96,\
+                      0.08,0.01,90,1,0.5,0.1,-1,0.1,0.1,0.01,100,1,0.5,0.1,-1,0.1,-95,-95\n";
             write(&fig3.join(TABLE), &table);
-            let real = seed_dir(&fig3, ADVERSARIAL_TRAINING, "true", &run, 1);
-            let tests = [
-                (report("agent", UNATTACKED, 0.08, 90.0), 0.35),
-                (report("agent", TRAINED, 0.1, 100.0), 0.4),
-            ];
-            write_timelines(&real, &tests);
-            write(&real.join(SUMMARY), &summary(&run, 1, -95.0, &tests));
+            for (seed, attacked) in [(1, 0.09), (2, 0.11)] {
+                let real = seed_dir(&fig3, ADVERSARIAL_TRAINING, "true", &run, seed);
+                let tests = [
+                    (report("agent", UNATTACKED, 0.08, 90.0), 0.35),
+                    (report("agent", TRAINED, attacked, 100.0), 0.4),
+                ];
+                write_timelines(&real, &tests);
+                write(&real.join(SUMMARY), &summary(&run, seed, -95.0, &tests));
+            }
             if i == 0 {
-                // `real eval --timeline --stimulation <name>` on the first chosen run: files
-                // only, its summary.json stays the training's.
+                // `real eval --timeline --stimulation <name>` on the first chosen run's first
+                // seed: files only, its summary.json stays the training's.
+                let standard = seed_dir(&tuning, STIMULATION_COST, "0.09", &run, 1);
                 for (name, _) in BASELINES {
                     write_timelines(&standard, &[(report(name, UNATTACKED, 0.4, 0.0), 1.0)]);
                     assert!(
@@ -659,22 +824,91 @@ mod tests {
         assert_eq!(sizes[2], (2 * w, 2 * h));
         assert!(sizes[3..].iter().all(|&s| s == (w, h)), "{sizes:?}");
 
-        // The tables behind them, and a sentence per claim.
-        let fig3 = std::fs::read_to_string(tmp.path().join("tables/fig3.csv")).unwrap();
+        // The tables behind them: over training seeds for the controllers, over test
+        // networks for the baselines.
+        let fig3 = SweepTable::read(&tmp.path().join("tables/fig3.csv"))
+            .unwrap()
+            .unwrap();
+        let row = |key: &str| {
+            fig3.rows
+                .iter()
+                .find(|r| r[..4].join(",") == key)
+                .unwrap_or_else(|| panic!("no row {key} in {:?}", fig3.rows))
+        };
+        let value = |row: &[String], column: &str| -> Option<f64> {
+            row[fig3.col(column).unwrap_or_else(|| panic!("no {column}"))]
+                .parse()
+                .ok()
+        };
+        let close = |v: Option<f64>, x: f64| v.is_some_and(|v| (v - x).abs() < 1e-9);
+        let real = row("lmcdqn,real,0.09,trained");
+        assert_eq!(value(real, "n_seeds"), Some(2.0));
+        assert!(close(value(real, "ei_mean"), 0.1) && close(value(real, "ei_se"), 0.01));
+        assert!(close(value(real, "ei_ci95_low"), 0.09));
+        assert!(close(value(real, "ei_ci95_high"), 0.11));
+        assert!(close(value(real, "ei_seed_1"), 0.09) && close(value(real, "ei_seed_2"), 0.11));
+        let standard = row("dqn,standard,0.09,none");
+        assert!(close(value(standard, "ei_mean"), 0.055), "{standard:?}");
+        let untreated = row("untreated,none,,none");
+        assert_eq!(value(untreated, "n_seeds"), Some(0.0));
+        assert!(close(value(untreated, "ei_mean"), 0.4) && close(value(untreated, "ei_se"), 0.01));
+        assert_eq!(value(untreated, "ei_seed_1"), None);
+        let seeds = std::fs::read_to_string(tmp.path().join("tables/fig3-seeds.csv")).unwrap();
+        // 3 strategies x (standard, REAL) x 2 tests x 2 seeds, and the header.
+        assert_eq!(seeds.lines().count(), 25, "{seeds}");
+        let tuning = SweepTable::read(&tmp.path().join("tables/dbs-c.csv"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(tuning.rows.len(), 6);
         assert!(
-            fig3.contains("\nlmcdqn,real,0.09,trained,2,0.1,0.01,100,1,"),
-            "{fig3}"
+            tuning.col("trained_hz_seed_2").is_some(),
+            "{:?}",
+            tuning.header
         );
-        assert!(fig3.contains("\nuntreated,none,,none,2,"), "{fig3}");
+
+        // A sentence per claim.
         let claims = crate::claims::sentences(tmp.path(), 25).unwrap();
-        assert_eq!(claims.len(), 6, "{claims:#?}");
+        assert_eq!(claims.len(), 7, "{claims:#?}");
         assert!(
-            claims[4].contains("EI 0.100 (0.010) at 100 Hz")
-                && claims[4].ends_with(": reproduced.")
+            claims[3].contains("Adam LMCDQN EI 0.055 [0.050, 0.060] at 120 [120, 120] Hz")
+                && claims[3].contains("lower in 0 of 4")
+                && claims[3].ends_with(": not reproduced."),
+            "{}",
+            claims[3]
         );
-        write_readme(tmp.path(), Profile::Quick, &written, 12.0).unwrap();
+        assert!(
+            claims[4].contains("Adam LMCDQN EI 0.100 [0.090, 0.110] at 100")
+                && claims[4].ends_with(": reproduced."),
+            "{}",
+            claims[4]
+        );
+        assert!(
+            claims[5]
+                .contains("the attack moves the standard controller's EI by +0.05 [+0.05, +0.05]"),
+            "{}",
+            claims[5]
+        );
+
+        // The README's time is the ledger's current invocations together.
+        let entry = |wall_s: f64, fresh: bool| Entry {
+            commit: "abc1234".into(),
+            profile: "quick".into(),
+            only: String::new(),
+            started: "2026-12-16T12:00:00Z".into(),
+            wall_s,
+            cpu_s: 2.0 * wall_s,
+            fresh,
+        };
+        let invocations = [entry(3000.0, true), entry(612.0, false)];
+        write_readme(tmp.path(), Profile::Quick, &written, &invocations).unwrap();
         let readme = std::fs::read_to_string(tmp.path().join("README.md")).unwrap();
+        assert!(
+            readme.contains("from 2 invocation(s)")
+                && readme.contains("took 1 h 0 min of wall time in total")
+                && readme.contains("and 2.0 CPU-hours")
+                && readme.contains("the last took 10 min 12 s"),
+            "{readme}"
+        );
         assert!(readme.contains("![fig3d](figures/fig3d.png)"));
-        assert!(readme.contains("took 12 s"));
     }
 }

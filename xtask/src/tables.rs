@@ -1,8 +1,7 @@
-//! The result tables: `real sweep` tables read by column, the Fig. 1 table, and the DBS
-//! C-tuning and Fig. 3 tables.
+//! The result tables: `real sweep` tables read by column, and the Fig. 1 tables (the DBS
+//! tables are [`crate::fig3`]'s).
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use real_results::layout::{
@@ -10,7 +9,6 @@ use real_results::layout::{
 };
 
 use crate::reproduce::fig1_sweep;
-use crate::{real_binary, repo};
 
 /// The attacker of the attack test trained against the frozen protagonist, and no attacker,
 /// as `real` names them (in `attack_<attacker>_*` and `timeline_<adversary>_*` columns and in
@@ -131,27 +129,6 @@ impl SweepTable {
         self.rows
             .iter()
             .find(|r| r.get(k).map(String::as_str) == Some(value) && r[status] == "ok")
-    }
-
-    /// A C-tuning sweep's completed rows as `(C, mean EI, mean frequency)`, unattacked.
-    pub fn dbs_candidates(&self) -> Vec<(String, f64, f64)> {
-        let (Some(k), Some(status)) = (self.col(STIMULATION_COST), self.col(columns::STATUS))
-        else {
-            return Vec::new();
-        };
-        let value = |row: &[String], name: &str| -> Option<f64> {
-            self.col(name).and_then(|c| row[c].parse().ok())
-        };
-        let unattacked = |metric: &str| columns::timeline(UNATTACKED, metric, columns::MEAN);
-        self.rows
-            .iter()
-            .filter(|r| r[status] == "ok")
-            .filter_map(|row| {
-                let ei = value(row, &unattacked(columns::EI))?;
-                let hz = value(row, &unattacked(columns::HZ))?;
-                Some((row[k].clone(), ei, hz))
-            })
-            .collect()
     }
 
     pub fn col(&self, name: &str) -> Option<usize> {
@@ -398,164 +375,9 @@ fn min_damage_ratio(exact: &[[f64; 4]]) -> Option<f64> {
         .reduce(f64::min)
 }
 
-/// The metrics of a Fig. 3 test, as `real sweep` names its columns and as the time-line
-/// JSON names its fields.
-const FIG3_METRICS: [(&str, &str); 4] = [
-    (columns::EI, "error_index"),
-    (columns::HZ, "frequency_hz"),
-    (columns::BETA, "beta_normalised"),
-    (columns::REWARD, "reward"),
-];
-
-/// The time-line tests of a DBS run's controller: unattacked and under the trained attacker.
-const FIG3_TESTS: [&str; 2] = [UNATTACKED, TRAINED];
-
-/// The EI threshold of the paper's choice of C (Gao et al. 2020).
-const EI_THRESHOLD: f64 = 0.1;
-
-/// Per strategy, the DBS runs Fig. 3 shows: the standard run at the chosen C and the REAL
-/// run at that C.
-pub struct DbsChoice {
-    pub algo: String,
-    pub cost: String,
-    pub standard: PathBuf,
-    pub real: PathBuf,
-}
-
-/// The baselines of Fig. 3: `real eval --timeline --stimulation <name>` on a chosen run.
-pub const BASELINES: [(&str, &str); 3] = [
-    ("untreated", "untreated PD"),
-    ("healthy", "healthy"),
-    ("130", "open loop 130 Hz"),
-];
-
-/// Writes `<results>/tables/dbs-c.csv` and `fig3.csv` from `<results>/sweeps`, recording
-/// the baselines on the first chosen run if they are missing; returns the chosen runs.
-pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
-    let sweeps = results.join("sweeps");
-    let mut header = "algo,stimulation_cost,final_return_mean".to_string();
-    for test in FIG3_TESTS {
-        for (metric, _) in FIG3_METRICS {
-            header += &format!(",{test}_{metric}_mean,{test}_{metric}_se");
-        }
-    }
-    let mut tuning = vec![header];
-    let mut fig3 = vec![
-        "stimulation,training,stimulation_cost,test,timelines,ei_mean,ei_se,hz_mean,hz_se,\
-         beta_mean,beta_se,reward_mean,reward_se"
-            .to_string(),
-    ];
-    let mut choices = Vec::new();
-    for algo in algos {
-        let tuning_sweep = sweeps.join(format!("dbs-c-{algo}"));
-        let Some(table) = SweepTable::read(&tuning_sweep.join(TABLE))? else {
-            continue;
-        };
-        let (Some(k), Some(status)) = (table.col(STIMULATION_COST), table.col(columns::STATUS))
-        else {
-            bail!(
-                "dbs-c-{algo}/{TABLE} has no {STIMULATION_COST} or {} column",
-                columns::STATUS
-            );
-        };
-        for row in table.rows.iter().filter(|r| r[status] == "ok") {
-            let mut line = format!(
-                "{algo},{},{}",
-                row[k],
-                table.col(columns::MEAN).map_or("", |c| row[c].as_str())
-            );
-            for test in FIG3_TESTS {
-                for (metric, _) in FIG3_METRICS {
-                    let column = |stat: &str| columns::timeline(test, metric, stat);
-                    line += &format!(",{}", table.mean_se(row, column));
-                }
-            }
-            tuning.push(line);
-        }
-        let candidates = table.dbs_candidates();
-        let Some(cost) = choose_cost(&candidates) else {
-            continue;
-        };
-        println!("{algo}: chosen C = {cost}");
-        let run = dbs_run_name(algo);
-        let standard = seed_dir(&tuning_sweep, STIMULATION_COST, cost, &run, 1);
-        let fig3_sweep = sweeps.join(format!("fig3-{algo}"));
-        let real = seed_dir(&fig3_sweep, ADVERSARIAL_TRAINING, "true", &run, 1);
-        for (training, dir) in [("standard", &standard), ("real", &real)] {
-            for test in FIG3_TESTS {
-                let Some(stem) = timeline_stem_of(dir, test)? else {
-                    continue;
-                };
-                if let Some(line) = fig3_row(&dir.join(format!("{stem}.json")))? {
-                    fig3.push(format!("{algo},{training},{cost},{test},{line}"));
-                }
-            }
-        }
-        choices.push(DbsChoice {
-            algo: algo.clone(),
-            cost: cost.to_string(),
-            standard,
-            real,
-        });
-    }
-    write_table(&results.join("tables/dbs-c.csv"), &tuning)?;
-    if let Some(dir) = choices.first().map(|c| &c.standard) {
-        let mut real = None;
-        for (stimulation, _) in BASELINES {
-            let file = dir.join(format!("{}.json", baseline_stem(stimulation)));
-            if !file.exists() {
-                let binary = match &real {
-                    Some(binary) => binary,
-                    None => real.insert(real_binary(&repo(), &[])?),
-                };
-                let status = Command::new(binary)
-                    .args(["eval", "--timeline", "--stimulation", stimulation, "--run"])
-                    .arg(dir)
-                    .status()?;
-                if !status.success() {
-                    bail!("real eval --timeline --stimulation {stimulation} failed");
-                }
-            }
-            if let Some(line) = fig3_row(&file)? {
-                fig3.push(format!("{stimulation},none,,none,{line}"));
-            }
-        }
-    }
-    write_table(&results.join("tables/fig3.csv"), &fig3)?;
-    Ok(choices)
-}
-
-/// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency
-/// among the C that keep EI below 0.1; if none does, the lowest EI.
-pub fn choose_cost(candidates: &[(String, f64, f64)]) -> Option<&str> {
-    let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
-    let chosen = match below.is_empty() {
-        false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
-        true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
-    };
-    chosen.map(|c| c.0.as_str())
-}
-
-/// `timelines,ei_mean,ei_se,...` of a time-line report, if it exists.
-fn fig3_row(path: &Path) -> Result<Option<String>> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(None);
-    };
-    let json: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a time-line report", path.display()))?;
-    let mut line = json["timelines"].to_string();
-    for (_, field) in FIG3_METRICS {
-        let (mean, se) = (&json[field]["mean"], &json[field]["se"]);
-        // An EI of null (no SMC pulse in any window) stays an empty cell.
-        let cell = |v: &serde_json::Value| v.as_f64().map_or(String::new(), |x| x.to_string());
-        line += &format!(",{},{}", cell(mean), cell(se));
-    }
-    Ok(Some(line))
-}
-
 #[cfg(test)]
 mod tests {
-    use super::{TRAINED, UNATTACKED, choose_cost, split_csv_line, timeline_stem_of};
+    use super::{TRAINED, UNATTACKED, split_csv_line, timeline_stem_of};
 
     #[test]
     fn a_runs_time_lines_are_named_by_its_summary() {
@@ -586,24 +408,6 @@ mod tests {
         assert_eq!(stem("saved"), None);
         std::fs::write(&summary, "{").unwrap();
         assert!(timeline_stem_of(run, UNATTACKED).is_err());
-    }
-
-    #[test]
-    fn the_cost_is_the_lowest_frequency_below_the_ei_threshold_else_the_lowest_ei() {
-        let c = |cost: &str, ei: f64, hz: f64| (cost.to_string(), ei, hz);
-        let some_below = [
-            c("0.09", 0.05, 120.0),
-            c("0.13", 0.08, 90.0),
-            c("0.17", 0.2, 40.0),
-        ];
-        assert_eq!(choose_cost(&some_below), Some("0.13"));
-        let none_below = [
-            c("0.09", 0.15, 120.0),
-            c("0.13", 0.3, 90.0),
-            c("0.17", 0.4, 40.0),
-        ];
-        assert_eq!(choose_cost(&none_below), Some("0.09"));
-        assert_eq!(choose_cost(&[]), None);
     }
 
     #[test]

@@ -1,0 +1,567 @@
+//! The DBS tables of paper Fig. 3 over training seeds: the C tuning (`tables/dbs-c.csv`), and
+//! at each strategy's chosen C the standard and the REAL controller with the baselines
+//! (`tables/fig3.csv`, and one row per seed in `tables/fig3-seeds.csv`).
+//!
+//! A seed's value of a metric is its controller's mean over its test networks (the time-line
+//! report in its summary.json); a controller's mean, standard error and 95% bootstrap
+//! interval are over those per-seed values, so they measure how training varies, not only the
+//! networks it is tested on. The baselines (untreated, healthy, open loop) are not trained and
+//! are deterministic per test network: they are recorded once, on the test networks of the
+//! first chosen run, and their statistics are over those networks.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+use real_results::layout::{SUMMARY, TABLE, columns};
+use real_results::stats::SeedStats;
+
+use crate::tables::{
+    ADVERSARIAL_TRAINING, STIMULATION_COST, SweepTable, TRAINED, UNATTACKED, baseline_stem,
+    combination_dir, dbs_run_name, final_return, seed_dir, timeline_stem_of, write_table,
+};
+use crate::{real_binary, repo};
+
+/// The metrics of a Fig. 3 test: column name, and the field of the time-line report (and of
+/// each time line's summary in it).
+pub const METRICS: [(&str, &str); 4] = [
+    (columns::EI, "error_index"),
+    (columns::HZ, "frequency_hz"),
+    (columns::BETA, "beta_normalised"),
+    (columns::REWARD, "reward"),
+];
+
+/// The time-line tests of a DBS run's controller: unattacked and under the trained attacker.
+pub const TESTS: [&str; 2] = [UNATTACKED, TRAINED];
+
+/// The EI threshold of the paper's choice of C (Gao et al. 2020).
+const EI_THRESHOLD: f64 = 0.1;
+
+/// The baselines of Fig. 3: `real eval --timeline --stimulation <name>` on a chosen run.
+pub const BASELINES: [(&str, &str); 3] = [
+    ("untreated", "untreated PD"),
+    ("healthy", "healthy"),
+    ("130", "open loop 130 Hz"),
+];
+
+/// The header of `tables/fig3-seeds.csv`.
+pub const FIG3_SEEDS_HEADER: &str =
+    "stimulation,training,stimulation_cost,test,seed,timelines,ei,hz,beta,reward";
+
+/// One test of one seed's controller: how many test networks, and each metric's mean over
+/// them ([`METRICS`] order; an EI is `None` where no window had an SMC pulse).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TestMeans {
+    pub timelines: usize,
+    pub metrics: [Option<f64>; 4],
+}
+
+/// The time-line tests of one finished seed, by test ([`TESTS`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeedTests {
+    pub seed: u64,
+    pub tests: BTreeMap<String, TestMeans>,
+}
+
+/// Every finished seed of the combination folder `combination` with time lines, by seed.
+pub fn seed_tests(combination: &Path) -> Result<Vec<SeedTests>> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir(combination) else {
+        return Ok(out);
+    };
+    for entry in entries.flatten() {
+        let path = entry.path().join(SUMMARY);
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            continue;
+        };
+        let json: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a run summary", path.display()))?;
+        // A failed seed's summary has neither.
+        let (Some(seed), Some(reports)) = (json["seed"].as_u64(), json["timeline"].as_array())
+        else {
+            continue;
+        };
+        let mut tests = BTreeMap::new();
+        for report in reports {
+            let (Some(test), Some(timelines)) =
+                (report["adversary"].as_str(), report["timelines"].as_u64())
+            else {
+                bail!("{}: a time line without adversary or count", path.display());
+            };
+            let metrics = METRICS.map(|(_, field)| report[field]["mean"].as_f64());
+            tests.insert(
+                test.to_string(),
+                TestMeans {
+                    timelines: timelines as usize,
+                    metrics,
+                },
+            );
+        }
+        out.push(SeedTests { seed, tests });
+    }
+    out.sort_by_key(|s| s.seed);
+    Ok(out)
+}
+
+/// `(seed, value)` of metric `metric` ([`METRICS`] index) of `test` over `seeds`, where it
+/// has one.
+pub fn seed_values(seeds: &[SeedTests], test: &str, metric: usize) -> Vec<(u64, f64)> {
+    seeds
+        .iter()
+        .filter_map(|s| Some((s.seed, s.tests.get(test)?.metrics[metric]?)))
+        .collect()
+}
+
+/// The columns of one quantity: `<name>_mean,_se,_ci95_low,_ci95_high`, then its value per
+/// seed, `<name>_seed_<k>`.
+fn block_header(name: &str, seeds: &[u64]) -> String {
+    let stats = [
+        columns::MEAN,
+        columns::SE,
+        columns::CI95_LOW,
+        columns::CI95_HIGH,
+    ];
+    let mut cells: Vec<String> = stats.iter().map(|s| format!("{name}_{s}")).collect();
+    cells.extend(
+        seeds
+            .iter()
+            .map(|&k| format!("{name}_{}", columns::seed(k))),
+    );
+    cells.join(",")
+}
+
+/// The cells of [`block_header`]: the statistics of `samples` (empty if there are none),
+/// then the value of each of `seeds` in `per_seed` (empty where it has none).
+fn block_cells(samples: &[f64], per_seed: &[(u64, f64)], seeds: &[u64]) -> String {
+    let mut cells = match SeedStats::of(samples) {
+        Some(s) => vec![
+            s.mean.to_string(),
+            s.standard_error.to_string(),
+            s.ci95.0.to_string(),
+            s.ci95.1.to_string(),
+        ],
+        None => vec![String::new(); 4],
+    };
+    for k in seeds {
+        let value = per_seed.iter().find(|(seed, _)| seed == k);
+        cells.push(value.map_or(String::new(), |(_, v)| v.to_string()));
+    }
+    cells.join(",")
+}
+
+/// The cells of one quantity over training seeds: statistics of the per-seed values, then
+/// each seed's value.
+fn over_seeds(per_seed: &[(u64, f64)], seeds: &[u64]) -> String {
+    let values: Vec<f64> = per_seed.iter().map(|(_, v)| *v).collect();
+    block_cells(&values, per_seed, seeds)
+}
+
+/// Every seed of any of `groups`, sorted.
+fn all_seeds<'a>(groups: impl IntoIterator<Item = &'a [SeedTests]>) -> Vec<u64> {
+    let mut seeds: Vec<u64> = groups
+        .into_iter()
+        .flat_map(|g| g.iter().map(|s| s.seed))
+        .collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    seeds
+}
+
+/// One completed C of a strategy's C-tuning sweep: its final return (`mean,se` cells of the
+/// sweep table) and its seeds' tests.
+pub struct Tuned {
+    pub cost: String,
+    pub final_return: String,
+    pub seeds: Vec<SeedTests>,
+}
+
+/// The completed C values of the C-tuning sweep in `sweep` (none if it has no table yet).
+pub fn tuned(sweep: &Path) -> Result<Vec<Tuned>> {
+    let Some(table) = SweepTable::read(&sweep.join(TABLE))? else {
+        return Ok(Vec::new());
+    };
+    let (Some(k), Some(status)) = (table.col(STIMULATION_COST), table.col(columns::STATUS)) else {
+        bail!(
+            "{}/{TABLE} has no {STIMULATION_COST} or {} column",
+            sweep.display(),
+            columns::STATUS
+        );
+    };
+    let mut out = Vec::new();
+    for row in table.rows.iter().filter(|r| r[status] == "ok") {
+        let cost = row[k].clone();
+        out.push(Tuned {
+            seeds: seed_tests(&combination_dir(sweep, STIMULATION_COST, &cost))?,
+            final_return: table.mean_se(row, final_return),
+            cost,
+        });
+    }
+    Ok(out)
+}
+
+/// `(C, mean EI, mean frequency)` of the unattacked controllers at each tuned C: means over
+/// seeds of each seed's mean over its test networks.
+pub fn candidates(tuned: &[Tuned]) -> Vec<(String, f64, f64)> {
+    let mean_of = |t: &Tuned, metric: usize| {
+        let values: Vec<f64> = seed_values(&t.seeds, UNATTACKED, metric)
+            .into_iter()
+            .map(|(_, v)| v)
+            .collect();
+        (!values.is_empty()).then(|| real_results::stats::mean(&values))
+    };
+    tuned
+        .iter()
+        .filter_map(|t| Some((t.cost.clone(), mean_of(t, 0)?, mean_of(t, 1)?)))
+        .collect()
+}
+
+/// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency
+/// among the C that keep EI below 0.1; if none does, the lowest EI.
+pub fn choose_cost(candidates: &[(String, f64, f64)]) -> Option<&str> {
+    let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
+    let chosen = match below.is_empty() {
+        false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
+        true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
+    };
+    chosen.map(|c| c.0.as_str())
+}
+
+/// The C-tuning sweep of `algo` under `sweeps`.
+pub fn tuning_sweep(sweeps: &Path, algo: &str) -> PathBuf {
+    sweeps.join(format!("dbs-c-{algo}"))
+}
+
+/// The sweep of `algo`'s REAL controller at its chosen C under `sweeps`.
+pub fn real_sweep(sweeps: &Path, algo: &str) -> PathBuf {
+    sweeps.join(format!("fig3-{algo}"))
+}
+
+/// `algo`'s chosen C from its C-tuning sweep, if it has a completed C.
+pub fn chosen_cost(sweeps: &Path, algo: &str) -> Result<Option<String>> {
+    let tuned = tuned(&tuning_sweep(sweeps, algo))?;
+    Ok(choose_cost(&candidates(&tuned)).map(str::to_string))
+}
+
+/// Per strategy, the DBS runs Fig. 3 shows: the seed folders of the standard runs at the
+/// chosen C and of the REAL runs at that C.
+pub struct DbsChoice {
+    pub algo: String,
+    pub cost: String,
+    pub standard: Vec<PathBuf>,
+    pub real: Vec<PathBuf>,
+}
+
+/// The seed folders of `seeds` of `algo`'s runs in the combination `key = value` of `sweep`.
+fn seed_dirs(
+    sweep: &Path,
+    key: &str,
+    value: &str,
+    algo: &str,
+    seeds: &[SeedTests],
+) -> Vec<PathBuf> {
+    let run = dbs_run_name(algo);
+    seeds
+        .iter()
+        .map(|s| seed_dir(sweep, key, value, &run, s.seed))
+        .collect()
+}
+
+/// Writes `<results>/tables/dbs-c.csv`, `fig3.csv` and `fig3-seeds.csv` from
+/// `<results>/sweeps`, recording the baselines on the first chosen run if they are missing;
+/// returns the chosen runs.
+pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
+    let sweeps = results.join("sweeps");
+    let mut tuning_rows: Vec<(String, Tuned)> = Vec::new();
+    // Per chosen strategy: the choice, and (training, seeds) of the controllers it shows.
+    let mut chosen: Vec<(DbsChoice, [(&str, Vec<SeedTests>); 2])> = Vec::new();
+    for algo in algos {
+        let sweep = tuning_sweep(&sweeps, algo);
+        let tuned = tuned(&sweep)?;
+        if let Some(cost) = choose_cost(&candidates(&tuned)).map(str::to_string) {
+            println!("{algo}: chosen C = {cost}");
+            let standard = tuned
+                .iter()
+                .find(|t| t.cost == cost)
+                .map(|t| t.seeds.clone())
+                .unwrap_or_default();
+            let real_dir = real_sweep(&sweeps, algo);
+            let real = seed_tests(&combination_dir(&real_dir, ADVERSARIAL_TRAINING, "true"))?;
+            let choice = DbsChoice {
+                algo: algo.clone(),
+                standard: seed_dirs(&sweep, STIMULATION_COST, &cost, algo, &standard),
+                real: seed_dirs(&real_dir, ADVERSARIAL_TRAINING, "true", algo, &real),
+                cost,
+            };
+            chosen.push((choice, [("standard", standard), ("real", real)]));
+        }
+        tuning_rows.extend(tuned.into_iter().map(|t| (algo.clone(), t)));
+    }
+
+    let seeds = all_seeds(tuning_rows.iter().map(|(_, t)| t.seeds.as_slice()));
+    let mut header =
+        format!("algo,{STIMULATION_COST_COLUMN},n_seeds,final_return_mean,final_return_se");
+    for test in TESTS {
+        for (metric, _) in METRICS {
+            header += &format!(",{}", block_header(&format!("{test}_{metric}"), &seeds));
+        }
+    }
+    let mut tuning = vec![header];
+    for (algo, t) in &tuning_rows {
+        let mut line = format!("{algo},{},{},{}", t.cost, t.seeds.len(), t.final_return);
+        for test in TESTS {
+            for m in 0..METRICS.len() {
+                line += &format!(",{}", over_seeds(&seed_values(&t.seeds, test, m), &seeds));
+            }
+        }
+        tuning.push(line);
+    }
+    write_table(&results.join("tables/dbs-c.csv"), &tuning)?;
+
+    let seeds = all_seeds(
+        chosen
+            .iter()
+            .flat_map(|(_, groups)| groups.iter().map(|(_, s)| s.as_slice())),
+    );
+    let mut header =
+        format!("stimulation,training,{STIMULATION_COST_COLUMN},test,n_seeds,timelines");
+    for (metric, _) in METRICS {
+        header += &format!(",{}", block_header(metric, &seeds));
+    }
+    let mut fig3 = vec![header];
+    let mut per_seed = vec![FIG3_SEEDS_HEADER.to_string()];
+    for (choice, groups) in &chosen {
+        for (training, group) in groups {
+            for test in TESTS {
+                let with_test: Vec<(&SeedTests, &TestMeans)> = group
+                    .iter()
+                    .filter_map(|s| Some((s, s.tests.get(test)?)))
+                    .collect();
+                if with_test.is_empty() {
+                    continue;
+                }
+                let key = format!("{},{training},{},{test}", choice.algo, choice.cost);
+                let timelines = with_test
+                    .iter()
+                    .map(|(_, t)| t.timelines)
+                    .max()
+                    .unwrap_or(0);
+                let mut line = format!("{key},{},{timelines}", with_test.len());
+                for m in 0..METRICS.len() {
+                    line += &format!(",{}", over_seeds(&seed_values(group, test, m), &seeds));
+                }
+                fig3.push(line);
+                for (s, t) in with_test {
+                    let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
+                    let values: Vec<String> = t.metrics.iter().map(|&v| cell(v)).collect();
+                    per_seed.push(format!(
+                        "{key},{},{},{}",
+                        s.seed,
+                        t.timelines,
+                        values.join(",")
+                    ));
+                }
+            }
+        }
+    }
+    let choices: Vec<DbsChoice> = chosen.into_iter().map(|(c, _)| c).collect();
+    if let Some(dir) = choices.first().and_then(|c| c.standard.first()) {
+        record_baselines(dir)?;
+        for (stimulation, _) in BASELINES {
+            let file = dir.join(format!("{}.json", baseline_stem(stimulation)));
+            let networks = network_values(&file)?;
+            let mut line = format!("{stimulation},none,,{UNATTACKED},0,{}", networks.len());
+            for m in 0..METRICS.len() {
+                let samples: Vec<f64> = networks.iter().filter_map(|n| n[m]).collect();
+                line += &format!(",{}", block_cells(&samples, &[], &seeds));
+            }
+            fig3.push(line);
+        }
+    }
+    write_table(&results.join("tables/fig3.csv"), &fig3)?;
+    write_table(&results.join("tables/fig3-seeds.csv"), &per_seed)?;
+    Ok(choices)
+}
+
+/// The column of the stimulation cost in this module's tables.
+const STIMULATION_COST_COLUMN: &str = "stimulation_cost";
+
+/// Records every missing baseline on the test networks of the run in `dir`.
+fn record_baselines(dir: &Path) -> Result<()> {
+    let mut real = None;
+    for (stimulation, _) in BASELINES {
+        let file = dir.join(format!("{}.json", baseline_stem(stimulation)));
+        if file.exists() {
+            continue;
+        }
+        let binary = match &real {
+            Some(binary) => binary,
+            None => real.insert(real_binary(&repo(), &[])?),
+        };
+        let status = Command::new(binary)
+            .args(["eval", "--timeline", "--stimulation", stimulation, "--run"])
+            .arg(dir)
+            .status()?;
+        if !status.success() {
+            bail!(
+                "real eval --timeline --stimulation {stimulation} --run {} failed",
+                dir.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Each time line's metrics ([`METRICS`] order) of a time-line report (`per_timeline`): one
+/// per test network.
+fn network_values(path: &Path) -> Result<Vec<[Option<f64>; 4]>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let json: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a time-line report", path.display()))?;
+    let Some(timelines) = json["per_timeline"].as_array() else {
+        bail!("{}: no per_timeline", path.display());
+    };
+    Ok(timelines
+        .iter()
+        .map(|t| METRICS.map(|(_, field)| t[field].as_f64()))
+        .collect())
+}
+
+/// The controllers' time-line CSVs of a test, one per seed folder that recorded it.
+pub fn timeline_csvs(runs: &[PathBuf], test: &str) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for run in runs {
+        if let Some(stem) = timeline_stem_of(run, test)? {
+            out.push(run.join(format!("{stem}.csv")));
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seed(seed: u64, ei: Option<f64>, hz: f64) -> SeedTests {
+        let means = TestMeans {
+            timelines: 10,
+            metrics: [ei, Some(hz), Some(0.5), Some(-1.0)],
+        };
+        SeedTests {
+            seed,
+            tests: BTreeMap::from([(UNATTACKED.to_string(), means)]),
+        }
+    }
+
+    #[test]
+    fn the_cost_is_the_lowest_frequency_below_the_ei_threshold_else_the_lowest_ei() {
+        let c = |cost: &str, ei: f64, hz: f64| (cost.to_string(), ei, hz);
+        let some_below = [
+            c("0.09", 0.05, 120.0),
+            c("0.13", 0.08, 90.0),
+            c("0.17", 0.2, 40.0),
+        ];
+        assert_eq!(choose_cost(&some_below), Some("0.13"));
+        let none_below = [
+            c("0.09", 0.15, 120.0),
+            c("0.13", 0.3, 90.0),
+            c("0.17", 0.4, 40.0),
+        ];
+        assert_eq!(choose_cost(&none_below), Some("0.09"));
+        assert_eq!(choose_cost(&[]), None);
+    }
+
+    #[test]
+    fn the_rule_applies_to_the_means_over_seeds() {
+        // At 0.13, one seed is far above the threshold: the seed mean 0.12 is not below 0.1,
+        // though two of three seeds are; at 0.09 every seed is.
+        let tuned = |cost: &str, seeds: Vec<SeedTests>| Tuned {
+            cost: cost.into(),
+            final_return: ",".into(),
+            seeds,
+        };
+        let tuning = [
+            tuned(
+                "0.09",
+                vec![seed(1, Some(0.05), 130.0), seed(2, Some(0.07), 110.0)],
+            ),
+            tuned(
+                "0.13",
+                vec![
+                    seed(1, Some(0.02), 60.0),
+                    seed(2, Some(0.04), 50.0),
+                    seed(3, Some(0.3), 40.0),
+                ],
+            ),
+            // A seed without EI (no SMC pulse) counts for the frequency only.
+            tuned("0.17", vec![seed(1, None, 20.0), seed(2, Some(0.5), 30.0)]),
+        ];
+        let c = candidates(&tuning);
+        assert_eq!(c.len(), 3);
+        assert_eq!(c[0].0, "0.09");
+        assert!((c[0].1 - 0.06).abs() < 1e-12 && (c[0].2 - 120.0).abs() < 1e-12);
+        assert!((c[1].1 - 0.12).abs() < 1e-12 && (c[1].2 - 50.0).abs() < 1e-12);
+        assert!((c[2].1 - 0.5).abs() < 1e-12 && (c[2].2 - 25.0).abs() < 1e-12);
+        assert_eq!(choose_cost(&c), Some("0.09"));
+    }
+
+    #[test]
+    fn a_block_has_the_statistics_over_seeds_then_each_seeds_value() {
+        let seeds = [1, 2, 3];
+        assert_eq!(
+            block_header("none_ei", &seeds),
+            "none_ei_mean,none_ei_se,none_ei_ci95_low,none_ei_ci95_high,\
+             none_ei_seed_1,none_ei_seed_2,none_ei_seed_3"
+        );
+        // Seeds 1 and 3: mean 0.2, se = sd / sqrt(2) = 0.1; two values give resample means
+        // 0.1, 0.2, 0.3 (p = 1/4, 1/2, 1/4), so the interval is [0.1, 0.3].
+        let cells = over_seeds(&[(1, 0.1), (3, 0.3)], &seeds);
+        let parsed: Vec<Option<f64>> = cells.split(',').map(|c| c.parse().ok()).collect();
+        let close = |i: usize, v: f64| (parsed[i].unwrap() - v).abs() < 1e-12;
+        assert!(
+            close(0, 0.2) && close(1, 0.1) && close(2, 0.1) && close(3, 0.3),
+            "{cells}"
+        );
+        assert_eq!(parsed[4..], [Some(0.1), None, Some(0.3)]);
+        assert_eq!(over_seeds(&[], &seeds), ",,,,,,");
+    }
+
+    #[test]
+    fn a_seeds_tests_come_from_its_summary() {
+        let tmp = tempfile::tempdir().unwrap();
+        let write = |dir: &str, text: &str| {
+            let dir = tmp.path().join(dir);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join(SUMMARY), text).unwrap();
+        };
+        write(
+            "dbs-seed2",
+            r#"{"seed": 2, "timeline": [
+                {"adversary": "none", "timelines": 10, "error_index": null,
+                 "frequency_hz": {"mean": 45.0, "se": 1.0},
+                 "beta_normalised": {"mean": 0.7, "se": 0.1}, "reward": {"mean": -1.2, "se": 0.1}},
+                {"adversary": "trained", "timelines": 10, "error_index": {"mean": 0.3, "se": 0.01},
+                 "frequency_hz": {"mean": 50.0, "se": 1.0},
+                 "beta_normalised": {"mean": 0.8, "se": 0.1}, "reward": {"mean": -1.3, "se": 0.1}}]}"#,
+        );
+        write(
+            "dbs-seed1",
+            r#"{"seed": 1, "failure": {"kind": "diverged"}}"#,
+        );
+        let seeds = seed_tests(tmp.path()).unwrap();
+        assert_eq!(seeds.len(), 1);
+        assert_eq!(seeds[0].seed, 2);
+        assert_eq!(
+            seeds[0].tests[UNATTACKED].metrics,
+            [None, Some(45.0), Some(0.7), Some(-1.2)]
+        );
+        assert_eq!(seed_values(&seeds, TRAINED, 0), [(2, 0.3)]);
+        assert_eq!(seed_values(&seeds, UNATTACKED, 0), []);
+        write(
+            "dbs-seed3",
+            r#"{"seed": 3, "timeline": [{"adversary": "none"}]}"#,
+        );
+        assert!(seed_tests(tmp.path()).is_err());
+    }
+}
