@@ -92,8 +92,8 @@ p = 0.1). Each seed's value is its mean over its test networks; `_mean`, `_se`, 
 mean EI over seeds stays below 0.1, else the lowest EI), the standard and the REAL controller \
 (`sweeps/fig3-<algo>`), unattacked and attacked, with the same columns over seeds; and the \
 baselines (untreated PD, healthy, open loop 130 Hz), which are not trained (`n_seeds` 0): \
-recorded on the test networks of the first chosen run's first seed, their statistics are over \
-those networks.
+recorded on the test networks of every seed of the first chosen run, their statistics are \
+over those networks.
 - `tables/fig3-seeds.csv`: the controllers of `tables/fig3.csv`, one row per training seed.
 - `sweeps/*/table.csv`: every sweep's own table (status, mean, standard error, 95% bootstrap \
 interval, IQM, throughput, attack and time-line columns, each seed's value).
@@ -546,7 +546,7 @@ fn fig3_sentences(results: &Path) -> Result<Vec<String>> {
         "Fig. 3 (a, b), controllers trained and tested without adversary: the paper finds Adam \
          LMCDQN reaching the lowest P_beta and EI. Here (per training seed, the controller's \
          mean over its test networks; the mean over seeds with a 95% bootstrap interval over \
-         seeds): {} (untreated PD {}, open loop 130 Hz {}, on one seed's test networks). By \
+         seeds): {} (untreated PD {}, open loop 130 Hz {}, on the same seeds' test networks). By \
          the unpaired rule (strategies trained apart: the difference of means with a 95% \
          bootstrap interval, and P(the other is higher)), Adam LMCDQN is lower in {lower} of \
          {compared} comparisons ({}): {}.",

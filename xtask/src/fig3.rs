@@ -6,15 +6,15 @@
 //! report in its summary.json); a controller's mean, standard error and 95% bootstrap
 //! interval are over those per-seed values, so they measure how training varies, not only the
 //! networks it is tested on. The baselines (untreated, healthy, open loop) are not trained and
-//! are deterministic per test network: they are recorded once, on the test networks of the
-//! first chosen run, and their statistics are over those networks.
+//! are deterministic per test network: they are recorded once, on the test networks of every
+//! seed of the first chosen run, and their statistics are over those networks.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
-use real_results::layout::{SUMMARY, TABLE, columns};
+use real_results::layout::{CHECKPOINT, SEEDS, SUMMARY, TABLE, columns};
 use real_results::stats::SeedStats;
 
 use crate::tables::{
@@ -250,6 +250,36 @@ pub struct DbsChoice {
     pub cost: String,
     pub standard: Vec<PathBuf>,
     pub real: Vec<PathBuf>,
+    /// The folder of the standard runs' checkpoint (of the most seeds, if they were trained
+    /// in several processes): `real eval --timeline` records the baselines there, on the
+    /// test networks of each of its seeds.
+    pub checkpoint: Option<PathBuf>,
+}
+
+/// The folder under the combination folder `combination` whose checkpoint holds the most
+/// seeds (by its seeds.json), if any.
+pub fn checkpoint_dir(combination: &Path) -> Result<Option<PathBuf>> {
+    let Ok(entries) = std::fs::read_dir(combination) else {
+        return Ok(None);
+    };
+    let mut dirs: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.join(CHECKPOINT).is_file())
+        .collect();
+    dirs.sort();
+    let mut best: Option<(usize, PathBuf)> = None;
+    for dir in dirs {
+        let path = dir.join(SEEDS);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let seeds: Vec<u64> = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a list of seeds", path.display()))?;
+        if best.as_ref().is_none_or(|(n, _)| seeds.len() > *n) {
+            best = Some((seeds.len(), dir));
+        }
+    }
+    Ok(best.map(|(_, dir)| dir))
 }
 
 /// The seed folders of `seeds` of `algo`'s runs in the combination `key = value` of `sweep`.
@@ -291,6 +321,7 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
                 algo: algo.clone(),
                 standard: seed_dirs(&sweep, STIMULATION_COST, &cost, algo, &standard),
                 real: seed_dirs(&real_dir, ADVERSARIAL_TRAINING, "true", algo, &real),
+                checkpoint: checkpoint_dir(&combination_dir(&sweep, STIMULATION_COST, &cost))?,
                 cost,
             };
             chosen.push((choice, [("standard", standard), ("real", real)]));
@@ -365,7 +396,7 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
         }
     }
     let choices: Vec<DbsChoice> = chosen.into_iter().map(|(c, _)| c).collect();
-    if let Some(dir) = choices.first().and_then(|c| c.standard.first()) {
+    if let Some(dir) = choices.first().and_then(|c| c.checkpoint.as_ref()) {
         record_baselines(dir)?;
         for (stimulation, _) in BASELINES {
             let file = dir.join(format!("{}.json", baseline_stem(stimulation)));
@@ -413,7 +444,7 @@ fn record_baselines(dir: &Path) -> Result<()> {
 }
 
 /// Each time line's metrics ([`METRICS`] order) of a time-line report (`per_timeline`): one
-/// per test network.
+/// per test network of each seed.
 fn network_values(path: &Path) -> Result<Vec<[Option<f64>; 4]>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -525,6 +556,29 @@ mod tests {
         );
         assert_eq!(parsed[4..], [Some(0.1), None, Some(0.3)]);
         assert_eq!(over_seeds(&[], &seeds), ",,,,,,");
+    }
+
+    #[test]
+    fn the_checkpoint_folder_is_the_one_of_the_most_seeds() {
+        let tmp = tempfile::tempdir().unwrap();
+        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), None);
+        let folder = |name: &str, seeds: Option<&str>| {
+            let dir = tmp.path().join(name);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(dir.join(CHECKPOINT), "").unwrap();
+            if let Some(seeds) = seeds {
+                std::fs::write(dir.join(SEEDS), seeds).unwrap();
+            }
+            dir
+        };
+        // Seed 1 alone, then seeds 2 to 4 together (a sweep resumed with more seeds).
+        folder("dbs-seed1", Some("[1]"));
+        let group = folder("dbs-seeds2_3_4", Some("[2,3,4]"));
+        std::fs::create_dir_all(tmp.path().join("dbs-seed5")).unwrap();
+        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), Some(group));
+        folder("dbs-broken", None);
+        let e = format!("{:#}", checkpoint_dir(tmp.path()).unwrap_err());
+        assert!(e.contains("dbs-broken") && e.contains(SEEDS), "{e}");
     }
 
     #[test]

@@ -67,7 +67,7 @@ enum Task {
     /// frequency whose mean EI stays below 0.1 (else the lowest EI), means over seeds; at that
     /// C, those runs and the REAL runs of `results/sweeps/fig3-<algo>`, unattacked and
     /// attacked, plus the baselines (untreated, healthy, open-loop 130 Hz, recorded with `real
-    /// eval --timeline` on the test networks of the first chosen run if missing) into
+    /// eval --timeline` on the test networks of every seed of the first chosen run if missing) into
     /// results/tables/fig3.csv and, one row per seed, fig3-seeds.csv.
     Fig3Table {
         /// Strategies, comma-separated.
@@ -140,8 +140,8 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
     let choices = fig3::fig3_table(results, &fig3_algos)?;
     let sweeps = results.join("sweeps");
     let mut figures = plots::fig1(&sweeps, &fig1_algos, ns)?;
-    // The baselines were recorded on the first chosen run's first seed.
-    if let Some(first) = choices.first().and_then(|c| c.standard.first()) {
+    // The baselines were recorded in the first chosen run's checkpoint folder.
+    if let Some(first) = choices.first().and_then(|c| c.checkpoint.as_ref()) {
         let baselines: Vec<(String, PathBuf)> = fig3::BASELINES
             .iter()
             .map(|(name, label)| {

@@ -411,8 +411,8 @@ pub fn caption(stem: &str) -> &'static str {
             "Fig. 3 (a): normalised GPi beta power over time; 4000 ms untreated, then the \
             stimulation switched on (dashed line). Controllers trained and tested without adversary at \
             their chosen C: the mean over training seeds of each seed's mean over its test networks, \
-            with a 95% bootstrap band over seeds. Baselines (untrained) on the test networks of the \
-            first chosen run: mean and 95% band over those networks."
+            with a 95% bootstrap band over seeds. Baselines (untrained) on the test networks of every \
+            seed of the first chosen run: mean and 95% band over those networks."
         }
         "fig3b" => {
             "Fig. 3 (b): the Error Index on sliding 1000 ms windows, same time lines as (a)."
