@@ -14,12 +14,13 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
-use real_results::layout::{CHECKPOINT, SEEDS, SUMMARY, TABLE, columns};
+use real_results::layout::{CHECKPOINT, SEEDS, TABLE, columns};
 use real_results::stats::SeedStats;
 
 use crate::tables::{
     ADVERSARIAL_TRAINING, STIMULATION_COST, SweepTable, TRAINED, UNATTACKED, baseline_stem,
-    combination_dir, dbs_run_name, final_return, seed_dir, timeline_stem_of, write_table,
+    combination_dir, dbs_run_name, dirs_with, final_return, seed_dir, seed_summaries,
+    timeline_stem_of, write_table,
 };
 use crate::{real_binary, repo};
 
@@ -67,16 +68,7 @@ pub struct SeedTests {
 /// Every finished seed of the combination folder `combination` with time lines, by seed.
 pub fn seed_tests(combination: &Path) -> Result<Vec<SeedTests>> {
     let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir(combination) else {
-        return Ok(out);
-    };
-    for entry in entries.flatten() {
-        let path = entry.path().join(SUMMARY);
-        let Ok(text) = std::fs::read_to_string(&path) else {
-            continue;
-        };
-        let json: serde_json::Value = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a run summary", path.display()))?;
+    for (path, json) in seed_summaries(combination)? {
         // A failed seed's summary has neither.
         let (Some(seed), Some(reports)) = (json["seed"].as_u64(), json["timeline"].as_array())
         else {
@@ -259,17 +251,8 @@ pub struct DbsChoice {
 /// The folder under the combination folder `combination` whose checkpoint holds the most
 /// seeds (by its seeds.json), if any.
 pub fn checkpoint_dir(combination: &Path) -> Result<Option<PathBuf>> {
-    let Ok(entries) = std::fs::read_dir(combination) else {
-        return Ok(None);
-    };
-    let mut dirs: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.join(CHECKPOINT).is_file())
-        .collect();
-    dirs.sort();
     let mut best: Option<(usize, PathBuf)> = None;
-    for dir in dirs {
+    for dir in dirs_with(combination, CHECKPOINT) {
         let path = dir.join(SEEDS);
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?;
@@ -297,14 +280,16 @@ fn seed_dirs(
         .collect()
 }
 
+/// The seeds of the controllers a chosen strategy shows, by training (`standard`, `real`).
+type Controllers = [(&'static str, Vec<SeedTests>); 2];
+
 /// Writes `<results>/tables/dbs-c.csv`, `fig3.csv` and `fig3-seeds.csv` from
 /// `<results>/sweeps`, recording the baselines on the first chosen run if they are missing;
 /// returns the chosen runs.
 pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
     let sweeps = results.join("sweeps");
     let mut tuning_rows: Vec<(String, Tuned)> = Vec::new();
-    // Per chosen strategy: the choice, and (training, seeds) of the controllers it shows.
-    let mut chosen: Vec<(DbsChoice, [(&str, Vec<SeedTests>); 2])> = Vec::new();
+    let mut chosen: Vec<(DbsChoice, Controllers)> = Vec::new();
     for algo in algos {
         let sweep = tuning_sweep(&sweeps, algo);
         let tuned = tuned(&sweep)?;
@@ -473,6 +458,7 @@ pub fn timeline_csvs(runs: &[PathBuf], test: &str) -> Result<Vec<PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use real_results::layout::SUMMARY;
 
     fn seed(seed: u64, ei: Option<f64>, hz: f64) -> SeedTests {
         let means = TestMeans {

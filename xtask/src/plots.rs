@@ -14,8 +14,8 @@ use real_results::stats::mean_ci;
 
 use crate::figures::{Line, Panel, Style};
 use crate::tables::{
-    CHAIN_LENGTH, Columns, DELAY_LAMBDA, SweepTable, combination_dir, split_csv_line, sweep_table,
-    trained_attack, unattacked_test,
+    CHAIN_LENGTH, Columns, DELAY_LAMBDA, SweepTable, combination_dir, dirs_with, split_csv_line,
+    sweep_table, trained_attack, unattacked_test,
 };
 
 /// A line through `(x, samples)` points: the mean and interval of each point's samples.
@@ -66,20 +66,6 @@ pub fn strategy_label(algo: &str) -> &str {
         "phe" => "PHE",
         other => other,
     }
-}
-
-/// The folders under `dir` that hold a file `name` (one level down), sorted.
-fn run_dirs_with(dir: &Path, name: &str) -> Vec<PathBuf> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    let mut dirs: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.join(name).is_file())
-        .collect();
-    dirs.sort();
-    dirs
 }
 
 /// `(env_step, mean test return)` rows of an `evals.csv`.
@@ -186,7 +172,7 @@ pub fn fig1(
                     let sweep_dir = sweeps.join(format!("{sweep}-{algo}"));
                     let dir = combination_dir(&sweep_dir, CHAIN_LENGTH, &n.to_string());
                     let mut points: BTreeMap<OrderedX, Vec<f64>> = BTreeMap::new();
-                    for run in run_dirs_with(&dir, EVALS) {
+                    for run in dirs_with(&dir, EVALS) {
                         for (step, value) in read_evals(&run.join(EVALS))? {
                             points.entry(OrderedX(step)).or_default().push(value);
                         }

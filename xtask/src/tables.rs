@@ -179,20 +179,41 @@ pub struct SeedAttack {
     pub exact: Option<[f64; 4]>,
 }
 
+/// The folders under `dir` that hold a file `name` (one level down), sorted.
+pub fn dirs_with(dir: &Path, name: &str) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut dirs: Vec<PathBuf> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.join(name).is_file())
+        .collect();
+    dirs.sort();
+    dirs
+}
+
+/// The summary.json of every seed folder of the sweep combination folder `combination`,
+/// parsed, with its path.
+pub fn seed_summaries(combination: &Path) -> Result<Vec<(PathBuf, serde_json::Value)>> {
+    dirs_with(combination, SUMMARY)
+        .into_iter()
+        .map(|dir| {
+            let path = dir.join(SUMMARY);
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let json = serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a run summary", path.display()))?;
+            Ok((path, json))
+        })
+        .collect()
+}
+
 /// Every finished seed of the sweep combination folder `combination` with an attack test,
 /// by seed.
 pub fn seed_attacks(combination: &Path) -> Result<Vec<SeedAttack>> {
     let mut out = Vec::new();
-    let Ok(entries) = std::fs::read_dir(combination) else {
-        return Ok(out);
-    };
-    for entry in entries.flatten() {
-        let path = entry.path().join(SUMMARY);
-        let Ok(text) = std::fs::read_to_string(&path) else {
-            continue;
-        };
-        let json: serde_json::Value = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a run summary", path.display()))?;
+    for (_, json) in seed_summaries(combination)? {
         let (Some(seed), Some(attack)) = (json["seed"].as_u64(), json["attack"].as_array()) else {
             continue;
         };
