@@ -4,10 +4,12 @@
 //!
 //! The results a folder holds are those of the invocations since the last one that began
 //! with no finished run in it (`fresh`): run folders are not committed, so a fresh clone's
-//! first invocation starts a new total. An invocation that is killed writes no row.
+//! first invocation starts a new total. An invocation writes its row when it starts and
+//! rewrites it whenever a sweep ends, so one that is killed leaves its time up to then
+//! (`ended` false).
 
-use std::path::Path;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 
@@ -16,7 +18,7 @@ use crate::tables::split_csv_line;
 /// The file, in the results folder.
 pub const LEDGER: &str = "ledger.csv";
 
-const HEADER: &str = "commit,profile,only,started,wall_s,cpu_s,fresh";
+const HEADER: &str = "commit,profile,only,started,wall_s,cpu_s,fresh,ended";
 
 /// One invocation.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,19 +35,29 @@ pub struct Entry {
     pub cpu_s: f64,
     /// It began with no finished run in the results folder.
     pub fresh: bool,
+    /// It ran to its end (else it was cut short after its row was last written).
+    pub ended: bool,
 }
 
 impl Entry {
     fn row(&self) -> String {
         format!(
-            "{},{},{},{},{:.1},{:.1},{}",
-            self.commit, self.profile, self.only, self.started, self.wall_s, self.cpu_s, self.fresh
+            "{},{},{},{},{:.1},{:.1},{},{}",
+            self.commit,
+            self.profile,
+            self.only,
+            self.started,
+            self.wall_s,
+            self.cpu_s,
+            self.fresh,
+            self.ended
         )
     }
 
     fn parse(line: &str, path: &Path) -> Result<Self> {
         let fields = split_csv_line(line);
-        let [commit, profile, only, started, wall_s, cpu_s, fresh] = fields.as_slice() else {
+        let [commit, profile, only, started, wall_s, cpu_s, fresh, ended] = fields.as_slice()
+        else {
             bail!(
                 "{}: row {line:?} does not have the columns {HEADER}",
                 path.display()
@@ -55,6 +67,10 @@ impl Entry {
             v.parse()
                 .with_context(|| format!("{}: {name} {v:?} is not a number", path.display()))
         };
+        let flag = |name: &str, v: &str| -> Result<bool> {
+            v.parse()
+                .with_context(|| format!("{}: {name} {v:?} is not true or false", path.display()))
+        };
         Ok(Self {
             commit: commit.clone(),
             profile: profile.clone(),
@@ -62,9 +78,8 @@ impl Entry {
             started: started.clone(),
             wall_s: number("wall_s", wall_s)?,
             cpu_s: number("cpu_s", cpu_s)?,
-            fresh: fresh
-                .parse()
-                .with_context(|| format!("{}: fresh {fresh:?} is not a bool", path.display()))?,
+            fresh: flag("fresh", fresh)?,
+            ended: flag("ended", ended)?,
         })
     }
 }
@@ -82,15 +97,58 @@ pub fn read(results: &Path) -> Result<Vec<Entry>> {
     lines.map(|line| Entry::parse(line, &path)).collect()
 }
 
-/// Appends `entry` to `<results>/ledger.csv` (through a temp file and a rename, so an
-/// interrupted write never loses the earlier rows); returns every row.
-pub fn append(results: &Path, entry: Entry) -> Result<Vec<Entry>> {
-    let mut entries = read(results)?;
-    entries.push(entry);
+/// Writes `entries` as `<results>/ledger.csv`, through a temp file and a rename, so an
+/// interrupted write never loses the earlier rows.
+fn write(results: &Path, entries: &[Entry]) -> Result<()> {
     let mut rows = vec![HEADER.to_string()];
     rows.extend(entries.iter().map(Entry::row));
-    crate::tables::write_table(&results.join(LEDGER), &rows)?;
-    Ok(entries)
+    crate::tables::write_table(&results.join(LEDGER), &rows)
+}
+
+/// This invocation's row of a results folder's ledger, kept up to date.
+pub struct Invocation {
+    results: PathBuf,
+    /// Its row's index among the ledger's rows.
+    row: usize,
+    entry: Entry,
+    started: Instant,
+}
+
+impl Invocation {
+    /// Appends `entry` to `<results>/ledger.csv`; its wall time counts from now on.
+    pub fn start(results: &Path, entry: Entry) -> Result<Self> {
+        let mut entries = read(results)?;
+        entries.push(entry.clone());
+        write(results, &entries)?;
+        Ok(Self {
+            results: results.to_path_buf(),
+            row: entries.len() - 1,
+            entry,
+            started: Instant::now(),
+        })
+    }
+
+    /// Rewrites the row with the wall time since [`Invocation::start`] and `cpu_s`, `ended`
+    /// once the invocation is done; returns every row, as written.
+    pub fn update(&mut self, cpu_s: f64, ended: bool) -> Result<Vec<Entry>> {
+        let mut entries = read(&self.results)?;
+        let Some(row) = entries.get_mut(self.row) else {
+            bail!(
+                "{}: row {} of this invocation is gone",
+                self.results.join(LEDGER).display(),
+                self.row + 1
+            );
+        };
+        *row = Entry {
+            wall_s: self.started.elapsed().as_secs_f64(),
+            cpu_s,
+            ended,
+            ..self.entry.clone()
+        };
+        write(&self.results, &entries)?;
+        // As written: times to a tenth of a second.
+        read(&self.results)
+    }
 }
 
 /// The invocations behind the current results: from the last fresh one on (all of them if
@@ -115,6 +173,23 @@ pub fn cpu_s() -> f64 {
         }
     };
     usage(libc::RUSAGE_SELF) + usage(libc::RUSAGE_CHILDREN)
+}
+
+/// CPU seconds of the running process `pid` and of its children that have ended and been
+/// waited for (Linux's `/proc/<pid>/stat`; `None` elsewhere or once it is gone).
+pub fn running_cpu_s(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the command name in parentheses: the state (field 3), ..., then utime, stime,
+    // cutime and cstime (fields 14 to 17), in clock ticks.
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    let ticks: f64 = fields
+        .get(11..15)?
+        .iter()
+        .map(|f| f.parse::<f64>().ok())
+        .sum::<Option<f64>>()?;
+    // SAFETY: sysconf only reads a constant of the system.
+    let per_second = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (per_second > 0).then(|| ticks / per_second as f64)
 }
 
 /// `time` as UTC ISO 8601, to the second.
@@ -153,32 +228,48 @@ mod tests {
             wall_s,
             cpu_s: 2.0 * wall_s,
             fresh,
+            ended: true,
         }
     }
 
     #[test]
-    fn rows_append_and_read_back_and_the_current_results_start_at_the_last_fresh_one() {
+    fn an_invocation_appends_its_row_then_rewrites_it() {
         let tmp = tempfile::tempdir().unwrap();
         assert_eq!(read(tmp.path()).unwrap(), []);
-        append(tmp.path(), entry(100.0, true)).unwrap();
-        append(tmp.path(), entry(200.0, true)).unwrap();
-        let all = append(tmp.path(), entry(50.5, false)).unwrap();
+        Invocation::start(tmp.path(), entry(100.0, true)).unwrap();
+        Invocation::start(tmp.path(), entry(200.0, true)).unwrap();
+        let started = Entry {
+            ended: false,
+            ..entry(0.0, false)
+        };
+        let mut last = Invocation::start(tmp.path(), started.clone()).unwrap();
+        assert_eq!(read(tmp.path()).unwrap()[2], started);
+        let all = last.update(7.5, true).unwrap();
         assert_eq!(read(tmp.path()).unwrap(), all);
         assert_eq!(all.len(), 3);
-        let walls: Vec<f64> = current(&all).iter().map(|e| e.wall_s).collect();
-        assert_eq!(walls, [200.0, 50.5]);
-        // No fresh invocation: every row counts.
-        assert_eq!(current(&[entry(1.0, false), entry(2.0, false)]).len(), 2);
+        assert!(all[2].ended && all[2].cpu_s == 7.5 && all[2].wall_s < 60.0);
+        assert_eq!(all[..2], [entry(100.0, true), entry(200.0, true)]);
         assert!(!tmp.path().join("ledger.csv.tmp").exists());
         std::fs::write(
             tmp.path().join(LEDGER),
-            format!("{HEADER}\nabc,full,,x,1,2\n"),
+            format!("{HEADER}\nabc,full,,x,1,2,true\n"),
         )
         .unwrap();
         let e = read(tmp.path()).unwrap_err().to_string();
         assert!(e.contains("does not have the columns"), "{e}");
         std::fs::write(tmp.path().join(LEDGER), "commit,wall\n").unwrap();
         assert!(read(tmp.path()).is_err());
+    }
+
+    #[test]
+    fn the_current_results_start_at_the_last_fresh_invocation() {
+        let walls =
+            |entries: &[Entry]| -> Vec<f64> { current(entries).iter().map(|e| e.wall_s).collect() };
+        let all = [entry(1.0, true), entry(2.0, true), entry(3.0, false)];
+        assert_eq!(walls(&all), [2.0, 3.0]);
+        // No fresh invocation: every row counts.
+        assert_eq!(walls(&all[2..]), [3.0]);
+        assert_eq!(walls(&[entry(4.0, false), entry(5.0, false)]), [4.0, 5.0]);
     }
 
     #[test]
@@ -203,5 +294,32 @@ mod tests {
             spent > 0.01,
             "the busy child's CPU time is counted: {spent}"
         );
+    }
+
+    #[test]
+    fn a_running_process_reports_its_cpu_time_with_its_ended_children() {
+        // The shell runs a busy child to its end, then sleeps: the child's time is in.
+        let mut shell = std::process::Command::new("sh")
+            .args([
+                "-c",
+                "sh -c 'i=0; while [ $i -lt 200000 ]; do i=$((i+1)); done'; sleep 5",
+            ])
+            .spawn()
+            .unwrap();
+        let mut spent = 0.0;
+        for _ in 0..100 {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+            spent = running_cpu_s(shell.id()).unwrap();
+            if spent > 0.01 {
+                break;
+            }
+        }
+        shell.kill().unwrap();
+        shell.wait().unwrap();
+        assert!(
+            spent > 0.01,
+            "the ended child's CPU time is counted: {spent}"
+        );
+        assert_eq!(running_cpu_s(u32::MAX), None);
     }
 }
