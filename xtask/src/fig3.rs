@@ -285,7 +285,8 @@ type Controllers = [(&'static str, Vec<SeedTests>); 2];
 
 /// Writes `<results>/tables/dbs-c.csv`, `fig3.csv` and `fig3-seeds.csv` from
 /// `<results>/sweeps`, recording the baselines on the first chosen run if they are missing;
-/// returns the chosen runs.
+/// returns the chosen runs. Without any C-tuning run it writes nothing (so tables committed
+/// from another machine's runs stay).
 pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
     let sweeps = results.join("sweeps");
     let mut tuning_rows: Vec<(String, Tuned)> = Vec::new();
@@ -314,6 +315,13 @@ pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
         tuning_rows.extend(tuned.into_iter().map(|t| (algo.clone(), t)));
     }
 
+    if tuning_rows.is_empty() {
+        println!(
+            "no DBS runs under {}: the Fig. 3 tables stay as they are",
+            sweeps.display()
+        );
+        return Ok(Vec::new());
+    }
     let seeds = all_seeds(tuning_rows.iter().map(|(_, t)| t.seeds.as_slice()));
     let mut header =
         format!("algo,{STIMULATION_COST_COLUMN},n_seeds,final_return_mean,final_return_se");
@@ -542,6 +550,18 @@ mod tests {
         );
         assert_eq!(parsed[4..], [Some(0.1), None, Some(0.3)]);
         assert_eq!(over_seeds(&[], &seeds), ",,,,,,");
+    }
+
+    #[test]
+    fn without_runs_the_tables_stay_as_they_are() {
+        let tmp = tempfile::tempdir().unwrap();
+        let table = tmp.path().join("tables/fig3.csv");
+        std::fs::create_dir_all(table.parent().unwrap()).unwrap();
+        std::fs::write(&table, "committed\n").unwrap();
+        let algos = ["dqn".to_string()];
+        assert!(fig3_table(tmp.path(), &algos).unwrap().is_empty());
+        assert_eq!(std::fs::read_to_string(&table).unwrap(), "committed\n");
+        assert!(!tmp.path().join("tables/dbs-c.csv").exists());
     }
 
     #[test]

@@ -83,7 +83,8 @@ impl Profile {
                 seeds: "1..10",
                 // A DBS seed costs about 265 CPU-s of standard training and twice that under
                 // REAL (issue 15): 5 seeds of 9 tuning runs and 3 REAL runs are about 5.5
-                // CPU-hours with today's simulator.
+                // CPU-hours (2.8 h on 2 cores) with today's simulator, so 5 (the issue's
+                // least) until the simulator is faster, and 10 (its goal) after.
                 dbs_seeds: "1..5",
                 nchain_set: vec![],
                 dbs_set: vec![],
@@ -145,7 +146,7 @@ struct SweepSpec {
 
 /// The queue's order of the experiments: longest jobs first, so that the queue does not end
 /// on one long job with the other cores idle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Priority {
     /// N-Chain runs: minutes each.
     NChain = 0,
