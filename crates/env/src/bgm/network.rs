@@ -24,6 +24,14 @@
 //! lockstep, see `fast_exp_lockstep`) or skipped when its result is already in place, but
 //! every value is computed by the same operations as before.
 //!
+//! What the compiler does with these loops is fragile. On AVX-512 the thalamus, STN, GPe and
+//! GPi loops each vectorise across elements (8 per register). A software pipeline that has
+//! the STN loop compute the exponentials of element i + 8 while it divides and updates
+//! element i (through per-exponential scratch arrays, so the dependence has distance 8)
+//! keeps the loop scalar instead, with the exponentials vectorised only within an element;
+//! it ran 2-3 times slower (issue 15, second round). Check with `objdump -d` that each loop
+//! still has its `vdivpd` on `zmm` registers after a change to a loop body.
+//!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
 //! once per time constant (`1/tau = (1+e)/(101+e)` for `tau = 1 + 100/(1+e)`). These are
