@@ -95,6 +95,14 @@ baselines (untreated PD, healthy, open loop 130 Hz), which are not trained (`n_s
 recorded on the test networks of every seed of the first chosen run, their statistics are \
 over those networks.
 - `tables/fig3-seeds.csv`: the controllers of `tables/fig3.csv`, one row per training seed.
+- `tables/dbs-landscape.csv`: per reading of P_beta (`beta_source`, `beta_normalisation`) and \
+stimulation (healthy, untreated, constant 15-180 Hz and 130 Hz), P_beta and EI after switch-on \
+of the Fig. 3 time lines, mean and standard error over the test networks \
+(`real dbs-landscape`, `sweeps/dbs-landscape`). `tables/dbs-landscape-optima.csv`: per reading \
+and C in 0-0.3, the reward-optimal action frequency, its P_beta, EI and reward. \
+`tables/dbs-landscape-readings.csv`: per reading, whether it separates healthy from PD, \
+orders 130 Hz < 45 Hz < untreated (paired 95% intervals over the networks), moves the optimum \
+with C in [0.09, 0.17], and makes an EI < 0.1 policy optimal there.
 - `sweeps/*/table.csv`: every sweep's own table (status, mean, standard error, 95% bootstrap \
 interval, IQM, throughput, attack and time-line columns, each seed's value).
 ";
@@ -388,6 +396,7 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
         "At the stronger p = 0.1 (`--only fig1-p0.1`, tables/fig1-p0.1.csv): ",
     )?);
     out.extend(fig3_sentences(results)?);
+    out.extend(crate::landscape::sentences(results)?);
 
     let sweeps = results.join("sweeps");
     let delay = |name: &str| per_seed_returns(&sweep_table(&sweeps, name), 0);

@@ -3,6 +3,7 @@
 mod claims;
 mod fig3;
 mod figures;
+mod landscape;
 mod ledger;
 mod plots;
 mod reproduce;
@@ -166,6 +167,7 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
         ],
         "Adam LMCDQN under Poisson episodic delays",
     )?);
+    figures.extend(landscape::figure(results)?);
     let dir = results.join("figures");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut written = Vec::new();

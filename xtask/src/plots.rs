@@ -408,6 +408,15 @@ pub fn caption(stem: &str) -> &'static str {
             adversary trained against them; the baselines as in (a)."
         }
         "fig3d" => "Fig. 3 (d): EI of the time lines of (c).",
+        "dbs-landscape" => {
+            "The DBS reward landscape (`real dbs-landscape --config configs/dbs/dqn.toml`, \
+            tables/dbs-landscape*.csv): the mean reward per step of constant stimulation, \
+            -P_beta - C f / 15 Hz, vs its frequency f, at the paper's C = 0.09, 0.13, 0.17, with \
+            95% bands from P_beta's standard error over the test networks and the reward-optimal \
+            action frequency marked; one panel per reading of P_beta (its source, GPi spikes or \
+            membrane potentials, and its normalisation); then the EI of each frequency, per \
+            source. The 130 Hz point is clinical DBS, not an action."
+        }
         "delay" => {
             "The delay experiment: Adam LMCDQN's final return vs the mean of the Poisson \
             episodic delay in training, standard training (`configs/nchain/delay-lmcdqn-poisson.toml`, \

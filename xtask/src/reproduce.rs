@@ -42,6 +42,8 @@ pub enum Only {
     Fig1,
     Fig3,
     Delay,
+    /// The DBS reward landscape (`real dbs-landscape`).
+    Landscape,
     /// Fig. 1 (b, c) at the stronger p = 0.1 (its own tables, `tables/fig1-p0.1*.csv`); not
     /// part of a reproduction without `--only`.
     #[value(name = "fig1-p0.1")]
@@ -72,6 +74,8 @@ pub struct Scale {
     pub costs: &'static str,
     pub lambdas: &'static str,
     pub delay_n: usize,
+    /// The arguments of `real dbs-landscape` (its test networks and time lines).
+    pub landscape: Vec<&'static str>,
 }
 
 impl Profile {
@@ -91,6 +95,9 @@ impl Profile {
                 costs: "0.09,0.13,0.17",
                 lambdas: "1,2,5,10",
                 delay_n: 25,
+                // 10 test networks, one time line each, simulated as one batch; the config's
+                // time lines (4000 ms off, 6000 ms on).
+                landscape: vec!["--seeds", "1..10", "--episodes", "1"],
             },
             Profile::Quick => Scale {
                 results: "results/quick",
@@ -128,6 +135,16 @@ impl Profile {
                 costs: "0.09,0.17",
                 lambdas: "1,5",
                 delay_n: 5,
+                landscape: vec![
+                    "--seeds",
+                    "1..2",
+                    "--episodes",
+                    "1",
+                    "--set",
+                    "timeline.off_ms=1500",
+                    "--set",
+                    "timeline.on_ms=1500",
+                ],
             },
         }
     }
@@ -389,6 +406,16 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
         true => &FIG3_ALGOS,
         false => &[],
     };
+    // The landscape runs beside the sweeps: one process, a few CPU-minutes.
+    let landscape = match only.is_none_or(|o| o == Only::Landscape) {
+        true => Some(crate::landscape::start(
+            &real,
+            &root,
+            &results,
+            &scale.landscape,
+        )?),
+        false => None,
+    };
     let complete = run_sweeps(
         &real,
         &results,
@@ -398,6 +425,9 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
         jobs,
         &mut invocation,
     )?;
+    if let Some(landscape) = landscape {
+        landscape.finish(&scale.landscape)?;
+    }
     let figures = render_figures(&results, &scale.ns)?;
     let entries = invocation.update(ledger::cpu_s(), true)?;
     let invocations = ledger::current(&entries);
@@ -887,7 +917,12 @@ mod tests {
 
         // A sentence per claim.
         let claims = crate::claims::sentences(tmp.path(), 25).unwrap();
-        assert_eq!(claims.len(), 7, "{claims:#?}");
+        assert_eq!(claims.len(), 8, "{claims:#?}");
+        assert!(
+            claims[6].starts_with("DBS reward landscape: not run"),
+            "{}",
+            claims[6]
+        );
         assert!(
             claims[3].contains("Adam LMCDQN EI 0.055 [0.050, 0.060] at 120 [120, 120] Hz")
                 && claims[3].contains("lower in 0 of 4")
