@@ -10,6 +10,7 @@ use std::process::{Child, Command, Stdio};
 use anyhow::{Context, Result, bail};
 
 use crate::figures::{Line, Panel, Style};
+use crate::tables::SweepTable;
 
 /// The tables `real dbs-landscape` writes, as they are named under `tables/`.
 pub const TABLES: [&str; 3] = [
@@ -30,6 +31,8 @@ pub struct LandscapeRun {
     child: Option<Child>,
     dir: PathBuf,
     tables: PathBuf,
+    /// The arguments, as `ARGS_FILE` records them.
+    recorded: String,
 }
 
 /// Starts `real dbs-landscape` with `args` into `results/sweeps/dbs-landscape/`, unless that
@@ -46,6 +49,7 @@ pub fn start(real: &Path, root: &Path, results: &Path, args: &[&str]) -> Result<
             child: None,
             dir,
             tables,
+            recorded,
         });
     }
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -69,12 +73,13 @@ pub fn start(real: &Path, root: &Path, results: &Path, args: &[&str]) -> Result<
         child: Some(child),
         dir,
         tables,
+        recorded,
     })
 }
 
 impl LandscapeRun {
     /// Waits for the run and copies its tables into `tables/`.
-    pub fn finish(self, args: &[&str]) -> Result<()> {
+    pub fn finish(self) -> Result<()> {
         if let Some(mut child) = self.child {
             let status = child.wait()?;
             if !status.success() {
@@ -83,7 +88,7 @@ impl LandscapeRun {
                     self.dir.join("stderr.txt").display()
                 );
             }
-            std::fs::write(self.dir.join(ARGS_FILE), args.join(" ") + "\n")?;
+            std::fs::write(self.dir.join(ARGS_FILE), self.recorded + "\n")?;
             eprintln!("dbs-landscape: done");
         }
         std::fs::create_dir_all(&self.tables)?;
@@ -98,52 +103,6 @@ impl LandscapeRun {
     }
 }
 
-/// One CSV as rows of named cells.
-struct Csv {
-    header: Vec<String>,
-    rows: Vec<Vec<String>>,
-}
-
-impl Csv {
-    fn read(path: &Path) -> Result<Option<Self>> {
-        let Ok(text) = std::fs::read_to_string(path) else {
-            return Ok(None);
-        };
-        let mut lines = text.lines();
-        let header: Vec<String> = lines
-            .next()
-            .with_context(|| format!("{} is empty", path.display()))?
-            .split(',')
-            .map(str::to_string)
-            .collect();
-        let rows = lines
-            .map(|l| l.split(',').map(str::to_string).collect::<Vec<_>>())
-            .collect();
-        Ok(Some(Self { header, rows }))
-    }
-
-    fn get<'a>(&self, row: &'a [String], column: &str) -> Result<&'a str> {
-        let index = self
-            .header
-            .iter()
-            .position(|h| h == column)
-            .with_context(|| format!("no column `{column}`"))?;
-        row.get(index)
-            .map(String::as_str)
-            .with_context(|| format!("a row has no `{column}`"))
-    }
-
-    fn number(&self, row: &[String], column: &str) -> Result<Option<f64>> {
-        let cell = self.get(row, column)?;
-        if cell.is_empty() {
-            return Ok(None);
-        }
-        cell.parse()
-            .map(Some)
-            .with_context(|| format!("`{column}` = {cell:?} is not a number"))
-    }
-}
-
 /// A reading as the tables name it.
 type Reading = (String, String);
 /// One constant stimulation: (frequency, P_beta mean, P_beta se, EI mean).
@@ -153,15 +112,15 @@ type OptimumPoint = (f64, f64, f64);
 
 /// Per reading, the constant stimulations' (frequency, beta mean, beta se, EI mean) from
 /// `tables/dbs-landscape.csv`.
-fn constants(table: &Csv) -> Result<BTreeMap<Reading, Vec<ConstantPoint>>> {
+fn constants(table: &SweepTable) -> Result<BTreeMap<Reading, Vec<ConstantPoint>>> {
     let mut out: BTreeMap<Reading, Vec<_>> = BTreeMap::new();
     for row in &table.rows {
-        if table.get(row, "stimulation")? != "constant" {
+        if table.cell(row, "stimulation")? != "constant" {
             continue;
         }
         let reading = (
-            table.get(row, "beta_source")?.to_string(),
-            table.get(row, "beta_normalisation")?.to_string(),
+            table.cell(row, "beta_source")?.to_string(),
+            table.cell(row, "beta_normalisation")?.to_string(),
         );
         let value = |c: &str| -> Result<f64> {
             table
@@ -184,7 +143,7 @@ fn constants(table: &Csv) -> Result<BTreeMap<Reading, Vec<ConstantPoint>>> {
 
 /// Per reading, the optimum (C, frequency, reward) at each drawn C, from
 /// `tables/dbs-landscape-optima.csv`.
-fn optimum_points(optima: &Csv) -> Result<BTreeMap<Reading, Vec<OptimumPoint>>> {
+fn optimum_points(optima: &SweepTable) -> Result<BTreeMap<Reading, Vec<OptimumPoint>>> {
     let mut out: BTreeMap<Reading, Vec<_>> = BTreeMap::new();
     for row in &optima.rows {
         let value = |c: &str| -> Result<f64> {
@@ -195,8 +154,8 @@ fn optimum_points(optima: &Csv) -> Result<BTreeMap<Reading, Vec<OptimumPoint>>> 
         let c = value("stimulation_cost")?;
         if DRAWN_C.iter().any(|&d| (d - c).abs() < 1e-9) {
             let reading = (
-                optima.get(row, "beta_source")?.to_string(),
-                optima.get(row, "beta_normalisation")?.to_string(),
+                optima.cell(row, "beta_source")?.to_string(),
+                optima.cell(row, "beta_normalisation")?.to_string(),
             );
             out.entry(reading).or_default().push((
                 c,
@@ -212,11 +171,11 @@ fn optimum_points(optima: &Csv) -> Result<BTreeMap<Reading, Vec<OptimumPoint>>> 
 /// constant stimulation vs frequency at each drawn C, 95% bands from P_beta's standard
 /// error over test networks), then one panel per source with the EI vs frequency.
 pub fn figure(results: &Path) -> Result<Vec<(String, Vec<Panel>, usize)>> {
-    let Some(table) = Csv::read(&results.join("tables").join(TABLES[0]))? else {
+    let Some(table) = SweepTable::read(&results.join("tables").join(TABLES[0]))? else {
         return Ok(Vec::new());
     };
     let readings = constants(&table)?;
-    let optima = match Csv::read(&results.join("tables").join(TABLES[1]))? {
+    let optima = match SweepTable::read(&results.join("tables").join(TABLES[1]))? {
         Some(optima) => optimum_points(&optima)?,
         None => BTreeMap::new(),
     };
@@ -288,8 +247,8 @@ pub fn figure(results: &Path) -> Result<Vec<(String, Vec<Panel>, usize)>> {
 pub fn sentences(results: &Path) -> Result<Vec<String>> {
     let tables = results.join("tables");
     let (Some(readings), Some(optima)) = (
-        Csv::read(&tables.join(TABLES[2]))?,
-        Csv::read(&tables.join(TABLES[1]))?,
+        SweepTable::read(&tables.join(TABLES[2]))?,
+        SweepTable::read(&tables.join(TABLES[1]))?,
     ) else {
         return Ok(vec![
             "DBS reward landscape: not run in this results folder yet (`cargo xtask \
@@ -301,14 +260,14 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
     let mut out = Vec::new();
     for row in &readings.rows {
         let (source, normalisation) = (
-            readings.get(row, "beta_source")?,
-            readings.get(row, "beta_normalisation")?,
+            readings.cell(row, "beta_source")?,
+            readings.cell(row, "beta_normalisation")?,
         );
         let mut at_paper_c = Vec::new();
         for o in &optima.rows {
             let c = optima.number(o, "stimulation_cost")?.unwrap_or(f64::NAN);
-            if optima.get(o, "beta_source")? == source
-                && optima.get(o, "beta_normalisation")? == normalisation
+            if optima.cell(o, "beta_source")? == source
+                && optima.cell(o, "beta_normalisation")? == normalisation
                 && DRAWN_C.iter().any(|&d| (d - c).abs() < 1e-9)
             {
                 let hz = optima.number(o, "optimal_hz")?.unwrap_or(f64::NAN);
@@ -320,7 +279,7 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
         }
         let says = |column: &str, affirmed: &'static str, denied: &'static str| {
             readings
-                .get(row, column)
+                .cell(row, column)
                 .map(|cell| if yes(cell) { affirmed } else { denied })
         };
         out.push(format!(
@@ -339,12 +298,12 @@ pub fn sentences(results: &Path) -> Result<Vec<String>> {
                 "does not order 130 Hz < 45 Hz < untreated",
             )?,
             at_paper_c.join(", "),
-            if yes(readings.get(row, "optimum_moves_in_paper_c")?) {
+            if yes(readings.cell(row, "optimum_moves_in_paper_c")?) {
                 "moves"
             } else {
                 "does not move"
             },
-            if yes(readings.get(row, "effective_optimum_in_paper_c")?) {
+            if yes(readings.cell(row, "effective_optimum_in_paper_c")?) {
                 "an effective (EI < 0.1) policy is optimal for some C"
             } else {
                 "no effective (EI < 0.1) policy is optimal for any C"

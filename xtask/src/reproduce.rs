@@ -426,7 +426,7 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
         &mut invocation,
     )?;
     if let Some(landscape) = landscape {
-        landscape.finish(&scale.landscape)?;
+        landscape.finish()?;
     }
     let figures = render_figures(&results, &scale.ns)?;
     let entries = invocation.update(ledger::cpu_s(), true)?;

@@ -135,6 +135,25 @@ impl SweepTable {
         self.header.iter().position(|h| h == name)
     }
 
+    /// The cell of `row` in column `name`; an error names a missing column.
+    pub fn cell<'a>(&self, row: &'a [String], name: &str) -> Result<&'a str> {
+        self.col(name)
+            .and_then(|c| row.get(c))
+            .map(String::as_str)
+            .with_context(|| format!("no column `{name}`"))
+    }
+
+    /// The number in column `name` of `row`; `None` for an empty cell.
+    pub fn number(&self, row: &[String], name: &str) -> Result<Option<f64>> {
+        let cell = self.cell(row, name)?;
+        if cell.is_empty() {
+            return Ok(None);
+        }
+        cell.parse()
+            .map(Some)
+            .with_context(|| format!("`{name}` = {cell:?} is not a number"))
+    }
+
     /// `mean,se` of a quantity whose statistic `stat` is in column `column(stat)` (e.g.
     /// [`final_return`], [`trained_attack`]); a missing column is an empty cell.
     pub fn mean_se(&self, row: &[String], column: impl Fn(&str) -> String) -> String {
