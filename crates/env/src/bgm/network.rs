@@ -264,8 +264,7 @@ impl BatchedNetwork {
                 *sample += 1;
             }
         }
-        // A held-back lane's potentials are back at their values before the step, so no
-        // spike is recorded for it.
+        // A held-back lane's flags belong to the step just undone: they are skipped.
         for nucleus in Nucleus::ALL.into_iter().filter(|&n| fired[n as usize] > 0) {
             let flags = &self.state.fired[nucleus as usize][..n_neurons * lanes];
             for element in flags

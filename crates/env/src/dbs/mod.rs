@@ -485,11 +485,14 @@ pub struct DbsVecEnv {
     measured: MeasuredNetwork,
     readout: StepBetaReadout,
     lanes: Vec<DbsLane>,
-    /// Per-step scratch: each lane's DBS current and whether it steps.
+    /// Per-step scratch: each lane's DBS current, whether it steps, and its actions'
+    /// frequencies.
     #[serde(skip)]
     currents: Vec<f64>,
     #[serde(skip)]
     active: Vec<bool>,
+    #[serde(skip)]
+    frequencies_hz: Vec<Option<f64>>,
 }
 
 impl DbsVecEnv {
@@ -541,6 +544,7 @@ impl DbsVecEnv {
             lanes: vec![lane; lanes],
             currents: vec![0.0; lanes],
             active: vec![false; lanes],
+            frequencies_hz: Vec::with_capacity(lanes),
         })
     }
 
@@ -745,19 +749,19 @@ impl VecEnv for DbsVecEnv {
     }
 
     fn step(&mut self, actions: &[Option<usize>], steps: &mut [LaneStep]) -> Result<(), EnvError> {
-        let mut frequencies_hz = Vec::with_capacity(actions.len());
-        for &action in actions {
-            if let Some(action) = action
-                && action >= N_FREQUENCIES
-            {
-                return Err(EnvError::InvalidAction {
-                    action,
-                    n_actions: N_FREQUENCIES,
-                });
-            }
-            frequencies_hz.push(action.map(action_frequency_hz));
+        if let Some(&action) = actions.iter().flatten().find(|&&a| a >= N_FREQUENCIES) {
+            return Err(EnvError::InvalidAction {
+                action,
+                n_actions: N_FREQUENCIES,
+            });
         }
-        self.step_hz(&frequencies_hz, steps)
+        // The scratch is taken out for the call, which borrows the env mutably.
+        let mut frequencies_hz = std::mem::take(&mut self.frequencies_hz);
+        frequencies_hz.clear();
+        frequencies_hz.extend(actions.iter().map(|a| a.map(action_frequency_hz)));
+        let result = self.step_hz(&frequencies_hz, steps);
+        self.frequencies_hz = frequencies_hz;
+        result
     }
 }
 
