@@ -76,10 +76,12 @@ pub struct DbsConfig {
     /// C, the cost per 15 Hz of stimulation: an action at `15 i` Hz costs `C i`, for i in
     /// 1..=12, as the paper writes `C a_t` with `a_t` in [1, 12] (paper tunes C in
     /// [0.09, 0.17]). The index, not the frequency in Hz over 180, is what makes that range
-    /// a real trade-off: untreated PD reads about 1, 90 Hz about 0.5 and 135 Hz about 0.13
-    /// (seeds 3 and 4), so at the default C = 0.09 constant 135 Hz earns about -0.94 a step
-    /// against -1.09 for 15 Hz, and from C = 0.11 on the two are even; a cost of C i / 12
-    /// would make the highest frequency best for every C in the range.
+    /// a real trade-off. On the reward landscape of the 10 test networks (`real
+    /// dbs-landscape`, this default reading of P_beta): untreated PD reads 1.05, constant
+    /// 15 Hz 0.92 (EI 0.37) and 120 Hz 0.078 (EI 0.0002), so 120 Hz is the reward-optimal
+    /// constant frequency up to C = 0.12 (at C = 0.09 it earns -0.80 a step against -1.01
+    /// for 15 Hz) and the useless 15 Hz from C = 0.13 on: the paper's range straddles the
+    /// switch. A cost of C i / 12 would make 120 Hz best for every C in the range.
     pub stimulation_cost: f64,
     /// Past per-step normalised P_beta values in the observation (8; the paper's state is "the
     /// discretized sequence of past P_beta signals", of unstated length).
