@@ -59,6 +59,22 @@ pub fn unpaired_change(x: &[f64], y: &[f64]) -> Option<(Change, Difference, f64)
     Some((Change::of(&d), d, probability_of_improvement(x, y)))
 }
 
+/// The sentences of the results folder of Fig. 3 under another reading of P_beta
+/// ([`crate::reproduce::FIG3_READINGS`]), described by `description`.
+pub fn reading_sentences(results: &Path, description: &str) -> Result<Vec<String>> {
+    let mut out = vec![format!(
+        "This folder is Fig. 3 with {description}, instead of the default GPi spike trains: a \
+         sensitivity analysis of a choice the paper leaves unstated, not a tuning toward its \
+         claims. Same strategies, C grid, seeds and rules as the default reading's Fig. 3."
+    )];
+    let fig3 = fig3_sentences(results)?;
+    if fig3.is_empty() {
+        out.push("Fig. 3: no DBS run has finished here yet.".to_string());
+    }
+    out.extend(fig3);
+    Ok(out)
+}
+
 /// `m [lo, hi]` of a difference.
 fn show(d: &Difference) -> String {
     format!("{:+.2} [{:+.2}, {:+.2}]", d.mean, d.ci95.0, d.ci95.1)
@@ -396,6 +412,21 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
         "At the stronger p = 0.1 (`--only fig1-p0.1`, tables/fig1-p0.1.csv): ",
     )?);
     out.extend(fig3_sentences(results)?);
+    for (_, folder, _, description) in crate::reproduce::FIG3_READINGS {
+        let reading = fig3_sentences(&results.join(folder))?;
+        if reading.is_empty() {
+            out.push(format!(
+                "Fig. 3 with {description}: not run in this results folder yet (`cargo xtask \
+                 reproduce-figures --only {folder}`)."
+            ));
+        }
+        out.extend(reading.into_iter().map(|s| {
+            format!(
+                "Sensitivity analysis of an unstated choice, not a tuning toward the paper: with \
+                 {description} (`--only {folder}`, {folder}/README.md): {s}"
+            )
+        }));
+    }
     out.extend(crate::landscape::sentences(results)?);
 
     let sweeps = results.join("sweeps");

@@ -48,7 +48,25 @@ pub enum Only {
     /// part of a reproduction without `--only`.
     #[value(name = "fig1-p0.1")]
     Fig1P01,
+    /// Fig. 3 with P_beta read from the GPi membrane potentials ([`FIG3_READINGS`]), into
+    /// its own results folder; not part of a reproduction without `--only`.
+    #[value(name = "fig3-potential")]
+    Fig3Potential,
 }
+
+/// Fig. 3 under another reading of the paper's unstated P_beta scale, a sensitivity analysis
+/// of this project's choice (the default reading, GPi spikes normalised by untreated PD): the
+/// experiment, the folder under the profile's results that holds its sweeps, tables, figures
+/// and README, the overrides of every DBS run in it, and what the reading is. The reward
+/// landscape chose it: among the readings whose optimum moves with C in the paper's range,
+/// it is the one that also orders 130 Hz < 45 Hz < untreated PD.
+pub const FIG3_READINGS: [(Only, &str, &[&str], &str); 1] = [(
+    Only::Fig3Potential,
+    "fig3-potential",
+    &["env.beta_source=potential"],
+    "P_beta read from the GPi neurons' membrane potentials (per-neuron periodograms \
+     averaged), normalised by untreated PD",
+)];
 
 /// The Fig. 1 experiments: the sweeps' name prefix, the `robust.p` they override (none: the
 /// configs' 0.01) and the experiment.
@@ -209,7 +227,7 @@ fn configs(rel: &str) -> String {
 /// lines), and the delay experiment.
 fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
     let wants = |o: Only| match only {
-        None => o != Only::Fig1P01,
+        None => !matches!(o, Only::Fig1P01 | Only::Fig3Potential),
         Some(x) => x == o,
     };
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<String>>();
@@ -379,8 +397,15 @@ fn run_sweeps(
 
 pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> Result<()> {
     let root = repo();
-    let scale = profile.scale();
-    let results = root.join(scale.results);
+    let mut scale = profile.scale();
+    let reading = FIG3_READINGS.iter().find(|r| Some(r.0) == only);
+    let results = match reading {
+        Some((_, folder, set, _)) => {
+            scale.dbs_set.extend_from_slice(set);
+            root.join(scale.results).join(folder)
+        }
+        None => root.join(scale.results),
+    };
     let sweeps = results.join("sweeps");
     let name = |v: Option<clap::builder::PossibleValue>| {
         v.map_or(String::new(), |v| v.get_name().to_string())
@@ -398,6 +423,11 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
             ended: false,
         },
     )?;
+    // A reading's folder holds its Fig. 3 and nothing else.
+    let only = match reading {
+        Some(_) => Some(Only::Fig3),
+        None => only,
+    };
     let jobs = jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
@@ -431,7 +461,11 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
     let figures = render_figures(&results, &scale.ns)?;
     let entries = invocation.update(ledger::cpu_s(), true)?;
     let invocations = ledger::current(&entries);
-    write_readme(&results, profile, &figures, invocations)?;
+    let claims = match reading {
+        Some((_, _, _, description)) => crate::claims::reading_sentences(&results, description)?,
+        None => crate::claims::sentences(&results, scale.delay_n)?,
+    };
+    write_readme(&results, profile, &figures, invocations, &claims)?;
     eprintln!(
         "reproduction took {:.0} s; figures in {}",
         invocations.last().map_or(0.0, |e| e.wall_s),
@@ -521,12 +555,13 @@ fn duration(seconds: f64) -> String {
 
 /// `<results>/README.md`: each figure with the tables and configs behind it, the commits,
 /// the time of the invocations behind the results (`invocations`, the ledger's current rows,
-/// the last one this invocation), and a sentence per claim of the paper.
+/// the last one this invocation), and a sentence per claim of the paper (`claims`).
 fn write_readme(
     results: &Path,
     profile: Profile,
     figures: &[PathBuf],
     invocations: &[Entry],
+    claims: &[String],
 ) -> Result<()> {
     let mut out = String::new();
     let _ = writeln!(out, "# Results\n");
@@ -564,7 +599,7 @@ fn write_readme(
         duration(recorded_runs(&results.join("sweeps")).cpu_s),
     );
     let _ = writeln!(out, "## The paper's claims\n");
-    for sentence in crate::claims::sentences(results, profile.scale().delay_n)? {
+    for sentence in claims {
         let _ = writeln!(out, "- {sentence}");
     }
     let _ = writeln!(out, "\n## Figures\n");
@@ -917,11 +952,17 @@ mod tests {
 
         // A sentence per claim.
         let claims = crate::claims::sentences(tmp.path(), 25).unwrap();
-        assert_eq!(claims.len(), 8, "{claims:#?}");
+        assert_eq!(claims.len(), 9, "{claims:#?}");
         assert!(
-            claims[6].starts_with("DBS reward landscape: not run"),
+            claims[6].starts_with("Fig. 3 with P_beta read from the GPi neurons' membrane")
+                && claims[6].contains("--only fig3-potential"),
             "{}",
             claims[6]
+        );
+        assert!(
+            claims[7].starts_with("DBS reward landscape: not run"),
+            "{}",
+            claims[7]
         );
         assert!(
             claims[3].contains("Adam LMCDQN EI 0.055 [0.050, 0.060] at 120 [120, 120] Hz")
@@ -955,7 +996,7 @@ mod tests {
             ended: true,
         };
         let invocations = [entry(3000.0, true), entry(612.0, false)];
-        write_readme(tmp.path(), Profile::Quick, &written, &invocations).unwrap();
+        write_readme(tmp.path(), Profile::Quick, &written, &invocations, &claims).unwrap();
         let readme = std::fs::read_to_string(tmp.path().join("README.md")).unwrap();
         assert!(
             readme.contains("from 2 invocation(s)")
@@ -965,5 +1006,29 @@ mod tests {
             "{readme}"
         );
         assert!(readme.contains("![fig3d](figures/fig3d.png)"));
+    }
+
+    #[test]
+    fn fig3_under_another_reading_has_its_own_folder_and_its_sentences_reach_the_main_readme() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (_, folder, set, description) = FIG3_READINGS[0];
+        assert_eq!(set, ["env.beta_source=potential"]);
+        let reading = tmp.path().join(folder);
+        synthetic_results(&reading);
+        let algos: Vec<String> = FIG3_ALGOS.iter().map(|a| a.to_string()).collect();
+        assert_eq!(crate::fig3::fig3_table(&reading, &algos).unwrap().len(), 3);
+
+        let own = crate::claims::reading_sentences(&reading, description).unwrap();
+        assert!(own[0].contains("sensitivity analysis"), "{}", own[0]);
+        assert!(own[1].starts_with("Fig. 3 (a, b)"), "{own:#?}");
+        let main = crate::claims::sentences(tmp.path(), 25).unwrap();
+        let shown: Vec<&String> = main
+            .iter()
+            .filter(|s| s.starts_with("Sensitivity analysis"))
+            .collect();
+        assert_eq!(shown.len(), own.len() - 1, "{main:#?}");
+        assert!(shown[0].ends_with(own[1].as_str()) && shown[0].contains(description));
+        // The default reading's own Fig. 3 has not run there.
+        assert!(!main.iter().any(|s| s.starts_with("Fig. 3 (a, b)")), "{main:#?}");
     }
 }
