@@ -6,14 +6,20 @@
 //! already holds a `summary.json` written for the same resolved config is not run again; an
 //! interrupted combination resumes from its checkpoint. Runs are separate processes, so one
 //! that fails (bad value, crash) is reported with its error and the others go on.
+//!
+//! Where the processes run is the [`Executor`]'s business: [`local::Local`] starts them as
+//! children, `--jobs` at once; [`slurm::Slurm`] submits them as the tasks of a SLURM job
+//! array. The scheduler (what to run, in which order, when a table is due) is the same.
+
+mod local;
+mod slurm;
 
 use std::collections::VecDeque;
+use std::ffi::OsString;
 use std::fmt::Write as _;
-use std::io::{BufRead, BufReader, IsTerminal};
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::sync::mpsc;
-use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -63,6 +69,20 @@ pub struct SweepArgs {
     /// that depends on a table written earlier in the same run.
     #[arg(long, requires = "plan")]
     plans_from_stdin: bool,
+    /// Where the `real train` processes run: `local` (child processes, `--jobs` at once) or
+    /// `slurm` (the tasks of one `sbatch --array` job per batch of queued work, `--jobs`
+    /// running at once if given; logs and exit statuses in `<out>/slurm/`, or for a plan
+    /// in `slurm/` beside the plan file).
+    #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
+    executor: ExecutorKind,
+    #[command(flatten)]
+    slurm: slurm::SlurmArgs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ExecutorKind {
+    Local,
+    Slurm,
 }
 
 /// One sweep: what the flags (or one `[[sweep]]` table of a plan) say.
@@ -181,11 +201,12 @@ struct SweepRecord<'a> {
 }
 
 pub fn run(args: SweepArgs) -> Result<()> {
+    if args.executor == ExecutorKind::Local
+        && let Some(flag) = args.slurm.first_given()
+    {
+        bail!("{flag} needs --executor slurm");
+    }
     let specs = args.specs()?;
-    let jobs = args
-        .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
     let mut scheduler = Scheduler {
         sweeps: Vec::new(),
         queue: Vec::new(),
@@ -197,11 +218,35 @@ pub fn run(args: SweepArgs) -> Result<()> {
     for spec in specs {
         scheduler.add(spec)?;
     }
+    let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
+    let mut executor: Box<dyn Executor> = match args.executor {
+        ExecutorKind::Local => {
+            let jobs = args
+                .jobs
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+                .max(1);
+            Box::new(local::Local::new(exe, jobs))
+        }
+        ExecutorKind::Slurm => {
+            // Beside the plan file (xtask's results folder), or in the one sweep's folder.
+            let dir = match &args.plan {
+                Some(plan) => plan.parent().unwrap_or(Path::new("")).join(slurm::DIR),
+                None => scheduler.sweeps[0].root.join(slurm::DIR),
+            };
+            Box::new(slurm::Slurm::new(exe, args.slurm.clone(), args.jobs, &dir)?)
+        }
+    };
     let (tx, rx) = mpsc::channel::<Report>();
     if args.plans_from_stdin {
         read_plans_from_stdin(tx.clone());
     }
-    execute(&mut scheduler, &rx, &tx, jobs, args.plans_from_stdin)?;
+    execute(
+        &mut scheduler,
+        &rx,
+        &tx,
+        executor.as_mut(),
+        args.plans_from_stdin,
+    )?;
 
     // Invalid, failed now, or failed before (a recorded divergence is not run again).
     let mut not_ok = 0;
@@ -517,7 +562,7 @@ fn records(dir: &Path, config: &RunConfig, seed: u64) -> bool {
 
 /// What the main loop hears from its threads.
 enum Report {
-    /// A job's reader thread: its process ended.
+    /// An executor: a task's process ended.
     Done {
         sweep: usize,
         combo: usize,
@@ -530,20 +575,100 @@ enum Report {
     PlansEnd,
 }
 
-/// Runs the queued jobs, `jobs` processes at once, and while `plans_open` the sweeps of the
-/// plans that arrive; a failed job's error goes to its combination.
+/// One `real train` process for an executor to run: which combination it serves, how
+/// progress lines name it, and its arguments after the binary (paths relative to the
+/// current folder).
+struct Task {
+    sweep: usize,
+    combo: usize,
+    label: String,
+    args: Vec<OsString>,
+}
+
+impl Task {
+    /// Its end, for the main loop.
+    fn done(&self, result: Result<(), String>, seconds: f64) -> Report {
+        Report::Done {
+            sweep: self.sweep,
+            combo: self.combo,
+            result,
+            seconds,
+        }
+    }
+}
+
+/// Where tasks run. The main loop hands an executor the queue's next tasks (highest priority
+/// first) while fewer than [`Executor::slots`] are running, and hears each one's end as a
+/// [`Report::Done`].
+trait Executor {
+    /// How many tasks may be started and not yet ended at once.
+    fn slots(&self) -> usize;
+    /// Starts `tasks` (in priority order); each one's end is sent on `tx`. An error here is
+    /// the sweep's; a task that cannot start is that task's failed `Done`.
+    fn start(&mut self, tasks: Vec<Task>, tx: &mpsc::Sender<Report>, ui: &Ui) -> Result<()>;
+}
+
+/// What executors draw and print on: the progress bars, or plain lines when stderr is not a
+/// terminal.
+struct Ui {
+    terminal: bool,
+    multi: MultiProgress,
+    /// The sweep's bar over all tasks (on a terminal).
+    overall: Option<ProgressBar>,
+}
+
+impl Ui {
+    /// A line that does not tear the bars.
+    fn say(&self, line: String) {
+        match &self.overall {
+            Some(bar) => bar.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+}
+
+/// The arguments of the `real train` that does `work` for `combo` of `sweep`.
+fn train_args(sweep: &Sweep, combo: &Combination, work: &Work) -> Vec<OsString> {
+    let config = combo.config.as_ref().expect("only valid combos are queued");
+    let mut args: Vec<OsString> = vec!["train".into()];
+    match work {
+        Work::Resume(dir) => {
+            args.push("--resume".into());
+            args.push(dir.into());
+        }
+        Work::Fresh(seeds) => {
+            let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+            let out = match seeds.as_slice() {
+                [seed] => seed_dir(&combo.dir, config, *seed),
+                _ => combo.dir.clone(),
+            };
+            args.push("--config".into());
+            args.push(sweep.spec.config.clone().into());
+            args.extend(["--seeds".into(), list.join(",").into(), "--out".into()]);
+            args.push(out.into());
+            // A resumed run reads its recorded config instead.
+            for item in combo.overrides(&sweep.spec.set) {
+                args.extend(["--set".into(), item.into()]);
+            }
+        }
+        Work::Complete => unreachable!("complete combinations are not queued"),
+    }
+    args
+}
+
+/// Runs the queued jobs on `executor`, and while `plans_open` the sweeps of the plans that
+/// arrive; a failed job's error goes to its combination.
 fn execute(
     scheduler: &mut Scheduler,
     rx: &mpsc::Receiver<Report>,
     tx: &mpsc::Sender<Report>,
-    jobs: usize,
+    executor: &mut dyn Executor,
     mut plans_open: bool,
 ) -> Result<()> {
     let mut total = scheduler.queue.len();
     if total == 0 && !plans_open {
         return Ok(());
     }
-    let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
     let terminal = std::io::stderr().is_terminal();
     let overall = terminal.then(|| {
         let bar = scheduler
@@ -557,82 +682,34 @@ fn execute(
         );
         bar
     });
+    let ui = Ui {
+        terminal,
+        multi: scheduler.multi.clone(),
+        overall,
+    };
     let (mut running, mut finished, mut failed) = (0, 0, 0);
     loop {
-        while running < jobs {
-            let Some(Job {
-                sweep: s,
-                combo: idx,
-                work,
-                ..
-            }) = scheduler.next()
-            else {
+        let mut tasks = Vec::new();
+        while running < executor.slots() {
+            let Some(job) = scheduler.next() else {
                 break;
             };
-            let named = scheduler.named;
-            let sweep = &scheduler.sweeps[s];
-            let combo = &sweep.combos[idx];
-            let config = combo.config.as_ref().expect("only valid combos are queued");
-            let mut cmd = Command::new(&exe);
-            cmd.arg("train");
-            match &work {
-                Work::Resume(dir) => {
-                    cmd.arg("--resume").arg(dir);
-                }
-                Work::Fresh(seeds) => {
-                    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
-                    let out = match seeds.as_slice() {
-                        [seed] => seed_dir(&combo.dir, config, *seed),
-                        _ => combo.dir.clone(),
-                    };
-                    cmd.arg("--config").arg(&sweep.spec.config);
-                    cmd.arg("--seeds").arg(list.join(",")).arg("--out").arg(out);
-                    // A resumed run reads its recorded config instead.
-                    for item in combo.overrides(&sweep.spec.set) {
-                        cmd.arg("--set").arg(item);
-                    }
-                }
-                Work::Complete => unreachable!("complete combinations are not queued"),
-            }
-            let label = sweep.label(combo, named);
-            let bar = terminal.then(|| {
-                let bar = scheduler.multi.add(ProgressBar::new(1));
-                bar.set_style(
-                    ProgressStyle::with_template(
-                        "  {prefix} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}",
-                    )
-                    .expect("valid template"),
-                );
-                bar.set_prefix(label.clone());
-                bar
-            });
-            if !terminal {
-                eprintln!("{label}: started");
-            }
-            let overall = overall.clone();
-            let tx = tx.clone();
-            std::thread::spawn(move || {
-                let started = Instant::now();
-                let result = run_job(cmd, bar.as_ref(), overall.as_ref());
-                if let Some(bar) = bar {
-                    bar.finish_and_clear();
-                }
-                let _ = tx.send(Report::Done {
-                    sweep: s,
-                    combo: idx,
-                    result,
-                    seconds: started.elapsed().as_secs_f64(),
-                });
+            let sweep = &scheduler.sweeps[job.sweep];
+            let combo = &sweep.combos[job.combo];
+            tasks.push(Task {
+                sweep: job.sweep,
+                combo: job.combo,
+                label: sweep.label(combo, scheduler.named),
+                args: train_args(sweep, combo, &job.work),
             });
             running += 1;
+        }
+        if !tasks.is_empty() {
+            executor.start(tasks, tx, &ui)?;
         }
         if running == 0 && !plans_open {
             break;
         }
-        let say = |line: String| match &overall {
-            Some(bar) => bar.println(line),
-            None => eprintln!("{line}"),
-        };
         match rx.recv().expect("the loop holds a sender") {
             Report::Done {
                 sweep,
@@ -645,10 +722,10 @@ fn execute(
                 let label = scheduler.sweeps[sweep]
                     .label(&scheduler.sweeps[sweep].combos[combo], scheduler.named);
                 match result {
-                    Ok(()) => say(format!("{label}: done in {seconds:.0} s")),
+                    Ok(()) => ui.say(format!("{label}: done in {seconds:.0} s")),
                     Err(e) => {
                         failed += 1;
-                        say(format!("{label}: FAILED: {e}"));
+                        ui.say(format!("{label}: FAILED: {e}"));
                         scheduler.sweeps[sweep].combos[combo].failure = Some(e);
                     }
                 }
@@ -659,27 +736,27 @@ fn execute(
                 for spec in specs {
                     let config = spec.config.display().to_string();
                     if let Err(e) = scheduler.add(spec) {
-                        say(format!("plan sweep of {config}: not queued: {e:#}"));
+                        ui.say(format!("plan sweep of {config}: not queued: {e:#}"));
                         scheduler.failed_plans.push(format!("{config}: {e:#}"));
                     }
                 }
                 total += scheduler.queue.len() - before;
-                if let Some(bar) = &overall {
+                if let Some(bar) = &ui.overall {
                     bar.set_length(total as u64 * PER_JOB);
                 }
             }
             Report::Plan(Err(e)) => {
-                say(format!("plan not queued: {e}"));
+                ui.say(format!("plan not queued: {e}"));
                 scheduler.failed_plans.push(e);
             }
             Report::PlansEnd => plans_open = false,
         }
-        if let Some(bar) = &overall {
+        if let Some(bar) = &ui.overall {
             bar.set_position(finished as u64 * PER_JOB);
             bar.set_message(format!("{finished}/{total} jobs, {failed} failed"));
         }
     }
-    if let Some(bar) = overall {
+    if let Some(bar) = ui.overall {
         bar.finish_and_clear();
     }
     Ok(())
@@ -688,54 +765,35 @@ fn execute(
 /// Progress units per job on the overall bar.
 const PER_JOB: u64 = 1000;
 
-/// Runs one `real train` process to the end, following its progress lines; the error is the
-/// tail of what it printed.
-fn run_job(
-    mut cmd: Command,
-    bar: Option<&ProgressBar>,
-    overall: Option<&ProgressBar>,
-) -> Result<(), String> {
-    let mut child = cmd
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot start `real train`: {e}"))?;
-    let stderr = child.stderr.take().expect("stderr is piped");
-    let mut tail: VecDeque<String> = VecDeque::new();
-    let mut credited = 0u64;
-    for line in BufReader::new(stderr).lines() {
-        let Ok(line) = line else { break };
-        if let Some((step, total, test_return)) = parse_progress(&line) {
-            if let Some(bar) = bar {
-                bar.set_length(total);
-                bar.set_position(step);
-                bar.set_message(format!("test return {test_return:.3}"));
+/// The last lines a `real train` printed that are not progress lines: what its row says
+/// when it fails.
+#[derive(Default)]
+struct Tail(VecDeque<String>);
+
+impl Tail {
+    const LINES: usize = 20;
+
+    /// Keeps `line` unless it is a progress line (returned parsed instead).
+    fn keep(&mut self, line: String) -> Option<(u64, u64, f64)> {
+        let progress = parse_progress(&line);
+        if progress.is_none() {
+            if self.0.len() == Self::LINES {
+                self.0.pop_front();
             }
-            if let Some(overall) = overall {
-                let share = step * PER_JOB / total.max(1);
-                overall.inc(share.saturating_sub(credited));
-                credited = credited.max(share);
-            }
-        } else {
-            if tail.len() == 20 {
-                tail.pop_front();
-            }
-            tail.push_back(line);
+            self.0.push_back(line);
         }
+        progress
     }
-    let status = child
-        .wait()
-        .map_err(|e| format!("cannot wait for `real train`: {e}"))?;
-    if let Some(overall) = overall {
-        // The caller sets the position when the job ends; take back this job's share.
-        overall.set_position(overall.position().saturating_sub(credited));
+
+    /// The kept lines that are not blank, as one line.
+    fn text(self) -> String {
+        let lines: Vec<String> = self
+            .0
+            .into_iter()
+            .filter(|l| !l.trim().is_empty())
+            .collect();
+        lines.join(" | ")
     }
-    if status.success() {
-        return Ok(());
-    }
-    let text: Vec<String> = tail.into_iter().filter(|l| !l.trim().is_empty()).collect();
-    Err(format!("{status}: {}", text.join(" | ")))
 }
 
 /// `step 3000/100000  test return 1.234  2100 steps/s` (the plain progress line of `real
