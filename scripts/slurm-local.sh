@@ -39,6 +39,9 @@ write_config() {
     cpus="$(nproc)"
     # What slurmd would report, less a little for the system: RealMemory may not exceed it.
     memory_mb="$(awk '/^MemTotal:/ { print int($2 / 1024 * 0.95) }' /proc/meminfo)"
+    if [ -f "$conf" ] && ! grep -q '^# Written by scripts/slurm-local.sh' "$conf"; then
+        die "$conf exists and is not this script's: not overwriting a real cluster's config"
+    fi
     mkdir -p "$conf_dir" "$state"/{ctld,spool,log}
     cat >"$conf.tmp" <<EOF
 # Written by scripts/slurm-local.sh: one node, this machine ($cpus cores, $memory_mb MB).
@@ -106,7 +109,7 @@ start() {
     # A node stays `down` or `unknown` until slurmd has registered.
     local state_now=""
     for _ in $(seq 60); do
-        state_now="$(node_state)"
+        state_now="$(node_state || true)"
         case "$state_now" in
         idle | mixed | allocated) break ;;
         down* | drain*) scontrol update nodename="$(hostname -s)" state=resume 2>/dev/null || true ;;
@@ -143,7 +146,7 @@ case "${1:-}" in
 start) start ;;
 stop) stop ;;
 status)
-    s="$(node_state)"
+    s="$(node_state || true)"
     echo "node $(hostname -s): ${s:-not answering}"
     [ -n "$s" ]
     ;;
