@@ -89,13 +89,15 @@ enum Task {
     ReproduceFigures {
         #[arg(long, value_enum, default_value = "quick")]
         profile: reproduce::Profile,
-        /// Runs at once (default: the number of cores).
+        /// Runs at once (default: the number of cores; with `--executor slurm`, no limit).
         #[arg(long)]
         jobs: Option<usize>,
         /// Run only one experiment (the figures of the others are still drawn from what
         /// exists).
         #[arg(long, value_enum)]
         only: Option<reproduce::Only>,
+        #[command(flatten)]
+        executor: reproduce::ExecutorArgs,
     },
 }
 
@@ -119,7 +121,8 @@ fn main() -> Result<()> {
             profile,
             jobs,
             only,
-        } => reproduce::reproduce(profile, jobs, only),
+            executor,
+        } => reproduce::reproduce(profile, jobs, only, &executor),
         Task::Fig3Table { algos } => fig3::fig3_table(&repo().join("results"), &algos).map(drop),
     }
 }

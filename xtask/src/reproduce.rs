@@ -10,6 +10,13 @@
 //! jobs first (sweep `priority`: REAL on DBS, then the C tuning, then N-Chain), so the last
 //! jobs to end are short ones. Each invocation adds its wall and CPU time to the results'
 //! [`crate::ledger`].
+//!
+//! With `--executor slurm` the same queue runs as SLURM job arrays (`real sweep --executor
+//! slurm`): stage 1 is one array, and each strategy's stage 2 is an array of its own,
+//! submitted when its C-tuning table is written, i.e. when that sweep's tasks have ended.
+//! A `--dependency=afterok` submission at the start cannot replace this: stage 2's runs
+//! depend on which C the tuning table chooses, and `afterok` would also hold stage 2 back
+//! for good when any tuning task failed, where a table with the other C values serves.
 
 use std::fmt::Write as _;
 use std::io::{BufRead, BufReader, Write as _};
@@ -147,6 +154,47 @@ impl Profile {
                 ],
             },
         }
+    }
+}
+
+/// Where the runs of the sweeps go: `real sweep`'s `--executor` and its options.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ExecutorArgs {
+    /// `local`: processes on this machine, `--jobs` at once; `slurm`: SLURM job arrays,
+    /// `--jobs` tasks running at once if given (README: "On a SLURM cluster").
+    #[arg(long, default_value = "local", value_parser = ["local", "slurm"])]
+    executor: String,
+    /// With `--executor slurm`: the partition (`sbatch --partition`).
+    #[arg(long)]
+    partition: Option<String>,
+    /// With `--executor slurm`: each task's time limit (`sbatch --time`).
+    #[arg(long, value_name = "HH:MM:SS")]
+    time: Option<String>,
+    /// With `--executor slurm`: cores per task (`sbatch --cpus-per-task`).
+    #[arg(long, value_name = "N")]
+    cpus_per_task: Option<u32>,
+    /// With `--executor slurm`: a further `sbatch` option (repeatable).
+    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
+    sbatch_args: Vec<String>,
+}
+
+impl ExecutorArgs {
+    /// The arguments of `real sweep` that say where its runs go, `jobs` at once if given
+    /// (the local executor's default: the number of cores).
+    fn sweep_args(&self, jobs: Option<usize>) -> Vec<String> {
+        let local = self.executor == "local";
+        let jobs = match (jobs, local) {
+            (Some(j), _) => Some(j.max(1)),
+            (None, true) => Some(std::thread::available_parallelism().map_or(1, |n| n.get())),
+            (None, false) => None,
+        };
+        let mut out = vec![format!("--executor={}", self.executor)];
+        out.extend(jobs.map(|j| format!("--jobs={j}")));
+        out.extend(self.partition.iter().map(|p| format!("--partition={p}")));
+        out.extend(self.time.iter().map(|t| format!("--time={t}")));
+        out.extend(self.cpus_per_task.map(|n| format!("--cpus-per-task={n}")));
+        out.extend(self.sbatch_args.iter().map(|a| format!("--sbatch-arg={a}")));
+        out
     }
 }
 
@@ -307,9 +355,9 @@ fn write_plan(results: &Path, name: &str, specs: &[SweepSpec]) -> Result<PathBuf
     Ok(path)
 }
 
-/// Runs `stage1` as one `real sweep` queue, `jobs` processes at once, and for each strategy
-/// of `fig3_algos`, as soon as the queue reports its C-tuning table written, queues its
-/// stage 2 on the same queue; brings the `invocation`'s ledger row up to date whenever a
+/// Runs `stage1` as one `real sweep` queue (`executor`: the arguments saying where its runs
+/// go), and for each strategy of `fig3_algos`, as soon as the queue reports its C-tuning
+/// table written, queues its stage 2 on the same queue; brings the `invocation`'s ledger row up to date whenever a
 /// sweep ends. Returns whether every combination completed.
 fn run_sweeps(
     real: &Path,
@@ -317,7 +365,7 @@ fn run_sweeps(
     scale: &Scale,
     stage1: &[SweepSpec],
     fig3_algos: &[&str],
-    jobs: usize,
+    executor: &[String],
     invocation: &mut Invocation,
 ) -> Result<bool> {
     if stage1.is_empty() {
@@ -333,7 +381,9 @@ fn run_sweeps(
         .collect();
     let mut command = Command::new(real);
     command
-        .args(["sweep", "--jobs", &jobs.to_string(), "--plan"])
+        .arg("sweep")
+        .args(executor)
+        .arg("--plan")
         .arg(&plan)
         .current_dir(repo())
         .stdout(Stdio::piped());
@@ -377,7 +427,12 @@ fn run_sweeps(
     Ok(status.success())
 }
 
-pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> Result<()> {
+pub fn reproduce(
+    profile: Profile,
+    jobs: Option<usize>,
+    only: Option<Only>,
+    executor: &ExecutorArgs,
+) -> Result<()> {
     let root = repo();
     let scale = profile.scale();
     let results = root.join(scale.results);
@@ -398,9 +453,6 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
             ended: false,
         },
     )?;
-    let jobs = jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
     let real = real_binary(&root, &[])?;
     let fig3_algos: &[&str] = match only.is_none_or(|o| o == Only::Fig3) {
         true => &FIG3_ALGOS,
@@ -422,7 +474,7 @@ pub fn reproduce(profile: Profile, jobs: Option<usize>, only: Option<Only>) -> R
         &scale,
         &stage1(&scale, only, &sweeps),
         fig3_algos,
-        jobs,
+        &executor.sweep_args(jobs),
         &mut invocation,
     )?;
     if let Some(landscape) = landscape {
