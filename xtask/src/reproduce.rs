@@ -357,8 +357,8 @@ fn write_plan(results: &Path, name: &str, specs: &[SweepSpec]) -> Result<PathBuf
 
 /// Runs `stage1` as one `real sweep` queue (`executor`: the arguments saying where its runs
 /// go), and for each strategy of `fig3_algos`, as soon as the queue reports its C-tuning
-/// table written, queues its stage 2 on the same queue; brings the `invocation`'s ledger row up to date whenever a
-/// sweep ends. Returns whether every combination completed.
+/// table written, queues its stage 2 on the same queue; brings the `invocation`'s ledger row
+/// up to date whenever a sweep ends. Returns whether every combination completed.
 fn run_sweeps(
     real: &Path,
     results: &Path,
