@@ -212,9 +212,12 @@ impl Executor for Slurm {
                 return Ok(());
             }
         };
+        let count = match tasks.len() {
+            1 => "1 task".to_string(),
+            n => format!("{n} tasks"),
+        };
         ui.say(format!(
-            "SLURM array job {job}: {} tasks submitted (script, logs and exit statuses in {})",
-            tasks.len(),
+            "SLURM array job {job}: {count} submitted (script, logs and exit statuses in {})",
             self.dir.display()
         ));
         if !ui.terminal {
