@@ -157,23 +157,17 @@ impl Profile {
     }
 }
 
-/// Where the runs of the sweeps go: `real sweep`'s `--executor` and its options.
+/// Where the runs of the sweeps go: `real sweep`'s `--executor`, and for SLURM the options of
+/// its arrays (`real sweep`'s `--partition`, `--time` and `--cpus-per-task` are shorthands
+/// for three of them).
 #[derive(clap::Args, Debug, Clone)]
 pub struct ExecutorArgs {
     /// `local`: processes on this machine, `--jobs` at once; `slurm`: SLURM job arrays,
     /// `--jobs` tasks running at once if given (README: "On a SLURM cluster").
     #[arg(long, default_value = "local", value_parser = ["local", "slurm"])]
     executor: String,
-    /// With `--executor slurm`: the partition (`sbatch --partition`).
-    #[arg(long)]
-    partition: Option<String>,
-    /// With `--executor slurm`: each task's time limit (`sbatch --time`).
-    #[arg(long, value_name = "HH:MM:SS")]
-    time: Option<String>,
-    /// With `--executor slurm`: cores per task (`sbatch --cpus-per-task`).
-    #[arg(long, value_name = "N")]
-    cpus_per_task: Option<u32>,
-    /// With `--executor slurm`: a further `sbatch` option (repeatable).
+    /// With `--executor slurm`: an `sbatch` option of every array (repeatable), e.g.
+    /// `--sbatch-arg=--partition=long --sbatch-arg=--time=04:00:00`.
     #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
     sbatch_args: Vec<String>,
 }
@@ -190,9 +184,6 @@ impl ExecutorArgs {
         };
         let mut out = vec![format!("--executor={}", self.executor)];
         out.extend(jobs.map(|j| format!("--jobs={j}")));
-        out.extend(self.partition.iter().map(|p| format!("--partition={p}")));
-        out.extend(self.time.iter().map(|t| format!("--time={t}")));
-        out.extend(self.cpus_per_task.map(|n| format!("--cpus-per-task={n}")));
         out.extend(self.sbatch_args.iter().map(|a| format!("--sbatch-arg={a}")));
         out
     }

@@ -4,19 +4,19 @@
 //! nodes share.
 //!
 //! The sweep follows the array with `squeue` and learns how each task ended without
-//! accounting storage (`sacct` needs slurmdbd, which a small cluster may not run): the job
-//! script writes each task's exit status to `<dir>/<job>_<task>.status` when `real train`
+//! accounting storage (`sacct` needs slurmdbd, which a small cluster may not run): each
+//! array has a folder of its own (`<dir>/array-<k>/`: `script.sh`, `<task>.log`), and the
+//! job script writes each task's exit status to `<task>.status` there when `real train`
 //! exits; a task killed before that (cancelled, timed out, out of memory, its node lost) has
 //! none, and its state comes from `scontrol show job`, or once the controller has forgotten
 //! the job, from the job completion log if `JobCompType=jobcomp/filetxt`. The row's error
-//! is that, with the tail of the task's log (`<dir>/<job>_<task>.log`). Nothing is
-//! resubmitted: running the sweep again runs what is still missing.
+//! is that, with the tail of the task's log. Nothing is resubmitted: running the sweep
+//! again runs what is still missing.
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -117,8 +117,24 @@ impl Slurm {
         })
     }
 
-    /// The array's job script: task `i` runs `tasks[i]`, then records its exit status.
-    fn script(&self, tasks: &[Task]) -> Result<String, String> {
+    /// A new folder for one array's files, `array-<k>` with the first free k: its files
+    /// are named by task alone, and no file of an earlier array (or of an earlier cluster
+    /// whose job ids started again at 1) can be taken for one of its.
+    fn array_dir(&self) -> Result<PathBuf> {
+        let mut k = 1;
+        loop {
+            let dir = self.dir.join(format!("array-{k}"));
+            match std::fs::create_dir(&dir) {
+                Ok(()) => return Ok(dir),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => k += 1,
+                Err(e) => bail!("cannot create folder {}: {e}", dir.display()),
+            }
+        }
+    }
+
+    /// The array's job script: task `i` runs `tasks[i]`, then records its exit status in
+    /// `dir/<i>.status`.
+    fn script(&self, tasks: &[Task], dir: &Path) -> Result<String, String> {
         let mut out = String::from(
             "#!/bin/bash\n# Written by `real sweep --executor slurm`: task i runs the i-th \
              `real train` of the sweep's queue,\n# then records its exit status for the sweep.\n\
@@ -136,40 +152,29 @@ impl Slurm {
             "*) echo \"real sweep: this array has no task $SLURM_ARRAY_TASK_ID\" >&2; false ;;\n\
              esac\n\
              code=$?\n\
-             status={}/\"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}.status\"\n\
+             status={}/\"$SLURM_ARRAY_TASK_ID.status\"\n\
              echo \"$code\" >\"$status.tmp\" && mv \"$status.tmp\" \"$status\"\n\
              exit \"$code\"\n",
-            shell_word(self.dir.as_os_str())?
+            shell_word(dir.as_os_str())?
         );
         Ok(out)
     }
 
-    /// Submits `script` as an array of `n` tasks; returns its job id.
-    fn submit(&self, script: &str, n: usize) -> Result<u64, String> {
+    /// Submits `dir/script.sh` as an array of `n` tasks logging to `dir/<task>.log`;
+    /// returns its job id.
+    fn submit(&self, dir: &Path, n: usize) -> Result<u64, String> {
         let mut array = format!("--array=0-{}", n - 1);
         if let Some(k) = self.throttle {
             let _ = write!(array, "%{k}");
         }
-        let mut sbatch = Command::new("sbatch");
-        sbatch
+        let output = Command::new("sbatch")
             .args(["--parsable", "--job-name=real-sweep", &array])
             .arg(format!("--chdir={}", self.cwd.display()))
-            .arg(format!("--output={}/%A_%a.log", self.dir.display()))
+            .arg(format!("--output={}/%a.log", dir.display()))
             .args(self.args.sbatch_options())
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped());
-        let mut child = sbatch
-            .spawn()
+            .arg(dir.join(SCRIPT))
+            .output()
             .map_err(|e| format!("cannot run sbatch (is SLURM installed here?): {e}"))?;
-        let written = child
-            .stdin
-            .take()
-            .expect("stdin is piped")
-            .write_all(script.as_bytes());
-        let output = child
-            .wait_with_output()
-            .map_err(|e| format!("cannot wait for sbatch: {e}"))?;
         let stdout = String::from_utf8_lossy(&output.stdout);
         if !output.status.success() {
             let stderr = String::from_utf8_lossy(&output.stderr);
@@ -179,13 +184,15 @@ impl Slurm {
                 stderr.trim()
             ));
         }
-        written.map_err(|e| format!("cannot hand sbatch its script: {e}"))?;
         // `--parsable`: `<job id>[;<cluster>]`.
         let id = stdout.trim().split(';').next().unwrap_or("");
         id.parse()
             .map_err(|_| format!("sbatch printed no job id: {stdout:?}"))
     }
 }
+
+/// The job script's name in its array's folder.
+const SCRIPT: &str = "script.sh";
 
 impl Executor for Slurm {
     fn slots(&self) -> usize {
@@ -194,23 +201,15 @@ impl Executor for Slurm {
     }
 
     fn start(&mut self, tasks: Vec<Task>, tx: &mpsc::Sender<Report>, ui: &Ui) -> Result<()> {
-        let submitted = self
-            .script(&tasks)
-            .and_then(|script| Ok((self.submit(&script, tasks.len())?, script)));
-        let job = match submitted {
-            Ok((job, script)) => {
-                // The script as submitted, for a reader (SLURM keeps its own copy).
-                write_atomic(&self.dir.join(format!("{job}.sh")), script.as_bytes())?;
-                job
-            }
-            Err(e) => {
-                ui.say(format!("{} tasks not submitted: {e}", tasks.len()));
-                for task in &tasks {
-                    tx.send(task.done(Err(e.clone()), 0.0))
-                        .expect("the main loop listens");
-                }
-                return Ok(());
-            }
+        let dir = self.array_dir()?;
+        let script = match self.script(&tasks, &dir) {
+            Ok(script) => script,
+            Err(e) => return fail_all(&tasks, e, tx, ui),
+        };
+        write_atomic(&dir.join(SCRIPT), script.as_bytes())?;
+        let job = match self.submit(&dir, tasks.len()) {
+            Ok(job) => job,
+            Err(e) => return fail_all(&tasks, e, tx, ui),
         };
         let count = match tasks.len() {
             1 => "1 task".to_string(),
@@ -218,18 +217,27 @@ impl Executor for Slurm {
         };
         ui.say(format!(
             "SLURM array job {job}: {count} submitted (script, logs and exit statuses in {})",
-            self.dir.display()
+            dir.display()
         ));
         if !ui.terminal {
             for (i, task) in tasks.iter().enumerate() {
                 eprintln!("{}: task {job}_{i}", task.label);
             }
         }
-        let dir = self.dir.clone();
         let tx = tx.clone();
         std::thread::spawn(move || follow(job, tasks, &dir, &tx));
         Ok(())
     }
+}
+
+/// `tasks` could not be submitted: each ends at once with `error`.
+fn fail_all(tasks: &[Task], error: String, tx: &mpsc::Sender<Report>, ui: &Ui) -> Result<()> {
+    ui.say(format!("{} tasks not submitted: {error}", tasks.len()));
+    for task in tasks {
+        tx.send(task.done(Err(error.clone()), 0.0))
+            .expect("the main loop listens");
+    }
+    Ok(())
 }
 
 /// `arg` as one word of a bash command line.
@@ -316,7 +324,7 @@ fn queued_tasks(job: u64) -> Result<HashMap<usize, String>, String> {
 /// error carries the tail of its log.
 fn outcome(job: u64, task: usize, dir: &Path) -> Result<(), String> {
     let id = format!("{job}_{task}");
-    let status_file = dir.join(format!("{id}.status"));
+    let status_file = dir.join(format!("{task}.status"));
     let exit: Option<i32> = std::fs::read_to_string(&status_file)
         .ok()
         .and_then(|s| s.trim().parse().ok());
@@ -346,7 +354,7 @@ fn outcome(job: u64, task: usize, dir: &Path) -> Result<(), String> {
         None => {}
     }
     let mut tail = Tail::default();
-    if let Ok(log) = std::fs::read_to_string(dir.join(format!("{id}.log"))) {
+    if let Ok(log) = std::fs::read_to_string(dir.join(format!("{task}.log"))) {
         for line in log.lines() {
             tail.keep(line.to_string());
         }
