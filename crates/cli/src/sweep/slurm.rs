@@ -103,16 +103,12 @@ impl Slurm {
         throttle: Option<usize>,
         dir: &Path,
     ) -> Result<Self> {
-        check_available()?;
         let cwd = std::env::current_dir().context("cannot read the current folder")?;
-        let dir = cwd.join(dir);
-        std::fs::create_dir_all(&dir)
-            .with_context(|| format!("cannot create folder {}", dir.display()))?;
         Ok(Self {
             exe,
             args,
             throttle: throttle.map(|n| n.max(1)),
-            dir,
+            dir: cwd.join(dir),
             cwd,
         })
     }
@@ -121,6 +117,8 @@ impl Slurm {
     /// are named by task alone, and no file of an earlier array (or of an earlier cluster
     /// whose job ids started again at 1) can be taken for one of its.
     fn array_dir(&self) -> Result<PathBuf> {
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("cannot create folder {}", self.dir.display()))?;
         let mut k = 1;
         loop {
             let dir = self.dir.join(format!("array-{k}"));
@@ -178,10 +176,11 @@ impl Slurm {
         let stdout = String::from_utf8_lossy(&output.stdout);
         if !output.status.success() {
             let stderr = String::from_utf8_lossy(&output.stderr);
+            let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
             return Err(format!(
                 "sbatch failed ({}): {}",
                 output.status,
-                stderr.trim()
+                lines.join(" | ")
             ));
         }
         // `--parsable`: `<job id>[;<cluster>]`.
@@ -211,12 +210,9 @@ impl Executor for Slurm {
             Ok(job) => job,
             Err(e) => return fail_all(&tasks, e, tx, ui),
         };
-        let count = match tasks.len() {
-            1 => "1 task".to_string(),
-            n => format!("{n} tasks"),
-        };
         ui.say(format!(
-            "SLURM array job {job}: {count} submitted (script, logs and exit statuses in {})",
+            "SLURM array job {job}: {} submitted (script, logs and exit statuses in {})",
+            count(tasks.len()),
             dir.display()
         ));
         if !ui.terminal {
@@ -232,12 +228,20 @@ impl Executor for Slurm {
 
 /// `tasks` could not be submitted: each ends at once with `error`.
 fn fail_all(tasks: &[Task], error: String, tx: &mpsc::Sender<Report>, ui: &Ui) -> Result<()> {
-    ui.say(format!("{} tasks not submitted: {error}", tasks.len()));
+    ui.say(format!("{} not submitted: {error}", count(tasks.len())));
     for task in tasks {
         tx.send(task.done(Err(error.clone()), 0.0))
             .expect("the main loop listens");
     }
     Ok(())
+}
+
+/// `1 task`, `2 tasks`.
+fn count(tasks: usize) -> String {
+    match tasks {
+        1 => "1 task".into(),
+        n => format!("{n} tasks"),
+    }
 }
 
 /// `arg` as one word of a bash command line.
@@ -445,28 +449,13 @@ fn jobcomp_record(job: u64, task: usize) -> Option<JobRecord> {
         .find(|r| r.is_task(job, task))
 }
 
-/// Checks that SLURM answers here, for a clear error before anything is submitted.
-fn check_available() -> Result<()> {
-    let output = Command::new("sinfo")
-        .args(["--noheader", "--format=%P %a"])
-        .output();
-    match output {
-        Err(e) => bail!("--executor slurm: cannot run sinfo (is SLURM installed here?): {e}"),
-        Ok(o) if !o.status.success() => bail!(
-            "--executor slurm: sinfo failed ({}): {}",
-            o.status,
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Ok(_) => Ok(()),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn job_records_from_scontrol_and_jobcomp_read_alike() {
+        // Fields of a line of `scontrol show job --oneliner` for a task that exited with 3.
         let scontrol = "JobId=4 ArrayJobId=1 ArrayTaskId=2 JobName=real-sweep \
                         JobState=FAILED Reason=NonZeroExitCode Requeue=1 ExitCode=3:0 \
                         RunTime=00:00:03 WorkDir=/tmp/sl";
@@ -474,17 +463,20 @@ mod tests {
         assert!(r.is_task(1, 2) && !r.is_task(1, 3) && !r.is_task(4, 2));
         assert!(!r.succeeded());
         assert_eq!(r.describe(), "FAILED (NonZeroExitCode)");
-        let filetxt = "JobId=9 UserId=root(0) GroupId=root(0) Name=real-sweep \
-                       JobState=CANCELLED Partition=local TimeLimit=UNLIMITED \
-                       StartTime=2026-12-16T14:54:33 EndTime=2026-12-16T14:54:36 NodeList=vm \
-                       ArrayJobId=7 ArrayTaskId=0 DerivedExitCode=0:0 ExitCode=0:15";
+        // As jobcomp/filetxt wrote it on slurm-wlm 22.05 (scripts/slurm-local.sh's cluster
+        // with `JobCompType=jobcomp/filetxt`) for a task cancelled with scancel.
+        let filetxt = "JobId=54 UserId=root(0) GroupId=root(0) Name=sbatch JobState=CANCELLED \
+                       Partition=local TimeLimit=UNLIMITED StartTime=2026-12-16T15:12:44 \
+                       EndTime=2026-12-16T15:12:45 NodeList=vm NodeCnt=1 ProcCnt=1 \
+                       WorkDir=/tmp/sl ReservationName= Tres=cpu=1,mem=22899M,node=1,billing=1 \
+                       Account= QOS= WcKey= Cluster=unknown SubmitTime=2026-12-16T15:12:41 \
+                       EligibleTime=2026-12-16T15:12:41 ArrayJobId=54 ArrayTaskId=1 \
+                       DerivedExitCode=0:0 ExitCode=0:0 ";
         let r = JobRecord::parse(filetxt);
-        assert!(r.is_task(7, 0));
+        assert!(r.is_task(54, 1) && !r.is_task(54, 0));
+        assert!(!r.succeeded());
         assert_eq!(r.describe(), "CANCELLED");
-        let done = JobRecord::parse(
-            "JobId=2 ArrayJobId=1 ArrayTaskId=0 JobState=COMPLETED \
-                                     Reason=None ExitCode=0:0",
-        );
+        let done = JobRecord::parse("JobState=COMPLETED Reason=None ExitCode=0:0");
         assert!(done.succeeded());
     }
 
