@@ -71,8 +71,8 @@ pub struct SweepArgs {
     plans_from_stdin: bool,
     /// Where the `real train` processes run: `local` (child processes, `--jobs` at once) or
     /// `slurm` (the tasks of one `sbatch --array` job per batch of queued work, `--jobs`
-    /// running at once if given; logs and exit statuses in `<out>/slurm/`, or for a plan
-    /// in `slurm/` beside the plan file).
+    /// running at once if given; each array's script, logs and exit statuses in
+    /// `<out>/slurm/array-<k>/`, or for a plan in `slurm/array-<k>/` beside the plan file).
     #[arg(long, value_enum, default_value_t = ExecutorKind::Local)]
     executor: ExecutorKind,
     #[command(flatten)]
