@@ -46,6 +46,16 @@ pub struct Panel {
     pub lines: Vec<Line>,
     /// A dashed vertical line (e.g. the switch-on time) and its legend label.
     pub marker: Option<(f64, String)>,
+    /// Lines of another quantity against the same x, on a y axis of its own at the right.
+    pub secondary: Option<SecondaryAxis>,
+}
+
+/// A second y axis of a panel: its label and its lines, drawn dashed in dark grey shades so
+/// they read apart from the primary lines.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SecondaryAxis {
+    pub y_label: String,
+    pub lines: Vec<Line>,
 }
 
 /// Colours by line index, distinguishable and printable.
@@ -59,6 +69,9 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
 ];
+
+/// Shades of the lines on a panel's second axis.
+const SECONDARY_SHADES: [RGBColor; 2] = [RGBColor(40, 40, 40), RGBColor(120, 120, 120)];
 
 /// Renders `panels` in a grid of `columns` into the PNG `path` (written through a temp file
 /// and a rename, so a figure is never half-written).
@@ -109,56 +122,69 @@ fn plot_error<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("plotting: {e}")
 }
 
-/// The x and y ranges that hold every point and interval, padded by 5%.
-fn ranges(panel: &Panel) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
-    let finite = |v: &&f64| v.is_finite();
-    let xs: Vec<f64> = panel
-        .lines
-        .iter()
-        .flat_map(|l| l.x.iter())
-        .filter(finite)
-        .copied()
-        .collect();
-    let ys: Vec<f64> = panel
-        .lines
-        .iter()
-        .flat_map(|l| l.low.iter().chain(&l.high).chain(&l.mean))
-        .filter(finite)
-        .copied()
-        .collect();
-    let span = |v: &[f64], pad_points: bool| {
-        let (lo, hi) = v
+/// `lo..hi` of `v`, padded by 5% of its width (8% with `pad_points`, so that points and
+/// error bars at the ends stay clear of the axes); 0..1 if `v` has no finite value.
+fn span(v: impl Iterator<Item = f64>, pad_points: bool) -> std::ops::Range<f64> {
+    let (lo, hi) = v
+        .filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let width = if hi > lo { hi - lo } else { lo.abs().max(1.0) };
+    let pad = if pad_points { 0.08 } else { 0.05 } * width;
+    (lo - pad)..(hi + pad)
+}
+
+/// The y range that holds every mean and interval of `lines`.
+fn y_span(lines: &[Line]) -> std::ops::Range<f64> {
+    span(
+        lines
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-                (a.min(x), b.max(x))
-            });
-        if !lo.is_finite() {
-            return 0.0..1.0;
-        }
-        let width = if hi > lo { hi - lo } else { lo.abs().max(1.0) };
-        let pad = if pad_points { 0.08 } else { 0.05 } * width;
-        (lo - pad)..(hi + pad)
-    };
-    let mut x = span(&xs, panel.style == Style::ErrorBars);
+            .flat_map(|l| l.low.iter().chain(&l.high).chain(&l.mean))
+            .copied(),
+        true,
+    )
+}
+
+/// The x range that holds every point of the primary lines and the marker, and the y ranges
+/// (primary, secondary) that hold every point and interval with room left at the top for the
+/// legend in the upper right corner, so that it covers no line.
+fn ranges(panel: &Panel) -> [std::ops::Range<f64>; 3] {
+    let xs = panel.lines.iter().flat_map(|l| l.x.iter()).copied();
+    let mut x = span(xs, panel.style == Style::ErrorBars);
     if let Some((m, _)) = panel.marker {
         x = x.start.min(m)..x.end.max(m);
     }
-    (x, span(&ys, true))
+    let secondary = panel.secondary.as_ref().map_or(&[][..], |s| &s.lines[..]);
+    let entries = panel.lines.len() + secondary.len() + usize::from(panel.marker.is_some());
+    // A legend entry is about 5% of a panel's plotting height; the lines keep at least half.
+    let free = (0.05 * entries as f64 + 0.03).min(0.5);
+    let room = |y: std::ops::Range<f64>| y.start..y.start + (y.end - y.start) / (1.0 - free);
+    let secondary = match secondary.is_empty() {
+        true => 0.0..1.0,
+        false => room(y_span(secondary)),
+    };
+    [x, room(y_span(&panel.lines)), secondary]
 }
 
 fn draw_panel(
     area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
     panel: &Panel,
 ) -> Result<()> {
-    let (x_range, y_range) = ranges(panel);
+    let [x_range, y_range, secondary_range] = ranges(panel);
     let (y0, y1) = (y_range.start, y_range.end);
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(60)
-        .build_cartesian_2d(x_range, y_range)
-        .map_err(plot_error)?;
+        .right_y_label_area_size(if panel.secondary.is_some() { 60 } else { 0 })
+        .build_cartesian_2d(x_range.clone(), y_range)
+        .map_err(plot_error)?
+        .set_secondary_coord(x_range, secondary_range);
     chart
         .configure_mesh()
         .x_label_formatter(&|v| tick(*v))
@@ -218,6 +244,45 @@ fn draw_panel(
                     ErrorBar::new_vertical(x + dodge, l, m, h, colour.filled().stroke_width(2), 10)
                 });
             chart.draw_series(bars).map_err(plot_error)?;
+        }
+    }
+    if let Some(secondary) = &panel.secondary {
+        chart
+            .configure_secondary_axes()
+            .y_label_formatter(&|v| tick(*v))
+            .y_desc(&secondary.y_label)
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 16))
+            .draw()
+            .map_err(plot_error)?;
+        for (i, line) in secondary.lines.iter().enumerate() {
+            let shade = SECONDARY_SHADES[i % SECONDARY_SHADES.len()];
+            let points: Vec<(f64, f64)> = line
+                .x
+                .iter()
+                .zip(&line.mean)
+                .map(|(&x, &y)| (x, y))
+                .filter(|(x, y)| x.is_finite() && y.is_finite())
+                .collect();
+            chart
+                .draw_secondary_series(DashedLineSeries::new(
+                    points.clone(),
+                    5,
+                    3,
+                    shade.stroke_width(2),
+                ))
+                .map_err(plot_error)?
+                .label(&line.label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], shade.stroke_width(2))
+                });
+            chart
+                .draw_secondary_series(
+                    points
+                        .into_iter()
+                        .map(|p| Cross::new(p, 4, shade.stroke_width(2))),
+                )
+                .map_err(plot_error)?;
         }
     }
     if let Some((x, label)) = &panel.marker {
@@ -282,6 +347,7 @@ pub(crate) mod tests {
             style,
             lines: vec![line("one", 30), line("two", 30)],
             marker,
+            secondary: None,
         };
         let path = tmp.path().join("grid.png");
         let panels = [
@@ -323,6 +389,7 @@ pub(crate) mod tests {
             style: Style::ErrorBars,
             lines: vec![l],
             marker: None,
+            secondary: None,
         };
         let path = tmp.path().join("gaps.png");
         render(&path, &[panel], 1).unwrap();

@@ -9,7 +9,7 @@ use std::process::{Child, Command, Stdio};
 
 use anyhow::{Context, Result, bail};
 
-use crate::figures::{Line, Panel, Style};
+use crate::figures::{Line, Panel, SecondaryAxis, Style};
 use crate::tables::SweepTable;
 
 /// The tables `real dbs-landscape` writes, as they are named under `tables/`.
@@ -107,8 +107,8 @@ impl LandscapeRun {
 type Reading = (String, String);
 /// One constant stimulation: (frequency, P_beta mean, P_beta se, EI mean).
 type ConstantPoint = (f64, f64, f64, Option<f64>);
-/// The optimum at one C: (C, frequency, reward).
-type OptimumPoint = (f64, f64, f64);
+/// The optimum at one C: (C, frequency, reward, EI).
+type OptimumPoint = (f64, f64, f64, Option<f64>);
 
 /// Per reading, the constant stimulations' (frequency, beta mean, beta se, EI mean) from
 /// `tables/dbs-landscape.csv`.
@@ -141,7 +141,7 @@ fn constants(table: &SweepTable) -> Result<BTreeMap<Reading, Vec<ConstantPoint>>
     Ok(out)
 }
 
-/// Per reading, the optimum (C, frequency, reward) at each drawn C, from
+/// Per reading, the optimum (C, frequency, reward, EI) at each drawn C, from
 /// `tables/dbs-landscape-optima.csv`.
 fn optimum_points(optima: &SweepTable) -> Result<BTreeMap<Reading, Vec<OptimumPoint>>> {
     let mut out: BTreeMap<Reading, Vec<_>> = BTreeMap::new();
@@ -161,15 +161,17 @@ fn optimum_points(optima: &SweepTable) -> Result<BTreeMap<Reading, Vec<OptimumPo
                 c,
                 value("optimal_hz")?,
                 value("optimal_reward")?,
+                optima.number(row, "optimal_ei")?,
             ));
         }
     }
     Ok(out)
 }
 
-/// The landscape figure, if its table exists: one panel per reading (the mean reward of
-/// constant stimulation vs frequency at each drawn C, 95% bands from P_beta's standard
-/// error over test networks), then one panel per source with the EI vs frequency.
+/// The landscape figure, if its table exists: one panel per reading, the mean reward of
+/// constant stimulation vs frequency at each drawn C (95% bands from P_beta's standard error
+/// over test networks) with each C's optimum marked, and the EI of each frequency on a
+/// second axis.
 pub fn figure(results: &Path) -> Result<Vec<(String, Vec<Panel>, usize)>> {
     let Some(table) = SweepTable::read(&results.join("tables").join(TABLES[0]))? else {
         return Ok(Vec::new());
@@ -180,7 +182,6 @@ pub fn figure(results: &Path) -> Result<Vec<(String, Vec<Panel>, usize)>> {
         None => BTreeMap::new(),
     };
     let mut panels = Vec::new();
-    let mut ei_by_source: BTreeMap<String, Line> = BTreeMap::new();
     for ((source, normalisation), points) in &readings {
         let x: Vec<f64> = points.iter().map(|p| p.0).collect();
         let mut lines: Vec<Line> = DRAWN_C
@@ -197,19 +198,21 @@ pub fn figure(results: &Path) -> Result<Vec<(String, Vec<Panel>, usize)>> {
             })
             .collect();
         // The optimum at each drawn C, as a point of its own.
-        for (c, hz, reward) in optima
+        for (c, hz, reward, ei) in optima
             .get(&(source.clone(), normalisation.clone()))
             .into_iter()
             .flatten()
         {
+            let ei = ei.map_or("-".to_string(), |ei| format!("{ei:.3}"));
             lines.push(Line {
-                label: format!("optimum at C = {c}: {hz} Hz"),
+                label: format!("optimum at C = {c}: {hz} Hz, EI {ei}"),
                 x: vec![*hz],
                 mean: vec![*reward],
                 low: vec![*reward],
                 high: vec![*reward],
             });
         }
+        let ei: Vec<f64> = points.iter().map(|p| p.3.unwrap_or(f64::NAN)).collect();
         panels.push(Panel {
             title: format!("P_beta from {source}, normalised by {normalisation}"),
             x_label: "constant stimulation (Hz)".into(),
@@ -217,26 +220,16 @@ pub fn figure(results: &Path) -> Result<Vec<(String, Vec<Panel>, usize)>> {
             style: Style::ErrorBars,
             lines,
             marker: None,
-        });
-        ei_by_source.entry(source.clone()).or_insert_with(|| {
-            let ei: Vec<f64> = points.iter().map(|p| p.3.unwrap_or(f64::NAN)).collect();
-            Line {
-                label: "EI".into(),
-                x: x.clone(),
-                mean: ei.clone(),
-                low: ei.clone(),
-                high: ei,
-            }
-        });
-    }
-    for (source, line) in ei_by_source {
-        panels.push(Panel {
-            title: format!("Error Index ({source} runs)"),
-            x_label: "constant stimulation (Hz)".into(),
-            y_label: "EI after switch-on".into(),
-            style: Style::ErrorBars,
-            lines: vec![line],
-            marker: None,
+            secondary: Some(SecondaryAxis {
+                y_label: "EI after switch-on".into(),
+                lines: vec![Line {
+                    label: "EI (right axis)".into(),
+                    x,
+                    mean: ei.clone(),
+                    low: ei.clone(),
+                    high: ei,
+                }],
+            }),
         });
     }
     Ok(vec![("dbs-landscape".to_string(), panels, 3)])
@@ -360,14 +353,21 @@ mod tests {
         results_with_tables(dir.path());
         let figures = figure(dir.path()).unwrap();
         let panels = &figures[0].1;
-        assert_eq!(panels.len(), 2, "one reading, one source");
+        assert_eq!(panels.len(), 1, "one reading");
         let c_009 = &panels[0].lines[0];
         assert_eq!(c_009.x, [15.0, 30.0, 130.0], "in frequency order");
         // -beta - C f / 15 at C = 0.09: 15 Hz -0.99, 30 Hz -0.98.
         assert!((c_009.mean[0] + 0.99).abs() < 1e-12 && (c_009.mean[1] + 0.98).abs() < 1e-12);
         assert!((c_009.high[0] - c_009.mean[0] - 0.196).abs() < 1e-12);
         assert_eq!(panels[0].lines.len(), 3 + 3, "three Cs and their optima");
-        assert!(panels[1].lines[0].mean[1].is_nan(), "30 Hz had no EI");
+        assert!(
+            panels[0].lines[5].label.ends_with(": 15 Hz, EI 0.400"),
+            "{}",
+            panels[0].lines[5].label
+        );
+        let ei = &panels[0].secondary.as_ref().expect("EI on a second axis").lines[0];
+        assert_eq!(ei.x, c_009.x);
+        assert!(ei.mean[1].is_nan(), "30 Hz had no EI");
         let sentence = &sentences(dir.path()).unwrap()[0];
         assert!(
             sentence.contains("it separates healthy from untreated PD"),

@@ -163,6 +163,7 @@ pub fn fig1(
             style: Style::ErrorBars,
             lines,
             marker: None,
+            secondary: None,
         }];
         // Learning curves: (a) and (b) share standard training; (c) is REAL's.
         if stem != "fig1b" {
@@ -189,6 +190,7 @@ pub fn fig1(
                     style: Style::Band,
                     lines,
                     marker: None,
+                    secondary: None,
                 });
             }
         }
@@ -310,6 +312,7 @@ pub fn fig3(
                 style: Style::Band,
                 lines,
                 marker: Some((switch_on_ms, "switch-on".into())),
+                secondary: None,
             };
             figures.push((stem.to_string(), vec![panel], 1));
         }
@@ -372,6 +375,7 @@ pub fn delay(
         style: Style::ErrorBars,
         lines,
         marker: None,
+        secondary: None,
     };
     Ok(vec![("delay".to_string(), vec![panel], 1)])
 }
@@ -412,10 +416,11 @@ pub fn caption(stem: &str) -> &'static str {
             "The DBS reward landscape (`real dbs-landscape --config configs/dbs/dqn.toml`, \
             tables/dbs-landscape*.csv): the mean reward per step of constant stimulation, \
             -P_beta - C f / 15 Hz, vs its frequency f, at the paper's C = 0.09, 0.13, 0.17, with \
-            95% bands from P_beta's standard error over the test networks and the reward-optimal \
-            action frequency marked; one panel per reading of P_beta (its source, GPi spikes or \
-            membrane potentials, and its normalisation); then the EI of each frequency, per \
-            source. The 130 Hz point is clinical DBS, not an action."
+            95% bands from P_beta's standard error over the test networks, the reward-optimal \
+            action frequency marked (its EI in the legend), and the EI of each frequency on the \
+            right axis (dashed); one panel per reading of P_beta (its source, GPi spikes or \
+            membrane potentials, and its normalisation). The 130 Hz point is clinical DBS, not \
+            an action."
         }
         "delay" => {
             "The delay experiment: Adam LMCDQN's final return vs the mean of the Poisson \
