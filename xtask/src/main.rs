@@ -7,6 +7,7 @@ mod landscape;
 mod ledger;
 mod plots;
 mod reproduce;
+mod speed;
 mod tables;
 
 use std::path::{Path, PathBuf};
@@ -14,7 +15,6 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use real_results::layout::{SUMMARY, seed_dir_name};
 
 #[derive(Parser)]
 #[command(name = "xtask", about = "Repository tasks for REAL")]
@@ -26,26 +26,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Task {
     /// Measure training speed (env steps per CPU second, peak RSS) of `real train` on N-Chain
-    /// for each backend and strategy, one seed and ten seeds batched; writes results/speed.csv.
-    /// Asking for flex builds `real` with its `flex` feature.
-    Speed {
-        /// Chain length.
-        #[arg(long, default_value_t = 25)]
-        n: usize,
-        /// Env steps per run.
-        #[arg(long, default_value_t = 100_000)]
-        env_steps: u64,
-        /// Strategies (configs/nchain/<algo>.toml), comma-separated.
-        #[arg(
-            long,
-            value_delimiter = ',',
-            default_value = "lmcdqn,dqn,bootstrapped,noisynet,phe"
-        )]
-        algos: Vec<String>,
-        /// Backends, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "ndarray,flex")]
-        backends: Vec<String>,
-    },
+    /// for each backend and strategy, one seed and ten seeds batched, optionally side by
+    /// side with a JAX peer (`--against-jax`); writes results/speed.csv.
+    Speed(speed::SpeedArgs),
     /// Collect the paper's Fig. 1 table from the sweeps `results/sweeps/fig1b-<algo>` (trained
     /// without adversary: its final return is setting (a), its return under the trained
     /// attacker setting (b)) and `fig1c-<algo>` (REAL training, under the trained attacker:
@@ -103,12 +86,7 @@ enum Task {
 
 fn main() -> Result<()> {
     match Cli::parse().command {
-        Task::Speed {
-            n,
-            env_steps,
-            algos,
-            backends,
-        } => speed(n, env_steps, &algos, &backends),
+        Task::Speed(args) => speed::speed(&args),
         Task::Fig1Table { algos } => {
             let results = repo().join("results");
             for (prefix, _, _) in reproduce::FIG1_SETTINGS {
@@ -206,70 +184,3 @@ pub fn real_binary(root: &Path, features: &[&str]) -> Result<PathBuf> {
     Ok(target.join("release/real"))
 }
 
-fn speed(n: usize, env_steps: u64, algos: &[String], backends: &[String]) -> Result<()> {
-    let root = repo();
-    // The flex backend is a cargo feature of real-cli, off by default.
-    let features: &[&str] = if backends.iter().any(|b| b == "flex") {
-        &["flex"]
-    } else {
-        &[]
-    };
-    let real = real_binary(&root, features)?;
-    let mut rows = vec![
-        "algo,backend,lanes,env_steps,cpu_s,env_steps_per_cpu_s,peak_rss_mb,final_return"
-            .to_string(),
-    ];
-    for algo in algos {
-        for backend in backends {
-            for seeds in ["1", "1..10"] {
-                let out = std::env::temp_dir().join(format!(
-                    "real-speed-{algo}-{backend}-{}",
-                    seeds.replace("..", "-")
-                ));
-                let _ = std::fs::remove_dir_all(&out);
-                let config = root.join(format!("configs/nchain/{algo}.toml"));
-                let output = Command::new(&real)
-                    .arg("train")
-                    .arg("--config")
-                    .arg(&config)
-                    .args(["--seeds", seeds, "--out"])
-                    .arg(&out)
-                    .args([
-                        "--set",
-                        &format!("{}={n}", tables::CHAIN_LENGTH),
-                        "--set",
-                        &format!("train.env_steps={env_steps}"),
-                    ])
-                    .args(["--set", &format!("backend={backend}")])
-                    .output()?;
-                if !output.status.success() {
-                    bail!(
-                        "real train failed: {}",
-                        String::from_utf8_lossy(&output.stderr)
-                    );
-                }
-                let summary_dir = if seeds == "1" {
-                    out.clone()
-                } else {
-                    out.join(seed_dir_name(&format!("nchain-{algo}"), 1))
-                };
-                let text = std::fs::read_to_string(summary_dir.join(SUMMARY)).context(SUMMARY)?;
-                let s: serde_json::Value = serde_json::from_str(&text)?;
-                let row = format!(
-                    "{algo},{backend},{},{},{:.2},{:.0},{:.1},{:.3}",
-                    s["lanes"],
-                    s["env_steps"],
-                    s["cpu_s"].as_f64().unwrap_or(f64::NAN),
-                    s["env_steps_per_cpu_s"].as_f64().unwrap_or(f64::NAN),
-                    s["peak_rss_mb"].as_f64().unwrap_or(f64::NAN),
-                    s["final_return"].as_f64().unwrap_or(f64::NAN),
-                );
-                println!("{row}");
-                rows.push(row);
-            }
-        }
-    }
-    let path = root.join("results/speed.csv");
-    // Temp file and rename: an interrupted task never leaves a half-written table.
-    tables::write_table(&path, &rows)
-}
