@@ -1,18 +1,16 @@
 //! The DBS environment's P_beta calibration, cached on disk, and `real calibrate-dbs`.
 //!
 //! The DBS gym normalises P_beta by the mean of untreated Parkinsonian (or healthy) runs of
-//! the same model configuration and reading. Computing it takes a few seconds, so it is done once per configuration and
-//! kept under `results/cache/`, in a file named by the hash of everything it depends on (the
-//! key is stored inside too and checked on every read).
+//! the same model configuration and reading. Computing it takes a few seconds, so it is done
+//! once per configuration and kept under `results/cache/` by `real_env::BetaReferenceCache`
+//! (which the Python package shares).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
-use real_env::{BetaCalibration, DbsConfig, DbsVecEnv};
-use serde::{Deserialize, Serialize};
+use anyhow::{Result, bail};
+use real_env::{BetaReferenceCache, DbsConfig, DbsVecEnv};
 
 use crate::config::{EnvConfig, RunConfig};
-use crate::output::write_atomic;
 
 /// Where calibrations are cached, relative to the working folder like `results/runs`.
 const CACHE_DIR: &str = "results/cache";
@@ -27,13 +25,6 @@ pub struct CalibrateArgs {
     set: Vec<String>,
 }
 
-/// One cached calibration.
-#[derive(Debug, Serialize, Deserialize)]
-struct CachedReference {
-    key: String,
-    beta_reference: f64,
-}
-
 /// Recomputes the calibration of a config's DBS model and replaces the cached value.
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let config = RunConfig::load(&args.config, &args.set)?;
@@ -43,7 +34,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             config.env.label()
         );
     };
-    let value = calibrate(dbs, Path::new(CACHE_DIR))?;
+    let value = calibrate(dbs, &BetaReferenceCache::new(CACHE_DIR))?;
     println!("{value:e}");
     Ok(())
 }
@@ -56,35 +47,16 @@ pub fn calibrated_env(config: &DbsConfig, lanes: usize) -> Result<DbsVecEnv> {
 
 /// The P_beta reference of `config`, read from the cache or computed and cached.
 pub fn beta_reference(config: &DbsConfig) -> Result<f64> {
-    let cache = Path::new(CACHE_DIR);
-    match cached(config, cache)? {
+    let cache = BetaReferenceCache::new(CACHE_DIR);
+    match cache.cached(config)? {
         Some(value) => Ok(value),
-        None => calibrate(config, cache),
+        None => calibrate(config, &cache),
     }
 }
 
-fn cache_file(config: &DbsConfig, dir: &Path) -> PathBuf {
-    let hash = BetaCalibration::default().key_hash(config);
-    dir.join(format!("dbs-beta-reference-{hash:016x}.json"))
-}
-
-/// The cached value, if present and written for exactly this key.
-fn cached(config: &DbsConfig, dir: &Path) -> Result<Option<f64>> {
-    let path = cache_file(config, dir);
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        return Ok(None);
-    };
-    let entry: CachedReference = serde_json::from_str(&text)
-        .with_context(|| format!("cached calibration {} is damaged", path.display()))?;
-    let key = BetaCalibration::default().key(config);
-    Ok(
-        (entry.key == key && entry.beta_reference.is_finite() && entry.beta_reference > 0.0)
-            .then_some(entry.beta_reference),
-    )
-}
-
-fn calibrate(config: &DbsConfig, dir: &Path) -> Result<f64> {
-    let calibration = BetaCalibration::default();
+/// Computes and caches `config`'s reference, saying so on stderr (it takes a few seconds).
+fn calibrate(config: &DbsConfig, cache: &BetaReferenceCache) -> Result<f64> {
+    let calibration = cache.calibration();
     eprintln!(
         "calibrating P_beta ({} / {}): {} episodes of {} steps...",
         config.beta_source.name(),
@@ -92,16 +64,10 @@ fn calibrate(config: &DbsConfig, dir: &Path) -> Result<f64> {
         calibration.n_seeds,
         calibration.n_steps
     );
-    let value = calibration.run(config)?;
-    let entry = CachedReference {
-        key: calibration.key(config),
-        beta_reference: value,
-    };
-    let path = cache_file(config, dir);
-    write_atomic(
-        &path,
-        (serde_json::to_string_pretty(&entry)? + "\n").as_bytes(),
-    )?;
-    eprintln!("P_beta reference {value:e} cached in {}", path.display());
+    let value = cache.calibrate(config)?;
+    eprintln!(
+        "P_beta reference {value:e} cached in {}",
+        cache.file(config).display()
+    );
     Ok(value)
 }

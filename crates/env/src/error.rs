@@ -18,9 +18,12 @@ pub enum EnvError {
         line: usize,
         problem: CsvProblem,
     },
-    /// A BGM input file cannot be read.
+    /// A BGM input file, or a cached calibration, cannot be read.
     #[error("cannot read {file}: {message}")]
     ReadFile { file: String, message: String },
+    /// A file cannot be written.
+    #[error("cannot write {file}: {message}")]
+    WriteFile { file: String, message: String },
     /// An SMC pulse onset is not after the one before it.
     #[error("SMC onset {index} at {onset_ms} ms is not after the previous one at {previous_ms} ms")]
     SmcOnsetNotIncreasing {

@@ -15,15 +15,17 @@
 pub mod bgm;
 mod dbs;
 mod error;
+mod files;
 mod nchain;
 mod prmdp;
 mod vec_env;
 
 pub use dbs::{
-    BetaCalibration, BetaNormalisation, BetaSource, DbsConfig, DbsEnv, DbsStepInfo, DbsVecEnv,
+    BetaCalibration, BetaNormalisation, BetaReferenceCache, BetaSource, DbsConfig, DbsEnv, DbsStepInfo, DbsVecEnv,
     FREQUENCY_STEP_HZ, N_FREQUENCIES, action_frequency_hz,
 };
 pub use error::{CsvProblem, EnvError};
+pub use files::write_atomic;
 pub use nchain::oracle as nchain_oracle;
 pub use nchain::{NChain, NChainConfig};
 pub use prmdp::{Actor, CoinRng, MixedStep, PrMdp};

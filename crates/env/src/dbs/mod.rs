@@ -31,8 +31,10 @@ use crate::bgm::{
 };
 use crate::{Env, EnvError, LaneStep, Step, VecEnv};
 
+mod cache;
 mod reading;
 
+pub use cache::BetaReferenceCache;
 use reading::MeasuredNetwork;
 pub use reading::{BetaNormalisation, BetaSource};
 
