@@ -157,7 +157,9 @@ class DbsVectorEnv(gymnasium.vector.VectorEnv):
         return self._lanes.beta_reference
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+        # np_random (which seeds the lanes reset without a seed for the first time) takes
+        # an int seed; a list seeds the lanes themselves.
+        super().reset(seed=seed if isinstance(seed, int) else None)
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, int):
