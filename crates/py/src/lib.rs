@@ -13,6 +13,7 @@
 //! Rust message that names the key. The simulation runs with the GIL released.
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
@@ -90,6 +91,8 @@ struct DbsLanes {
     /// Per-step scratch: the lanes' actions and outcomes.
     actions: Vec<Option<usize>>,
     steps: Vec<LaneStep>,
+    /// See [`DbsLanes::step_seconds`].
+    step_seconds: f64,
 }
 
 #[pymethods]
@@ -104,6 +107,7 @@ impl DbsLanes {
             env,
             actions: vec![None; lanes],
             steps: vec![LaneStep::default(); lanes],
+            step_seconds: 0.0,
         })
     }
 
@@ -150,39 +154,45 @@ impl DbsLanes {
         py: Python<'py>,
         actions: PyReadonlyArray1<'py, i64>,
         active: Option<PyReadonlyArray1<'py, bool>>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray1<bool>>,
-    )> {
-        let lanes = self.env.lanes();
+    ) -> PyResult<StepArrays<'py>> {
         let actions = actions.as_slice()?;
-        let active = active.as_ref().map(|a| a.as_slice()).transpose()?;
-        for (name, found) in [("actions", Some(actions.len())), ("active", active.map(<[bool]>::len))] {
-            if let Some(found) = found
-                && found != lanes
-            {
-                return Err(PyValueError::new_err(format!(
-                    "`{name}` has {found} entries for {lanes} lanes"
-                )));
-            }
-        }
-        for (lane, (&action, slot)) in actions.iter().zip(&mut self.actions).enumerate() {
-            let steps = active.is_none_or(|a| a[lane]);
-            *slot = if steps {
-                Some(action_index(action, N_FREQUENCIES)?)
-            } else {
-                None
-            };
-        }
-        self.steps.fill(LaneStep::default());
-        let (env, actions, steps) = (&mut self.env, &self.actions, &mut self.steps);
-        py.detach(|| env.step(actions, steps)).map_err(py_error)?;
-        Ok((
-            PyArray1::from_iter(py, self.steps.iter().map(|s| s.reward)),
-            PyArray1::from_iter(py, self.steps.iter().map(|s| s.terminated)),
-            PyArray1::from_iter(py, self.steps.iter().map(|s| s.truncated)),
-        ))
+        let active = self.active_lanes(actions.len(), active.as_ref())?;
+        let mut chosen = std::mem::take(&mut self.actions);
+        let filled = actions.iter().zip(&active).zip(&mut chosen).try_for_each(
+            |((&action, &steps), slot)| {
+                *slot = steps.then(|| action_index(action, N_FREQUENCIES)).transpose()?;
+                PyResult::Ok(())
+            },
+        );
+        let result = filled.and_then(|()| self.run_step(py, |env, steps| env.step(&chosen, steps)));
+        self.actions = chosen;
+        result
+    }
+
+    /// [`DbsLanes::step`] at any frequencies in Hz, 0 meaning no stimulation (the untreated
+    /// and open-loop baselines); the cost is `C f / 15 Hz`.
+    #[pyo3(signature = (frequencies_hz, active=None))]
+    fn step_hz<'py>(
+        &mut self,
+        py: Python<'py>,
+        frequencies_hz: PyReadonlyArray1<'py, f64>,
+        active: Option<PyReadonlyArray1<'py, bool>>,
+    ) -> PyResult<StepArrays<'py>> {
+        let frequencies_hz = frequencies_hz.as_slice()?;
+        let active = self.active_lanes(frequencies_hz.len(), active.as_ref())?;
+        let frequencies: Vec<Option<f64>> = frequencies_hz
+            .iter()
+            .zip(&active)
+            .map(|(&hz, &steps)| steps.then_some(hz))
+            .collect();
+        self.run_step(py, |env, steps| env.step_hz(&frequencies, steps))
+    }
+
+    /// Wall time spent simulating in `step` and `step_hz` since the env was built, seconds:
+    /// what the same steps cost in Rust, against which the binding's overhead is measured.
+    #[getter]
+    fn step_seconds(&self) -> f64 {
+        self.step_seconds
     }
 
     /// Every lane's observation, `(lanes, history_len)` float32: a new array, so an
@@ -219,6 +229,57 @@ impl DbsLanes {
         let seeds = (0..self.env.lanes()).map(|lane| self.env.episode_seed(lane));
         dict.set_item("episode_seed", PyArray1::from_iter(py, seeds))?;
         Ok(dict)
+    }
+}
+
+/// A step's rewards, terminated and truncated flags, one per lane.
+type StepArrays<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+);
+
+impl DbsLanes {
+    /// Which lanes step: `active`'s entries, or every lane; `entries` is the length of the
+    /// actions (or frequencies).
+    fn active_lanes(
+        &self,
+        entries: usize,
+        active: Option<&PyReadonlyArray1<'_, bool>>,
+    ) -> PyResult<Vec<bool>> {
+        let lanes = self.env.lanes();
+        let active = match active {
+            Some(active) => active.as_slice()?.to_vec(),
+            None => vec![true; lanes],
+        };
+        for (name, found) in [("actions", entries), ("active", active.len())] {
+            if found != lanes {
+                return Err(PyValueError::new_err(format!(
+                    "`{name}` has {found} entries for {lanes} lanes"
+                )));
+            }
+        }
+        Ok(active)
+    }
+
+    /// Runs one step of the env with the GIL released and returns its outcome per lane;
+    /// lanes that sit it out report reward 0, not done.
+    fn run_step<'py>(
+        &mut self,
+        py: Python<'py>,
+        step: impl FnOnce(&mut DbsVecEnv, &mut [LaneStep]) -> Result<(), EnvError> + Send,
+    ) -> PyResult<StepArrays<'py>> {
+        self.steps.fill(LaneStep::default());
+        let (env, steps) = (&mut self.env, &mut self.steps);
+        let started = Instant::now();
+        let result = py.detach(|| step(env, steps));
+        self.step_seconds += started.elapsed().as_secs_f64();
+        result.map_err(py_error)?;
+        Ok((
+            PyArray1::from_iter(py, self.steps.iter().map(|s| s.reward)),
+            PyArray1::from_iter(py, self.steps.iter().map(|s| s.terminated)),
+            PyArray1::from_iter(py, self.steps.iter().map(|s| s.truncated)),
+        ))
     }
 }
 

@@ -284,3 +284,15 @@ def test_the_calibration_is_cached_once_and_reused(cache_dir):
     dbs(cache_dir, stimulation_cost=0.17, history_len=3)
     assert path.stat().st_mtime_ns == stamp
     assert env.unwrapped.beta_reference == pytest.approx(1.775e-3, rel=1e-3)
+
+
+def test_step_hz_runs_the_untreated_baseline_and_equals_the_action_at_its_frequency(cache_dir):
+    by_action, by_hz = dbs(cache_dir), dbs(cache_dir)
+    by_action.reset(seed=2)
+    by_hz.reset(seed=2)
+    assert_same_trace([by_action.step(8)], [by_hz.unwrapped.step_hz(135.0)])
+    observation, reward, _, _, info = by_hz.unwrapped.step_hz(0.0)
+    assert info["frequency_hz"] == 0.0
+    assert reward == -info["beta"]  # no stimulation, no cost
+    with pytest.raises(ValueError, match="DBS frequency"):
+        by_hz.unwrapped.step_hz(-5.0)

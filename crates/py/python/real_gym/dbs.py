@@ -111,7 +111,21 @@ class DbsEnv(gymnasium.Env):
 
     def step(self, action):
         actions = np.array([operator.index(action)], dtype=np.int64)
-        rewards, terminated, truncated = self._lanes.step(actions)
+        return self._outcome(*self._lanes.step(actions))
+
+    def step_hz(self, frequency_hz: float):
+        """`step` at any frequency from 0 Hz (no stimulation) to 3333 Hz (where the 0.3 ms
+        pulses would touch): the untreated and open-loop baselines, outside the action
+        space. The cost is `C f / 15 Hz`."""
+        return self._outcome(*self._lanes.step_hz(np.array([frequency_hz], dtype=np.float64)))
+
+    @property
+    def step_seconds(self) -> float:
+        """Wall time spent simulating in Rust by `step` and `step_hz` so far, seconds: the
+        steps' cost without the binding."""
+        return self._lanes.step_seconds
+
+    def _outcome(self, rewards, terminated, truncated):
         return (
             self._lanes.observations()[0],
             float(rewards[0]),
@@ -155,6 +169,11 @@ class DbsVectorEnv(gymnasium.vector.VectorEnv):
     def beta_reference(self) -> float:
         """See `DbsEnv.beta_reference`."""
         return self._lanes.beta_reference
+
+    @property
+    def step_seconds(self) -> float:
+        """See `DbsEnv.step_seconds`."""
+        return self._lanes.step_seconds
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         # np_random (which seeds the lanes reset without a seed for the first time) takes
