@@ -55,7 +55,7 @@ impl RunLayout {
     /// checkpoint can start over ([`RunLayout::recorded`]).
     pub fn write_seeds(&self) -> Result<()> {
         let json = serde_json::to_string(&self.seeds)? + "\n";
-        write_atomic(&self.checkpoint_dir.join(SEEDS), json.as_bytes())
+        Ok(write_atomic(&self.checkpoint_dir.join(SEEDS), json.as_bytes())?)
     }
 
     /// The layout of the run whose checkpoint folder is `dir`, from its seeds.json (a folder
@@ -124,6 +124,6 @@ impl<E: VecEnv + Serialize + DeserializeOwned> Checkpoint<E> {
     /// Writes `dir/checkpoint.bin` atomically.
     pub fn write(&self, dir: &Path) -> Result<()> {
         let bytes = postcard::to_stdvec(self).context("cannot serialise checkpoint")?;
-        write_atomic(&dir.join(CHECKPOINT), &bytes)
+        Ok(write_atomic(&dir.join(CHECKPOINT), &bytes)?)
     }
 }

@@ -2,10 +2,9 @@
 //! delays.csv and the Fig. 3 time lines.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use real_env::Actor;
 use real_results::layout::{SUMMARY, attack_columns};
 use real_robust::{
@@ -310,7 +309,7 @@ pub fn write_timelines(
         timeline_csv(seeds, timelines).as_bytes(),
     )?;
     let json = serde_json::to_string_pretty(report)? + "\n";
-    write_atomic(&dir.join(format!("{stem}.json")), json.as_bytes())
+    Ok(write_atomic(&dir.join(format!("{stem}.json")), json.as_bytes())?)
 }
 
 /// `seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward`: one
