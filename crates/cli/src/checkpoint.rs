@@ -55,7 +55,10 @@ impl RunLayout {
     /// checkpoint can start over ([`RunLayout::recorded`]).
     pub fn write_seeds(&self) -> Result<()> {
         let json = serde_json::to_string(&self.seeds)? + "\n";
-        Ok(write_atomic(&self.checkpoint_dir.join(SEEDS), json.as_bytes())?)
+        Ok(write_atomic(
+            &self.checkpoint_dir.join(SEEDS),
+            json.as_bytes(),
+        )?)
     }
 
     /// The layout of the run whose checkpoint folder is `dir`, from its seeds.json (a folder

@@ -309,7 +309,10 @@ pub fn write_timelines(
         timeline_csv(seeds, timelines).as_bytes(),
     )?;
     let json = serde_json::to_string_pretty(report)? + "\n";
-    Ok(write_atomic(&dir.join(format!("{stem}.json")), json.as_bytes())?)
+    Ok(write_atomic(
+        &dir.join(format!("{stem}.json")),
+        json.as_bytes(),
+    )?)
 }
 
 /// `seed,episode,time_ms,on,attacked,frequency_hz,beta_normalised,error_index,reward`: one

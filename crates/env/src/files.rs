@@ -24,7 +24,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), EnvError> {
     let mut file = std::fs::File::create(&tmp).map_err(|e| failed("cannot create", &tmp, e))?;
     file.write_all(bytes)
         .map_err(|e| failed("cannot write", &tmp, e))?;
-    file.sync_all().map_err(|e| failed("cannot sync", &tmp, e))?;
+    file.sync_all()
+        .map_err(|e| failed("cannot sync", &tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| failed("cannot move into place", &tmp, e))?;
     Ok(())
 }

@@ -21,8 +21,8 @@ mod prmdp;
 mod vec_env;
 
 pub use dbs::{
-    BetaCalibration, BetaNormalisation, BetaReferenceCache, BetaSource, DbsConfig, DbsEnv, DbsStepInfo, DbsVecEnv,
-    FREQUENCY_STEP_HZ, N_FREQUENCIES, action_frequency_hz,
+    BetaCalibration, BetaNormalisation, BetaReferenceCache, BetaSource, DbsConfig, DbsEnv,
+    DbsStepInfo, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES, action_frequency_hz,
 };
 pub use error::{CsvProblem, EnvError};
 pub use files::write_atomic;

@@ -120,7 +120,8 @@ impl DbsLanes {
     /// The config, every key resolved, as a dict.
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        pythonize::pythonize(py, self.env.config()).map_err(|e| PyValueError::new_err(e.to_string()))
+        pythonize::pythonize(py, self.env.config())
+            .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     /// The P_beta that normalises observation and reward.
@@ -160,7 +161,9 @@ impl DbsLanes {
         let mut chosen = std::mem::take(&mut self.actions);
         let filled = actions.iter().zip(&active).zip(&mut chosen).try_for_each(
             |((&action, &steps), slot)| {
-                *slot = steps.then(|| action_index(action, N_FREQUENCIES)).transpose()?;
+                *slot = steps
+                    .then(|| action_index(action, N_FREQUENCIES))
+                    .transpose()?;
                 PyResult::Ok(())
             },
         );
@@ -216,7 +219,9 @@ impl DbsLanes {
     /// P_beta), `beta_power` (raw), `time_ms` (the episode's simulated time, warm-up
     /// included), `episode_seed` (the seed the episode's network was drawn from).
     fn infos<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let infos: Vec<_> = (0..self.env.lanes()).map(|lane| *self.env.info(lane)).collect();
+        let infos: Vec<_> = (0..self.env.lanes())
+            .map(|lane| *self.env.info(lane))
+            .collect();
         let column = |value: fn(&real_env::DbsStepInfo) -> f64| {
             PyArray1::from_iter(py, infos.iter().map(value))
         };

@@ -117,14 +117,18 @@ def test_golden_fixture_error_indices():
 
 
 def real_binary():
-    path = Path(os.environ.get("REAL_BIN", REPO / "target" / "release" / "real"))
+    """The `real` binary: `$REAL_BIN` (which must exist: CI sets it), else the workspace's
+    release build if there is one."""
+    if "REAL_BIN" in os.environ:
+        return Path(os.environ["REAL_BIN"])
+    path = REPO / "target" / "release" / "real"
     return path if path.is_file() else None
 
 
 @pytest.mark.skipif(real_binary() is None, reason="no `real` binary (set REAL_BIN or build real-cli)")
 def test_bgm_simulate_equals_real_bgm():
     args = ["bgm", "--condition", "pd", "--dbs-hz", "130", "--tmax-ms", "1000", "--seed", "1"]
-    out = subprocess.run([real_binary(), *args], check=True, capture_output=True, text=True)
+    out = subprocess.run([str(real_binary()), *args], check=True, capture_output=True, text=True)
     expected = json.loads(out.stdout)
     report = real_gym.bgm.simulate(condition="pd", dbs_hz=130, tmax_ms=1000, seed=1)
     for key in ["ei", "beta_power", "sim_ms", "firing_rates_hz"]:

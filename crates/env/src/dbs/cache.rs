@@ -41,7 +41,8 @@ impl BetaReferenceCache {
     /// The file that holds `config`'s value.
     pub fn file(&self, config: &DbsConfig) -> PathBuf {
         let hash = self.calibration.key_hash(config);
-        self.dir.join(format!("dbs-beta-reference-{hash:016x}.json"))
+        self.dir
+            .join(format!("dbs-beta-reference-{hash:016x}.json"))
     }
 
     /// The calibration the values are computed with.
@@ -89,7 +90,6 @@ impl BetaReferenceCache {
             None => self.calibrate(config),
         }
     }
-
 }
 
 fn read_error(path: &Path, message: String) -> EnvError {
