@@ -1,6 +1,6 @@
 //! The P_beta reference of a DBS config, cached in a folder. [`BetaCalibration::run`]
-//! simulates 16 untreated episodes of 6 s (warm-up included) as one batch, a few seconds of
-//! CPU time, so each configuration's value is computed once and kept in a file named by the
+//! simulates 16 untreated episodes of 6 s (warm-up included) as one batch, about 4.5 s of
+//! CPU time with the default model, so each configuration's value is computed once and kept in a file named by the
 //! hash of its key ([`BetaCalibration::key`]); the key is stored inside too and checked on
 //! every read, so a hash collision or an older simulator's value is never used. The `real`
 //! command keeps its cache in `results/cache/`, the Python package in a user cache folder;

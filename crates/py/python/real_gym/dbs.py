@@ -9,8 +9,8 @@ truncation. Every `[env]` key of the `real` command's DBS configs is a keyword a
 key or value is a `ValueError` that names it.
 
 P_beta is normalised by a reference computed once per model configuration: 16 untreated
-episodes of 6 simulated seconds (warm-up included) run as one batch, about 10 s of one core
-(measured: see the README). It is cached in `cache_dir` (default `default_cache_dir()`), one
+episodes of 6 simulated seconds (warm-up included) run as one batch, about 4.5 s of CPU time
+(the first `make` of a new configuration waits for it; see the README). It is cached in `cache_dir` (default `default_cache_dir()`), one
 small JSON file per configuration, named by the hash of every parameter it depends on, with
 that key inside, checked on read; the `real` command keeps the same files in
 `results/cache/`. Only the model and read-out keys matter (not C, the episode length or the
