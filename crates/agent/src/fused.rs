@@ -50,6 +50,16 @@ mod extension {
             super::composed_bias_activation::<Self>(z, bias, relu)
         }
 
+        /// `a b^T` lane by lane, `a [lanes, m, k]`, `b [lanes, n, k]`: x's gradient `grad W^T`.
+        fn matmul_rhs_transposed(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+            Self::float_matmul(a, Self::float_transpose(b))
+        }
+
+        /// `a^T b` lane by lane, `a [lanes, k, m]`, `b [lanes, k, n]`: W's gradient `x^T grad`.
+        fn matmul_lhs_transposed(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+            Self::float_matmul(Self::float_transpose(a), b)
+        }
+
         /// ReLU's backward from its output: `grad` where `output > 0`, else 0.
         fn relu_mask(output: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self> {
             Self::relu_backward(output, grad)
@@ -109,6 +119,14 @@ mod extension {
 
         fn relu_mask(output: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self> {
             super::ndarray_kernels::relu_mask(output, grad)
+        }
+
+        fn matmul_rhs_transposed(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+            super::ndarray_kernels::lane_matmul(a, b, false, true)
+        }
+
+        fn matmul_lhs_transposed(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+            super::ndarray_kernels::lane_matmul(a, b, true, false)
         }
 
         fn sum_rows(grad: FloatTensor<Self>) -> FloatTensor<Self> {
@@ -204,7 +222,8 @@ mod ndarray_kernels {
     use burn::backend::ops::{ActivationOps, FloatTensorOps};
     use burn::backend::tensor::FloatTensor;
     use burn_ndarray::NdArrayTensor;
-    use ndarray::{ArcArray, Array, IxDyn};
+    use ndarray::linalg::general_mat_mul;
+    use ndarray::{ArcArray, Array, Array3, ArrayView2, ArrayView3, Axis, Ix3, IxDyn};
 
     fn f32_array(t: NdArrayTensor) -> ArcArray<f32, IxDyn> {
         match t {
@@ -251,6 +270,70 @@ mod ndarray_kernels {
             }
         }
         z.into()
+    }
+
+    /// `a b` lane by lane with `a` or `b` transposed, as `float_matmul` of the transposed
+    /// tensor computes it, without its copy: burn's matmul first copies a transposed operand
+    /// into standard layout, while `general_mat_mul` hands matrixmultiply a transposed view's
+    /// strides, and matrixmultiply packs the same values into the same panels either way, so
+    /// the products and their sums are the same, bit for bit (tested below).
+    pub fn lane_matmul(
+        a: FloatTensor<NdArray>,
+        b: FloatTensor<NdArray>,
+        transpose_a: bool,
+        transpose_b: bool,
+    ) -> FloatTensor<NdArray> {
+        let (a, b) = (f32_array(a), f32_array(b));
+        let composed = |a: ArcArray<f32, IxDyn>, b: ArcArray<f32, IxDyn>| {
+            let t = |x: ArcArray<f32, IxDyn>, on: bool| match on {
+                true => NdArray::float_transpose(x.into()),
+                false => x.into(),
+            };
+            NdArray::float_matmul(t(a, transpose_a), t(b, transpose_b))
+        };
+        let (Some([lanes, a_rows, a_cols]), Some([b_lanes, b_rows, b_cols])) =
+            (dims3(&a), dims3(&b))
+        else {
+            return composed(a, b);
+        };
+        let (m, k) = if transpose_a {
+            (a_cols, a_rows)
+        } else {
+            (a_rows, a_cols)
+        };
+        let (k_b, n) = if transpose_b {
+            (b_cols, b_rows)
+        } else {
+            (b_rows, b_cols)
+        };
+        if lanes != b_lanes || k != k_b {
+            return composed(a, b);
+        }
+        fn as3(x: &ArcArray<f32, IxDyn>) -> ArrayView3<'_, f32> {
+            x.view()
+                .into_dimensionality::<Ix3>()
+                .expect("three axes, checked above")
+        }
+        fn matrix<'a>(
+            x: &ArrayView3<'a, f32>,
+            lane: usize,
+            transposed: bool,
+        ) -> ArrayView2<'a, f32> {
+            let m = x.index_axis_move(Axis(0), lane);
+            if transposed { m.reversed_axes() } else { m }
+        }
+        let (a3, b3) = (as3(&a), as3(&b));
+        let mut out = Array3::<f32>::zeros((lanes, m, n));
+        for lane in 0..lanes {
+            general_mat_mul(
+                1.0,
+                &matrix(&a3, lane, transpose_a),
+                &matrix(&b3, lane, transpose_b),
+                0.0,
+                &mut out.index_axis_mut(Axis(0), lane),
+            );
+        }
+        out.into_dyn().into_shared().into()
     }
 
     pub fn relu_mask(
@@ -385,12 +468,12 @@ impl<B: FusedBackend> Backward<B, 3> for LaneLinearGrad {
         }
         if let Some(node) = x_node {
             let weight = state.weight.expect("saved when x is tracked");
-            let grad_x = B::float_matmul(grad.clone(), B::float_transpose(weight));
+            let grad_x = B::matmul_rhs_transposed(grad.clone(), weight);
             grads.register::<B>(node.id, grad_x);
         }
         if let Some(node) = weight_node {
             let x = state.x.expect("saved when the weight is tracked");
-            grads.register::<B>(node.id, B::float_matmul(B::float_transpose(x), grad));
+            grads.register::<B>(node.id, B::matmul_lhs_transposed(x, grad));
         }
     }
 }
