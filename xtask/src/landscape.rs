@@ -365,7 +365,11 @@ mod tests {
             "{}",
             panels[0].lines[5].label
         );
-        let ei = &panels[0].secondary.as_ref().expect("EI on a second axis").lines[0];
+        let ei = &panels[0]
+            .secondary
+            .as_ref()
+            .expect("EI on a second axis")
+            .lines[0];
         assert_eq!(ei.x, c_009.x);
         assert!(ei.mean[1].is_nan(), "30 Hz had no EI");
         let sentence = &sentences(dir.path()).unwrap()[0];

@@ -183,4 +183,3 @@ pub fn real_binary(root: &Path, features: &[&str]) -> Result<PathBuf> {
         .unwrap_or_else(|| root.join("target"));
     Ok(target.join("release/real"))
 }
-

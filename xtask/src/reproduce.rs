@@ -1072,6 +1072,9 @@ mod tests {
         assert_eq!(shown.len(), own.len() - 1, "{main:#?}");
         assert!(shown[0].ends_with(own[1].as_str()) && shown[0].contains(description));
         // The default reading's own Fig. 3 has not run there.
-        assert!(!main.iter().any(|s| s.starts_with("Fig. 3 (a, b)")), "{main:#?}");
+        assert!(
+            !main.iter().any(|s| s.starts_with("Fig. 3 (a, b)")),
+            "{main:#?}"
+        );
     }
 }

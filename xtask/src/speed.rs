@@ -180,8 +180,8 @@ fn run_real(
         _ => out.join(seed_dir_name(&format!("nchain-{algo}"), 1)),
     };
     let path = summary_dir.join(SUMMARY);
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let s: serde_json::Value = serde_json::from_str(&text)?;
     let number = |key: &str| s[key].as_f64().unwrap_or(f64::NAN);
     Ok(RealRun {
