@@ -38,7 +38,12 @@ mod extension {
             bias: FloatTensor<Self>,
             relu: bool,
         ) -> FloatTensor<Self> {
-            Self::bias_activation(Self::float_matmul(x, weight), bias, relu)
+            Self::bias_activation(Self::lane_matmul(x, weight), bias, relu)
+        }
+
+        /// `a b` lane by lane, `a [lanes, m, k]`, `b [lanes, k, n]`: a layer's product.
+        fn lane_matmul(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+            Self::float_matmul(a, b)
         }
 
         /// `z + b` (b broadcast over the rows), then ReLU if `relu`.
@@ -119,6 +124,10 @@ mod extension {
 
         fn relu_mask(output: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self> {
             super::ndarray_kernels::relu_mask(output, grad)
+        }
+
+        fn lane_matmul(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+            super::ndarray_kernels::lane_matmul(a, b, false, false)
         }
 
         fn matmul_rhs_transposed(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
@@ -214,16 +223,18 @@ fn action_indices<B: Backend>(like: &FloatTensor<B>, actions: Vec<i64>) -> IntTe
 
 /// Single passes over NdArray's f32 arrays, each computing exactly what the composed NdArray
 /// ops compute (same operations on each element, in the same order), without their
-/// temporaries: the broadcast add allocates, ReLU's backward builds a mask array, and
-/// `sum_axis` over the rows adds one whole row array at a time.
+/// temporaries: the broadcast add allocates, ReLU's backward builds a mask array,
+/// `sum_axis` over the rows adds one whole row array at a time, and `matmul` copies a
+/// transposed operand, then packs both for matrixmultiply ([`crate::gemm`] does neither).
 #[allow(deprecated)]
 mod ndarray_kernels {
     use burn::backend::NdArray;
     use burn::backend::ops::{ActivationOps, FloatTensorOps};
     use burn::backend::tensor::FloatTensor;
     use burn_ndarray::NdArrayTensor;
-    use ndarray::linalg::general_mat_mul;
-    use ndarray::{ArcArray, Array, Array3, ArrayView2, ArrayView3, Axis, Ix3, IxDyn};
+    use ndarray::{ArcArray, Array, IxDyn};
+
+    use crate::gemm::{self, Strided};
 
     fn f32_array(t: NdArrayTensor) -> ArcArray<f32, IxDyn> {
         match t {
@@ -272,11 +283,9 @@ mod ndarray_kernels {
         z.into()
     }
 
-    /// `a b` lane by lane with `a` or `b` transposed, as `float_matmul` of the transposed
-    /// tensor computes it, without its copy: burn's matmul first copies a transposed operand
-    /// into standard layout, while `general_mat_mul` hands matrixmultiply a transposed view's
-    /// strides, and matrixmultiply packs the same values into the same panels either way, so
-    /// the products and their sums are the same, bit for bit (tested below).
+    /// `a b` lane by lane, `a` or `b` optionally transposed, by [`crate::gemm`]: the values
+    /// of `float_matmul` (of the transposed tensor), without its copy of a transposed operand
+    /// into standard layout or matrixmultiply's packing.
     pub fn lane_matmul(
         a: FloatTensor<NdArray>,
         b: FloatTensor<NdArray>,
@@ -284,56 +293,50 @@ mod ndarray_kernels {
         transpose_b: bool,
     ) -> FloatTensor<NdArray> {
         let (a, b) = (f32_array(a), f32_array(b));
-        let composed = |a: ArcArray<f32, IxDyn>, b: ArcArray<f32, IxDyn>| {
-            let t = |x: ArcArray<f32, IxDyn>, on: bool| match on {
-                true => NdArray::float_transpose(x.into()),
-                false => x.into(),
-            };
-            NdArray::float_matmul(t(a, transpose_a), t(b, transpose_b))
-        };
         let (Some([lanes, a_rows, a_cols]), Some([b_lanes, b_rows, b_cols])) =
             (dims3(&a), dims3(&b))
         else {
-            return composed(a, b);
+            return composed_matmul(a, b, transpose_a, transpose_b);
         };
-        let (m, k) = if transpose_a {
-            (a_cols, a_rows)
-        } else {
-            (a_rows, a_cols)
-        };
-        let (k_b, n) = if transpose_b {
-            (b_cols, b_rows)
-        } else {
-            (b_rows, b_cols)
-        };
-        if lanes != b_lanes || k != k_b {
-            return composed(a, b);
+        let (a_data, b_data) = (
+            a.as_slice().expect("standard layout"),
+            b.as_slice().expect("standard layout"),
+        );
+        let a0 = Strided::stored(a_data, a_rows, a_cols, transpose_a);
+        let b0 = Strided::stored(b_data, b_rows, b_cols, transpose_b);
+        if lanes != b_lanes || a0.cols != b0.rows {
+            return composed_matmul(a, b, transpose_a, transpose_b);
         }
-        fn as3(x: &ArcArray<f32, IxDyn>) -> ArrayView3<'_, f32> {
-            x.view()
-                .into_dimensionality::<Ix3>()
-                .expect("three axes, checked above")
-        }
-        fn matrix<'a>(
-            x: &ArrayView3<'a, f32>,
-            lane: usize,
-            transposed: bool,
-        ) -> ArrayView2<'a, f32> {
-            let m = x.index_axis_move(Axis(0), lane);
-            if transposed { m.reversed_axes() } else { m }
-        }
-        let (a3, b3) = (as3(&a), as3(&b));
-        let mut out = Array3::<f32>::zeros((lanes, m, n));
-        for lane in 0..lanes {
-            general_mat_mul(
-                1.0,
-                &matrix(&a3, lane, transpose_a),
-                &matrix(&b3, lane, transpose_b),
-                0.0,
-                &mut out.index_axis_mut(Axis(0), lane),
+        let (m, n) = (a0.rows, b0.cols);
+        let mut out = Vec::with_capacity(lanes * m * n);
+        let mut scratch = Vec::new();
+        let a_lanes = a_data.chunks_exact(a_rows * a_cols);
+        let b_lanes = b_data.chunks_exact(b_rows * b_cols);
+        for (a, b) in a_lanes.zip(b_lanes) {
+            let (a, b) = (
+                Strided::stored(a, a_rows, a_cols, transpose_a),
+                Strided::stored(b, b_rows, b_cols, transpose_b),
             );
+            gemm::matmul(a, b, &mut out, &mut scratch);
         }
-        out.into_dyn().into_shared().into()
+        Array::from_shape_vec(IxDyn(&[lanes, m, n]), out)
+            .expect("lanes * m * n values")
+            .into_shared()
+            .into()
+    }
+
+    /// NdArray's own `float_matmul` of the (transposed) operands.
+    fn composed_matmul(
+        a: ArcArray<f32, IxDyn>,
+        b: ArcArray<f32, IxDyn>,
+        transpose_a: bool,
+        transpose_b: bool,
+    ) -> FloatTensor<NdArray> {
+        let t = |x: ArcArray<f32, IxDyn>, on: bool| match on {
+            true => NdArray::float_transpose(x.into()),
+            false => x.into(),
+        };
+        NdArray::float_matmul(t(a, transpose_a), t(b, transpose_b))
     }
 
     pub fn relu_mask(
@@ -493,7 +496,7 @@ impl<B: Backend + FusedBackend, C: CheckpointStrategy> FusedBackend for Autodiff
         {
             OpsKind::Tracked(prep) => {
                 let (x, weight, bias) = (x.into_primitive(), weight.into_primitive(), bias);
-                let z = B::float_matmul(x.clone(), weight.clone());
+                let z = B::lane_matmul(x.clone(), weight.clone());
                 let out = B::bias_activation(z, bias.into_primitive(), relu);
                 let state = LaneLinearState {
                     x: weight_tracked.then_some(x),

@@ -9,6 +9,7 @@ pub mod backend;
 pub mod config;
 mod error;
 mod fused;
+mod gemm;
 pub mod learner;
 pub mod optim;
 pub mod qnet;
