@@ -366,8 +366,12 @@ impl QLearner {
             obs_dim: self.obs_dim,
             ensemble: self.ensemble,
         };
-        let mut online: Vec<OnlineBatch> = (0..steps).map(|_| OnlineBatch::default()).collect();
-        let mut target = TargetBatch::default();
+        let rows = self.lanes * b;
+        let extras = self.ensemble.extras_per_transition();
+        let mut online: Vec<OnlineBatch> = (0..steps)
+            .map(|_| OnlineBatch::with_capacity(rows, self.obs_dim, extras))
+            .collect();
+        let mut target = TargetBatch::with_capacity(steps * rows, self.obs_dim);
         // Lane-outer: each lane draws its minibatches in step order from its own stream, as
         // separate steps would, and its target rows stay contiguous.
         let lanes = self.replays.iter().zip(self.replay_rngs.iter_mut());

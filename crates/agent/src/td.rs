@@ -154,6 +154,17 @@ pub struct OnlineBatch {
     pub extras: Vec<f32>,
 }
 
+impl OnlineBatch {
+    /// An empty batch with room for `rows` transitions, so gathering never reallocates.
+    pub fn with_capacity(rows: usize, obs_dim: usize, extras: usize) -> Self {
+        Self {
+            obs: Vec::with_capacity(rows * obs_dim),
+            actions: Vec::with_capacity(rows),
+            extras: Vec::with_capacity(rows * extras),
+        }
+    }
+}
+
 /// The target side of the minibatches of a round, lane-major: lane `l` holds the rows of
 /// minibatch 0, then 1, ... of that lane.
 #[derive(Debug, Default, Clone)]
@@ -166,6 +177,18 @@ pub struct TargetBatch {
     pub rewards: Vec<f32>,
     /// `[lanes, rows]`: 0 where the transition is terminal, else 1.
     pub continues: Vec<f32>,
+}
+
+impl TargetBatch {
+    /// An empty batch with room for `rows` transitions, so gathering never reallocates.
+    pub fn with_capacity(rows: usize, obs_dim: usize) -> Self {
+        Self {
+            next_obs: Vec::with_capacity(rows * obs_dim),
+            next_actions: Vec::with_capacity(rows),
+            rewards: Vec::with_capacity(rows),
+            continues: Vec::with_capacity(rows),
+        }
+    }
 }
 
 /// Sizes of a lane-major minibatch; `lanes` counts seeds (one replay each).
