@@ -171,6 +171,26 @@ fn per_seed_returns(path: &Path, key_column: usize) -> Result<BTreeMap<String, V
     Ok(out)
 }
 
+/// The verdict on a claim of no harm from the intervals of `after - before`: it holds when
+/// every interval excludes a drop larger than [`DELAY_MARGIN`], fails when one lies wholly
+/// below zero, and is undecided when an interval reaches past the margin without excluding
+/// zero.
+fn no_harm(differences: &[Difference]) -> &'static str {
+    if differences.is_empty() {
+        "not testable here"
+    } else if differences.iter().any(|d| d.clearly_negative()) {
+        "not reproduced"
+    } else if differences.iter().all(|d| d.ci95.0 >= -DELAY_MARGIN) {
+        "reproduced"
+    } else {
+        "not decided by these seeds"
+    }
+}
+
+/// The largest drop of N-Chain's final return (best 10) that still counts as handling the
+/// delays: a tenth of the best return.
+const DELAY_MARGIN: f64 = 1.0;
+
 fn verdict(held: usize, of: usize) -> &'static str {
     match (held, of) {
         (_, 0) => "not testable here",
@@ -449,7 +469,7 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
             })
             .unwrap_or_default();
         let judge = |runs: &BTreeMap<String, Vec<f64>>| {
-            let mut lower = 0;
+            let mut differences = Vec::new();
             let mut shown = Vec::new();
             let mut by_lambda: Vec<(&String, &Vec<f64>)> = runs.iter().collect();
             by_lambda.sort_by(|x, y| {
@@ -457,24 +477,36 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
                 key(x.0).total_cmp(&key(y.0))
             });
             for (lambda, returns) in by_lambda {
-                if let Some((change, d, p)) = unpaired_change(&no_delay, returns) {
-                    lower += usize::from(change == Change::Lower);
+                if let Some((_, d, p)) = unpaired_change(&no_delay, returns) {
                     shown.push(format!("lambda {lambda}: {}, P = {p:.2}", show(&d)));
+                    differences.push(d);
                 }
             }
-            (lower, shown)
+            (differences, shown)
         };
-        let (standard_lower, standard_shown) = judge(&standard);
-        let (real_lower, real_shown) = judge(&real);
-        let tested = !no_delay.is_empty() && !real_shown.is_empty();
+        let (standard_d, standard_shown) = judge(&standard);
+        let (real_d, real_shown) = judge(&real);
+        let counts = |d: &[Difference]| {
+            let lower = d.iter().filter(|d| d.clearly_negative()).count();
+            let within = d.iter().filter(|d| d.ci95.0 >= -DELAY_MARGIN).count();
+            (lower, within, d.len())
+        };
+        let (real_lower, real_within, delays) = counts(&real_d);
+        let (standard_lower, standard_within, standard_delays) = counts(&standard_d);
+        let real_verdict = match no_delay.is_empty() {
+            true => "not testable here",
+            false => no_harm(&real_d),
+        };
         out.push(format!(
             "Delayed feedback: the paper finds that training with varying episodic delays handles \
              them. Here, Adam LMCDQN's final return under Poisson delays (mean lambda episodes) \
              against the same strategy without delay (N = {delay_n}, `sweeps/fig1b-lmcdqn`), by \
              the unpaired rule (difference of means with a 95% bootstrap interval, and the \
-             probability that the delayed run does better): standard training {}; REAL {}. REAL \
-             falls below the no-delay run at {real_lower} delay(s), standard training at \
-             {standard_lower}: {}.",
+             probability that the delayed run does better): standard training {}; REAL {}. Read \
+             as a claim of no harm, with a margin of {DELAY_MARGIN} (a tenth of the chain's \
+             best return): REAL's interval lies wholly below zero at {real_lower} of {delays} \
+             delays and excludes a drop beyond the margin at {real_within} (standard training: \
+             {standard_lower} and {standard_within} of {standard_delays}): {real_verdict}.",
             if standard_shown.is_empty() {
                 "-".to_string()
             } else {
@@ -485,7 +517,6 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
             } else {
                 real_shown.join("; ")
             },
-            verdict(usize::from(tested && real_lower == 0), usize::from(tested))
         ));
     }
     Ok(out)
@@ -667,6 +698,23 @@ mod tests {
 
     fn shifted(by: f64) -> Vec<f64> {
         SPREAD.iter().map(|v| v + by).collect()
+    }
+
+    #[test]
+    fn no_harm_needs_every_interval_inside_the_margin() {
+        let d = |lo: f64, hi: f64| Difference {
+            mean: (lo + hi) / 2.0,
+            ci95: (lo, hi),
+        };
+        assert_eq!(no_harm(&[d(-0.8, 2.8), d(-0.4, 3.0)]), "reproduced");
+        // Wide intervals that neither exclude zero nor a large drop decide nothing.
+        assert_eq!(
+            no_harm(&[d(-0.8, 2.8), d(-2.9, 2.9)]),
+            "not decided by these seeds"
+        );
+        // One clear drop fails the claim, however the others look.
+        assert_eq!(no_harm(&[d(-0.8, 2.8), d(-0.9, -0.1)]), "not reproduced");
+        assert_eq!(no_harm(&[]), "not testable here");
     }
 
     #[test]
