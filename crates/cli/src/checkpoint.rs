@@ -10,7 +10,7 @@ use real_robust::TrainerState;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::output::write_atomic;
+use crate::output::{write_atomic, write_postcard};
 
 /// Where a run writes.
 #[derive(Debug, Clone, PartialEq)]
@@ -126,7 +126,6 @@ impl<E: VecEnv + Serialize + DeserializeOwned> Checkpoint<E> {
 
     /// Writes `dir/checkpoint.bin` atomically.
     pub fn write(&self, dir: &Path) -> Result<()> {
-        let bytes = postcard::to_stdvec(self).context("cannot serialise checkpoint")?;
-        Ok(write_atomic(&dir.join(CHECKPOINT), &bytes)?)
+        write_postcard(&dir.join(CHECKPOINT), self)
     }
 }

@@ -18,6 +18,16 @@ use crate::config::RunConfig;
 /// Every file the binary writes goes through it (temporary file, then rename).
 pub use real_env::write_atomic;
 
+/// Writes `value` to `path` in postcard, atomically, serialised straight into the file: held
+/// in memory whole, the bytes of ten lanes' replays were a third of a run's peak RSS.
+pub fn write_postcard<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    Ok(real_env::write_atomic_with(path, |w| {
+        postcard::to_io(value, w)
+            .map(drop)
+            .map_err(std::io::Error::other)
+    })?)
+}
+
 /// `env_step,grad_step,mean_return,return_0..return_{k-1}`, one row per evaluation.
 pub fn evals_csv(evals: &[EvalRecord]) -> String {
     let mut out = String::from("env_step,grad_step,mean_return");

@@ -4,7 +4,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use real_agent::{BackendKind, build_agent, flush_denormals};
 use real_env::{DbsVecEnv, EnvLanes, NChain};
@@ -20,7 +20,7 @@ use crate::checkpoint::{Checkpoint, RunLayout};
 use crate::config::{EnvConfig, RunConfig};
 use crate::output::{
     FailedSummary, RunFailure, RunIdentity, Summary, attack_csv, attacker_evals_csv, delays_csv,
-    evals_csv, final_return, process_usage, write_atomic, write_timelines,
+    evals_csv, final_return, process_usage, write_atomic, write_postcard, write_timelines,
 };
 
 #[derive(clap::Args)]
@@ -311,9 +311,10 @@ fn train_and_test<E: RunEnv>(
         &mut attack_progress(config),
     )?;
     if let Some(attacker) = &tests.attacker {
-        let bytes = postcard::to_stdvec(&attacker.agent.snapshot()?)
-            .context("cannot serialise the attacker")?;
-        write_atomic(&layout.checkpoint_dir.join(ATTACKER), &bytes)?;
+        write_postcard(
+            &layout.checkpoint_dir.join(ATTACKER),
+            &attacker.agent.snapshot()?,
+        )?;
     }
     if config.robust.is_some() {
         write_atomic(

@@ -25,7 +25,7 @@ pub use dbs::{
     DbsStepInfo, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES, action_frequency_hz,
 };
 pub use error::{CsvProblem, EnvError};
-pub use files::write_atomic;
+pub use files::{write_atomic, write_atomic_with};
 pub use nchain::oracle as nchain_oracle;
 pub use nchain::{NChain, NChainConfig};
 pub use prmdp::{Actor, CoinRng, MixedStep, PrMdp};
