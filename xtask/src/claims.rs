@@ -180,11 +180,16 @@ fn no_harm(differences: &[Difference]) -> &'static str {
         "not testable here"
     } else if differences.iter().any(|d| d.clearly_negative()) {
         "not reproduced"
-    } else if differences.iter().all(|d| d.ci95.0 >= -DELAY_MARGIN) {
+    } else if differences.iter().all(within_margin) {
         "reproduced"
     } else {
         "not decided by these seeds"
     }
+}
+
+/// Whether the interval excludes a drop larger than [`DELAY_MARGIN`].
+fn within_margin(d: &Difference) -> bool {
+    d.ci95.0 >= -DELAY_MARGIN
 }
 
 /// The largest drop of N-Chain's final return (best 10) that still counts as handling the
@@ -488,15 +493,11 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
         let (real_d, real_shown) = judge(&real);
         let counts = |d: &[Difference]| {
             let lower = d.iter().filter(|d| d.clearly_negative()).count();
-            let within = d.iter().filter(|d| d.ci95.0 >= -DELAY_MARGIN).count();
+            let within = d.iter().filter(|d| within_margin(d)).count();
             (lower, within, d.len())
         };
         let (real_lower, real_within, delays) = counts(&real_d);
         let (standard_lower, standard_within, standard_delays) = counts(&standard_d);
-        let real_verdict = match no_delay.is_empty() {
-            true => "not testable here",
-            false => no_harm(&real_d),
-        };
         out.push(format!(
             "Delayed feedback: the paper finds that training with varying episodic delays handles \
              them. Here, Adam LMCDQN's final return under Poisson delays (mean lambda episodes) \
@@ -506,7 +507,7 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
              as a claim of no harm, with a margin of {DELAY_MARGIN} (a tenth of the chain's \
              best return): REAL's interval lies wholly below zero at {real_lower} of {delays} \
              delays and excludes a drop beyond the margin at {real_within} (standard training: \
-             {standard_lower} and {standard_within} of {standard_delays}): {real_verdict}.",
+             {standard_lower} and {standard_within} of {standard_delays}): {}.",
             if standard_shown.is_empty() {
                 "-".to_string()
             } else {
@@ -517,6 +518,7 @@ pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
             } else {
                 real_shown.join("; ")
             },
+            no_harm(&real_d)
         ));
     }
     Ok(out)
