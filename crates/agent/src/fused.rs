@@ -1,12 +1,16 @@
-//! Two Burn ops for the hot path: `lane_linear`, one layer (`x W + b`, then ReLU on hidden
-//! layers), and `squared_td_loss`, a single Q-function's TD loss.
+//! Three Burn ops for the hot path: `lane_linear`, one layer (`x W + b`, then ReLU on hidden
+//! layers), `lane_mlp`, a whole plain MLP whose parameters are one `[lanes, n]` tensor, and
+//! `squared_td_loss`, a single Q-function's TD loss.
 //!
 //! Composed from tensor ops, a layer is three autodiff nodes (matmul, broadcast add, relu) and
 //! the loss five (gather, sub, square, sum, div), each paying Burn's dispatch, graph and
 //! gradient-map bookkeeping, which for this project's tiny tensors costs more than the
 //! arithmetic. As a backend extension each is one node whose forward and backward call the
-//! backend's kernels directly. On NdArray the element-wise steps are single passes instead of
-//! allocating ops. Every step computes what the composed ops compute, the same operations in
+//! backend's kernels directly. `lane_mlp` goes one step further: the whole network is one
+//! node on one parameter tensor, so autodiff registers one node and one gradient per network
+//! and the optimizer makes one pass, where a node per layer and a tensor per weight and bias
+//! paid that bookkeeping per layer and per tensor. On NdArray the element-wise steps are
+//! single passes instead of allocating ops. Every step computes what the composed ops compute, the same operations in
 //! the same order, so results are bit for bit those of the composed ops (tested below):
 //! fusing changes the cost of a run, never its numbers.
 
@@ -16,7 +20,8 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::{FloatTensor, IndexingUpdateOp, IntTensor};
 use burn::backend::{Autodiff, Backend, Dispatch, TensorMetadata};
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::{Slice, Tensor, TensorData};
+use std::ops::Range;
 
 #[allow(deprecated)] // NdArray is deprecated upstream but still the design's default backend.
 mod extension {
@@ -25,9 +30,9 @@ mod extension {
     use burn::backend::tensor::FloatTensor;
     use burn::backend::{Backend, NdArray, backend_extension};
 
-    /// The two fused ops and their element-wise steps, each step defaulting to the
+    /// The three fused ops and their element-wise steps, each step defaulting to the
     /// backend's own ops; NdArray replaces the steps with single passes
-    /// ([`super::ndarray_kernels`]). Autodiff overrides the two ops (one node each).
+    /// ([`super::ndarray_kernels`]). Autodiff overrides the three ops (one node each).
     #[cfg_attr(feature = "flex", backend_extension(NdArray, Flex, Autodiff))]
     #[cfg_attr(not(feature = "flex"), backend_extension(NdArray, Autodiff))]
     pub trait FusedBackend: Backend {
@@ -39,6 +44,19 @@ mod extension {
             relu: bool,
         ) -> FloatTensor<Self> {
             Self::bias_activation(Self::lane_matmul(x, weight), bias, relu)
+        }
+
+        /// The plain MLP of layer sizes `sizes` (ReLU after every hidden layer) on
+        /// `x [lanes, rows, sizes[0]]`, lane `k`'s parameters the row `k` of `params`
+        /// `[lanes, n]`: W1, b1, W2, b2, ... as [`super::layer_blocks`] lays them out. Each
+        /// layer is [`FusedBackend::lane_linear`] on its blocks of the row (autodiff makes
+        /// the whole network one node).
+        fn lane_mlp(
+            x: FloatTensor<Self>,
+            params: FloatTensor<Self>,
+            sizes: Vec<usize>,
+        ) -> FloatTensor<Self> {
+            super::mlp_forward::<Self>(x, &params, &sizes, None)
         }
 
         /// `a b` lane by lane, `a [lanes, m, k]`, `b [lanes, k, n]`: a layer's product.
@@ -442,6 +460,144 @@ mod ndarray_kernels {
     }
 }
 
+/// Where one layer's parameters lie in a lane's row of a flat MLP's parameters: the weight
+/// `[fan_in, fan_out]` row-major from `offset`, then the bias `[fan_out]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayerBlock {
+    pub fan_in: usize,
+    pub fan_out: usize,
+    pub offset: usize,
+}
+
+impl LayerBlock {
+    pub fn weight(&self) -> Range<usize> {
+        self.offset..self.offset + self.fan_in * self.fan_out
+    }
+
+    pub fn bias(&self) -> Range<usize> {
+        let start = self.weight().end;
+        start..start + self.fan_out
+    }
+}
+
+/// The blocks of the layers of sizes `[input, hidden..., outputs]`, in order, one after
+/// another: the last one's bias ends at the row's length.
+pub fn layer_blocks(sizes: &[usize]) -> Vec<LayerBlock> {
+    let mut offset = 0;
+    sizes
+        .windows(2)
+        .map(|pair| {
+            let block = LayerBlock {
+                fan_in: pair[0],
+                fan_out: pair[1],
+                offset,
+            };
+            offset = block.bias().end;
+            block
+        })
+        .collect()
+}
+
+/// The length of a lane's row of parameters laid out in `blocks`.
+pub fn row_len(blocks: &[LayerBlock]) -> usize {
+    blocks.last().map_or(0, |block| block.bias().end)
+}
+
+/// Every lane's `range` of `params [lanes, n]`, as `[lanes, rows, cols]` (a copy in standard
+/// layout, which the layer's kernels read directly).
+fn param_block<B: Backend>(
+    params: &FloatTensor<B>,
+    range: Range<usize>,
+    rows: usize,
+    cols: usize,
+) -> FloatTensor<B> {
+    let lanes = params.shape().as_slice()[0];
+    let block = B::float_slice(params.clone(), &[Slice::from(0..lanes), Slice::from(range)]);
+    B::float_reshape(block, [lanes, rows, cols].into())
+}
+
+/// The MLP forward pass of [`FusedBackend::lane_mlp`], layer by layer; with `inputs`, each
+/// layer's input is pushed on it (what the backward pass needs: the first layer's `x`, and
+/// every later layer's input is the ReLU output of the one before).
+fn mlp_forward<B: FusedBackend>(
+    mut x: FloatTensor<B>,
+    params: &FloatTensor<B>,
+    sizes: &[usize],
+    mut inputs: Option<&mut Vec<FloatTensor<B>>>,
+) -> FloatTensor<B> {
+    let blocks = layer_blocks(sizes);
+    let hidden = blocks.len().saturating_sub(1);
+    for (idx, block) in blocks.iter().enumerate() {
+        let weight = param_block::<B>(params, block.weight(), block.fan_in, block.fan_out);
+        let bias = param_block::<B>(params, block.bias(), 1, block.fan_out);
+        if let Some(inputs) = inputs.as_deref_mut() {
+            inputs.push(x.clone());
+        }
+        x = B::lane_linear(x, weight, bias, idx < hidden);
+    }
+    x
+}
+
+/// The backward pass of the fused MLP: every layer's gradients exactly as a chain of
+/// [`LaneLinearGrad`] computes them, written into one `[lanes, n]` gradient of the flat
+/// parameters.
+#[derive(Debug)]
+struct LaneMlpGrad {
+    sizes: Vec<usize>,
+}
+
+#[derive(Debug, Clone)]
+struct LaneMlpState<B: Backend> {
+    params: FloatTensor<B>,
+    /// Each layer's input: `x`, then the hidden layers' ReLU outputs.
+    inputs: Vec<FloatTensor<B>>,
+}
+
+impl<B: FusedBackend> Backward<B, 2> for LaneMlpGrad {
+    type State = LaneMlpState<B>;
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [x_node, params_node] = ops.parents;
+        let LaneMlpState { params, inputs } = ops.state;
+        let lanes = params.shape().as_slice()[0];
+        let blocks = layer_blocks(&self.sizes);
+        let hidden = blocks.len().saturating_sub(1);
+        // Last layer first, each bias before its weight; reversed at the end into row order.
+        let mut param_grads = Vec::with_capacity(2 * blocks.len());
+        // The gradient of the current layer's output, then (when needed) of its input.
+        let mut grad = Some(grads.consume::<B>(&ops.node));
+        for (idx, block) in blocks.iter().enumerate().rev() {
+            let Some(mut layer_grad) = grad.take() else {
+                break;
+            };
+            // A fused layer's order: relu's backward, the bias, x's gradient, W's.
+            if idx < hidden {
+                layer_grad = B::relu_mask(inputs[idx + 1].clone(), layer_grad);
+            }
+            if params_node.is_some() {
+                let bias = B::sum_rows(layer_grad.clone());
+                param_grads.push(B::float_reshape(bias, [lanes, block.fan_out].into()));
+            }
+            if idx > 0 || x_node.is_some() {
+                let weight = param_block::<B>(&params, block.weight(), block.fan_in, block.fan_out);
+                grad = Some(B::matmul_rhs_transposed(layer_grad.clone(), weight));
+            }
+            if params_node.is_some() {
+                let weight = B::matmul_lhs_transposed(inputs[idx].clone(), layer_grad);
+                let len = block.fan_in * block.fan_out;
+                param_grads.push(B::float_reshape(weight, [lanes, len].into()));
+            }
+        }
+        if let (Some(node), Some(grad_x)) = (x_node, grad) {
+            grads.register::<B>(node.id, grad_x);
+        }
+        if let Some(node) = params_node {
+            param_grads.reverse();
+            grads.register::<B>(node.id, B::float_cat(param_grads, 1));
+        }
+    }
+}
+
 /// The backward pass of one fused layer; its state holds what the gradients need: `x` (for
 /// W's gradient), `W` (for x's) and, after a ReLU, the output (for its mask).
 #[derive(Debug)]
@@ -514,6 +670,33 @@ impl<B: Backend + FusedBackend, C: CheckpointStrategy> FusedBackend for Autodiff
         }
     }
 
+    fn lane_mlp(
+        x: FloatTensor<Self>,
+        params: FloatTensor<Self>,
+        sizes: Vec<usize>,
+    ) -> FloatTensor<Self> {
+        let grad = LaneMlpGrad {
+            sizes: sizes.clone(),
+        };
+        match grad
+            .prepare::<C>([x.node(), params.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let params = params.into_primitive();
+                let mut inputs = Vec::with_capacity(sizes.len());
+                let out = mlp_forward::<B>(x.into_primitive(), &params, &sizes, Some(&mut inputs));
+                prep.finish(LaneMlpState { params, inputs }, out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::lane_mlp(
+                x.into_primitive(),
+                params.into_primitive(),
+                sizes,
+            )),
+        }
+    }
+
     fn squared_td_loss(
         q: FloatTensor<Self>,
         target: FloatTensor<Self>,
@@ -568,6 +751,16 @@ pub fn lane_linear(x: Tensor<3>, weight: Tensor<3>, bias: Tensor<3>, relu: bool)
         weight.into_dispatch(),
         bias.into_dispatch(),
         relu,
+    ))
+}
+
+/// The plain MLP of layer sizes `sizes` on `x [lanes, rows, sizes[0]]`, lane `k`'s
+/// parameters row `k` of `params [lanes, n]` (laid out by [`layer_blocks`]), as one op.
+pub fn lane_mlp(x: Tensor<3>, params: Tensor<2>, sizes: &[usize]) -> Tensor<3> {
+    Tensor::from_dispatch(<Dispatch as FusedBackend>::lane_mlp(
+        x.into_dispatch(),
+        params.into_dispatch(),
+        sizes.to_vec(),
     ))
 }
 
@@ -708,6 +901,70 @@ mod tests {
     #[test]
     fn fused_td_loss_equals_composed_loss_bit_for_bit() {
         on_every_backend(loss_matches_composed);
+    }
+
+    /// The fused MLP against the same layers as separate tensors, each a fused layer (the
+    /// chain of [`LaneLinearGrad`] nodes), on a loss weighting every output differently: the
+    /// outputs and every gradient (the flat one split back into its blocks) agree bit for
+    /// bit, and so do the untracked outputs.
+    fn mlp_matches_layers(device: Device, lanes: usize, hidden: &[usize]) {
+        let rows = 5;
+        let mut sizes = vec![3];
+        sizes.extend(hidden);
+        sizes.push(2);
+        let blocks = layer_blocks(&sizes);
+        let layers: Vec<(Tensor<3>, Tensor<3>)> = blocks
+            .iter()
+            .enumerate()
+            .map(|(idx, block)| {
+                let seed = 20 + 2 * idx as u64;
+                let w = random([lanes, block.fan_in, block.fan_out], &device, seed);
+                let b = random([lanes, 1, block.fan_out], &device, seed + 1);
+                (w.require_grad(), b.require_grad())
+            })
+            .collect();
+        let row_blocks = |w: &Tensor<3>, b: &Tensor<3>| {
+            let len = w.dims()[1] * w.dims()[2];
+            [w.clone().reshape([lanes, len]), b.clone().reshape([lanes, b.dims()[2]])]
+        };
+        let flat_values = Tensor::cat(
+            layers.iter().flat_map(|(w, b)| row_blocks(w, b)).collect(),
+            1,
+        );
+        let flat = Tensor::<2>::from_data(flat_values.into_data(), &device).require_grad();
+        let x = random([lanes, rows, sizes[0]], &device, 19);
+        let weights = random([lanes, rows, 2], &device, 18);
+
+        let fused = lane_mlp(x.clone(), flat.clone(), &sizes);
+        let mut layered = x.clone();
+        for (idx, (w, b)) in layers.iter().enumerate() {
+            layered = lane_linear(layered, w.clone(), b.clone(), idx + 1 < layers.len());
+        }
+        assert_eq!(bits(fused.clone()), bits(layered.clone()));
+        let untracked = lane_mlp(x, flat.clone().detach(), &sizes);
+        assert_eq!(bits(untracked), bits(layered.clone()));
+
+        let fused_grads = (fused * weights.clone()).sum().backward();
+        let layered_grads = (layered * weights).sum().backward();
+        let flat_grad = flat.grad(&fused_grads).expect("flat gradient");
+        for ((w, b), block) in layers.iter().zip(&blocks) {
+            for (t, range) in [(w, block.weight()), (b, block.bias())] {
+                let part = flat_grad.clone().slice([0..lanes, range]).reshape(t.dims());
+                let layered = t.grad(&layered_grads).expect("layer gradient");
+                assert_eq!(bits(part), bits(layered));
+            }
+        }
+    }
+
+    #[test]
+    fn the_fused_mlp_equals_its_layers_bit_for_bit() {
+        for &backend in BackendKind::BUILT {
+            for lanes in [1, 3] {
+                for hidden in [&[4][..], &[4, 6]] {
+                    mlp_matches_layers(backend.autodiff_device().unwrap(), lanes, hidden);
+                }
+            }
+        }
     }
 
     #[test]

@@ -423,7 +423,7 @@ impl QLearner {
                 );
             }
             let grads = GradientsParams::from_grads(loss.backward(), &self.online);
-            let network = std::mem::replace(&mut self.online, QNetwork { layers: Vec::new() });
+            let network = std::mem::replace(&mut self.online, QNetwork::placeholder());
             self.online = self.optimizer.step(self.config.lr, network, grads);
             self.counters.grad_steps += 1;
         }
@@ -522,6 +522,7 @@ impl QLearner {
         self.target = QNetwork::from_host(&self.shape, &snap.target, &self.device.clone().inner())?;
         self.acting = None;
         let bytes = burn::tensor::Bytes::from_bytes_vec(std::mem::take(&mut snap.optimizer));
+        check_optimizer_record(bytes.clone(), &self.shape.param_shapes())?;
         let fresh = std::mem::replace(&mut self.optimizer, ModuleOptimizer::from(NoOptimizer));
         self.optimizer = fresh
             .from_bytes(bytes)
@@ -544,6 +545,29 @@ impl QLearner {
 }
 
 const WEIGHT_NOISE: &str = "weight-noise";
+
+/// Errs unless every tensor of an optimizer record belongs to a parameter of the network
+/// (`param_shapes`, by id) and has its shape. Burn would load the state of a parameter of
+/// another shape, such as one of the six tensors a plain network had before its parameters
+/// became one, and panic at the next step.
+fn check_optimizer_record(
+    bytes: burn::tensor::Bytes,
+    param_shapes: &[Vec<usize>],
+) -> Result<(), AgentError> {
+    let error = |what: String| AgentError::Checkpoint(format!("optimizer record: {what}"));
+    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| error(format!("{e:?}")))?;
+    for tensor in reader.into_tensors().map_err(|e| error(format!("{e:?}")))? {
+        let expected = tensor.param_id.and_then(|id| param_shapes.get(id as usize));
+        if expected.is_none_or(|dims| dims.as_slice() != tensor.shape.as_slice()) {
+            return Err(error(format!(
+                "`{}` {:?} fits no parameter of this network (saved by another version?)",
+                tensor.name,
+                tensor.shape.as_slice()
+            )));
+        }
+    }
+    Ok(())
+}
 
 /// Placeholder while the real optimizer is moved out and back in during a restore.
 #[derive(Clone)]

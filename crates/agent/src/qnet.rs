@@ -5,6 +5,10 @@
 //! of little more than one. Lane `k` of a stack computes exactly what the same seed computes
 //! alone: the lanes never mix, and each lane's initial weights come from its own stream.
 //!
+//! A plain network ([`FlatMlp`]) holds all of them in one `[lanes, n]` tensor, lane `k`'s row
+//! its W1, b1, W2, b2, ...: the whole network is one fused op, one autodiff node and one
+//! optimizer pass, at the numbers of the same layers held apart.
+//!
 //! A network can be *noisy* (NoisyNet, Fortunato et al. 2018): every layer then also has
 //! factorised Gaussian noise scales `sigma`, and a forward pass with a [`WeightNoise`] sample
 //! uses the weights `mu + sigma * (f(eps_in) f(eps_out)^T)`; without a sample it uses the mean
@@ -17,7 +21,7 @@ use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::AgentError;
-use crate::fused::lane_linear;
+use crate::fused::{lane_linear, lane_mlp, layer_blocks, row_len};
 use crate::rng::StreamRng;
 
 /// The factorised noise scales of one noisy layer.
@@ -29,15 +33,14 @@ pub struct NoiseScales {
     pub bias: Param<Tensor<3>>,
 }
 
-/// One fully connected layer for all lanes.
+/// One factorised noisy layer (NoisyNet) for all lanes.
 #[derive(Module, Debug)]
 pub struct LaneLinear {
-    /// `[lanes, in, out]` (the mean weights `mu` of a noisy layer).
+    /// `[lanes, in, out]`: the mean weights `mu`.
     pub weight: Param<Tensor<3>>,
     /// `[lanes, 1, out]`.
     pub bias: Param<Tensor<3>>,
-    /// `Some` in a noisy network.
-    pub sigma: Option<NoiseScales>,
+    pub sigma: NoiseScales,
 }
 
 /// One sample of factorised noise for one layer: `f(eps)` with `f(x) = sign(x) sqrt(|x|)`.
@@ -57,28 +60,48 @@ impl LaneLinear {
     /// `b = mu_b + sigma_b * e_out`, computed without forming `W`:
     /// `x (sigma_w * e_in e_out^T) = ((x * e_in) sigma_w) * e_out`.
     fn forward(&self, x: Tensor<3>, noise: Option<&LayerNoise>, relu: bool) -> Tensor<3> {
-        match (&self.sigma, noise) {
-            (Some(sigma), Some(noise)) => {
+        match noise {
+            Some(noise) => {
                 let mean = x.clone().matmul(self.weight.val()) + self.bias.val();
-                let scaled =
-                    (x * noise.input.clone()).matmul(sigma.weight.val()) + sigma.bias.val();
+                let scaled = (x * noise.input.clone()).matmul(self.sigma.weight.val())
+                    + self.sigma.bias.val();
                 let z = mean + scaled * noise.output.clone();
                 if relu { activation::relu(z) } else { z }
             }
-            // The plain layer is one fused op (bit-identical to the composed ops, cheaper).
-            _ => lane_linear(x, self.weight.val(), self.bias.val(), relu),
+            // The mean layer is one fused op (bit-identical to the composed ops, cheaper).
+            None => lane_linear(x, self.weight.val(), self.bias.val(), relu),
         }
     }
 }
 
-/// An MLP Q-network with ReLU hidden layers, for `lanes` independent runs.
+/// A plain MLP whose parameters are one tensor: lane `k`'s row holds its W1, b1, W2, b2, ...
+/// (each in the row-major layout of a `[in, out]` weight), so a forward pass is one fused op
+/// and its backward one autodiff node with one gradient, and an optimizer step one pass.
 #[derive(Module, Debug)]
-pub struct QNetwork {
+pub struct FlatMlp {
+    /// `[lanes, n_params]`, laid out by [`layer_blocks`] of `sizes`.
+    pub params: Param<Tensor<2>>,
+    /// Layer sizes `[input, hidden..., outputs]`.
+    #[module(skip)]
+    pub sizes: Vec<usize>,
+}
+
+/// A noisy MLP (NoisyNet), layer by layer: a noise sample changes every layer's weights.
+#[derive(Module, Debug)]
+pub struct NoisyMlp {
     pub layers: Vec<LaneLinear>,
 }
 
-/// Host copy of a network's parameters, in layer order: weight then bias, lane-major; a noisy
-/// network appends every layer's sigma weight and bias after them.
+/// An MLP Q-network with ReLU hidden layers, for `lanes` independent runs.
+#[derive(Module, Debug)]
+pub enum QNetwork {
+    Plain(FlatMlp),
+    Noisy(NoisyMlp),
+}
+
+/// Host copy of a network's parameters, one vector per weight and bias in layer order
+/// (weight then bias, lane-major); a noisy network appends every layer's sigma weight and
+/// bias after them. The checkpoint format of both kinds of network.
 pub type HostParams = Vec<Vec<f32>>;
 
 /// The shape of a network stack.
@@ -92,9 +115,35 @@ pub struct NetShape {
     pub noisy_sigma0: Option<f64>,
 }
 
+impl NetShape {
+    /// The shape of every [`HostParams`] tensor, in its order.
+    fn host_shapes(&self) -> Vec<[usize; 3]> {
+        let layers = self.sizes.windows(2).map(|pair| {
+            [
+                [self.lanes, pair[0], pair[1]],
+                [self.lanes, 1, pair[1]],
+            ]
+        });
+        let copies = if self.noisy_sigma0.is_some() { 2 } else { 1 };
+        layers.collect::<Vec<_>>().repeat(copies).concat()
+    }
+
+    /// The shape of every parameter tensor, by [`ParamId`].
+    pub fn param_shapes(&self) -> Vec<Vec<usize>> {
+        match self.noisy_sigma0 {
+            None => {
+                let n_params = row_len(&layer_blocks(&self.sizes));
+                vec![vec![self.lanes, n_params]]
+            }
+            Some(_) => self.host_shapes().iter().map(|dims| dims.to_vec()).collect(),
+        }
+    }
+}
+
 impl QNetwork {
     /// Initialised like PyTorch's `nn.Linear` (weights and biases uniform in
-    /// `±1/sqrt(fan_in)`, which is also NoisyNet's `mu` init), lane `k` from `init_rngs[k]`.
+    /// `±1/sqrt(fan_in)`, which is also NoisyNet's `mu` init), lane `k` from `init_rngs[k]`:
+    /// for each layer, lane by lane, its weight then its bias.
     pub fn new(shape: &NetShape, init_rngs: &mut [StreamRng], device: &Device) -> Self {
         let lanes = init_rngs.len();
         debug_assert_eq!(lanes, shape.lanes);
@@ -122,25 +171,23 @@ impl QNetwork {
     }
 
     /// Rebuilds a network from [`QNetwork::to_host`] output. Parameter ids are fixed by
-    /// position, so optimizer state saved with a checkpoint finds its parameters again.
+    /// position (a plain network's one tensor is id 0), so optimizer state saved with a
+    /// checkpoint finds its parameters again.
     pub fn from_host(
         shape: &NetShape,
         host: &HostParams,
         device: &Device,
     ) -> Result<Self, AgentError> {
-        let (sizes, lanes) = (&shape.sizes, shape.lanes);
-        let n_layers = sizes.len() - 1;
-        let per_layer = if shape.noisy_sigma0.is_some() { 4 } else { 2 };
-        if host.len() != per_layer * n_layers {
+        let shapes = shape.host_shapes();
+        if host.len() != shapes.len() {
             return Err(AgentError::Checkpoint(format!(
                 "network has {} parameter tensors, expected {}",
                 host.len(),
-                per_layer * n_layers
+                shapes.len()
             )));
         }
-        let param = |idx: usize, shape: [usize; 3]| -> Result<Param<Tensor<3>>, AgentError> {
-            let values = &host[idx];
-            let expected = shape.iter().product::<usize>();
+        for (values, dims) in host.iter().zip(&shapes) {
+            let expected = dims.iter().product::<usize>();
             if values.len() != expected {
                 return Err(AgentError::ShapeMismatch {
                     what: "checkpointed parameter",
@@ -148,66 +195,119 @@ impl QNetwork {
                     expected,
                 });
             }
-            let tensor = Tensor::from_data(TensorData::new(values.clone(), shape), device);
-            let tensor = if device.is_autodiff() {
-                tensor.require_grad()
-            } else {
-                tensor
-            };
-            Ok(Param::initialized(ParamId::from(idx as u64), tensor))
+        }
+        let param = |idx: usize, values: Vec<f32>, dims: [usize; 3]| {
+            Param::initialized(ParamId::from(idx as u64), leaf(values, dims, device))
         };
-        let layers = sizes
-            .windows(2)
-            .enumerate()
-            .map(|(layer, pair)| {
-                let sigma = match shape.noisy_sigma0 {
-                    Some(_) => {
-                        let first = 2 * n_layers + 2 * layer;
-                        Some(NoiseScales {
-                            weight: param(first, [lanes, pair[0], pair[1]])?,
-                            bias: param(first + 1, [lanes, 1, pair[1]])?,
-                        })
-                    }
-                    None => None,
-                };
-                Ok(LaneLinear {
-                    weight: param(2 * layer, [lanes, pair[0], pair[1]])?,
-                    bias: param(2 * layer + 1, [lanes, 1, pair[1]])?,
-                    sigma,
-                })
+        if shape.noisy_sigma0.is_none() {
+            let lanes = shape.lanes;
+            let blocks = layer_blocks(&shape.sizes);
+            let n_params = row_len(&blocks);
+            let mut rows = Vec::with_capacity(lanes * n_params);
+            for lane in 0..lanes {
+                for (tensor, dims) in host.iter().zip(&shapes) {
+                    let per_lane = dims[1] * dims[2];
+                    rows.extend_from_slice(&tensor[lane * per_lane..(lane + 1) * per_lane]);
+                }
+            }
+            return Ok(QNetwork::Plain(FlatMlp {
+                params: Param::initialized(ParamId::from(0), leaf(rows, [lanes, n_params], device)),
+                sizes: shape.sizes.clone(),
+            }));
+        }
+        let n_layers = shape.sizes.len() - 1;
+        let layers = (0..n_layers)
+            .map(|layer| {
+                let (mu, sigma) = (2 * layer, 2 * (n_layers + layer));
+                LaneLinear {
+                    weight: param(mu, host[mu].clone(), shapes[mu]),
+                    bias: param(mu + 1, host[mu + 1].clone(), shapes[mu + 1]),
+                    sigma: NoiseScales {
+                        weight: param(sigma, host[sigma].clone(), shapes[sigma]),
+                        bias: param(sigma + 1, host[sigma + 1].clone(), shapes[sigma + 1]),
+                    },
+                }
             })
-            .collect::<Result<Vec<_>, AgentError>>()?;
-        Ok(Self { layers })
+            .collect();
+        Ok(QNetwork::Noisy(NoisyMlp { layers }))
     }
 
-    /// Copies every parameter to the host (for checkpoints).
+    /// Copies every parameter to the host (for checkpoints), as [`HostParams`]: a plain
+    /// network's rows are split into its weights and biases.
     pub fn to_host(&self) -> Result<HostParams, AgentError> {
-        let read = |p: &Param<Tensor<3>>| {
-            p.val()
-                .try_into_vec_as::<f32>()
-                .map_err(|e| AgentError::Tensor(format!("{e:?}")))
-        };
-        let mut host = Vec::with_capacity(4 * self.layers.len());
-        for layer in &self.layers {
-            host.push(read(&layer.weight)?);
-            host.push(read(&layer.bias)?);
+        match self {
+            QNetwork::Plain(net) => {
+                let rows = read(net.params.val())?;
+                let blocks = layer_blocks(&net.sizes);
+                let n_params = row_len(&blocks);
+                let lanes = rows.len() / n_params.max(1);
+                let mut host: HostParams = Vec::with_capacity(2 * blocks.len());
+                for block in &blocks {
+                    for range in [block.weight(), block.bias()] {
+                        let mut tensor = Vec::with_capacity(lanes * range.len());
+                        for row in rows.chunks_exact(n_params) {
+                            tensor.extend_from_slice(&row[range.clone()]);
+                        }
+                        host.push(tensor);
+                    }
+                }
+                Ok(host)
+            }
+            QNetwork::Noisy(net) => {
+                let mut host = Vec::with_capacity(4 * net.layers.len());
+                for layer in &net.layers {
+                    host.push(read(layer.weight.val())?);
+                    host.push(read(layer.bias.val())?);
+                }
+                for layer in &net.layers {
+                    host.push(read(layer.sigma.weight.val())?);
+                    host.push(read(layer.sigma.bias.val())?);
+                }
+                Ok(host)
+            }
         }
-        for sigma in self.layers.iter().filter_map(|l| l.sigma.as_ref()) {
-            host.push(read(&sigma.weight)?);
-            host.push(read(&sigma.bias)?);
-        }
-        Ok(host)
     }
 
     /// Q-values `[lanes, batch, outputs]` for observations `[lanes, batch, input]`, with the
-    /// noise sample `noise` in a noisy network, else with the (mean) weights.
+    /// noise sample `noise` in a noisy network, else with the (mean) weights. A plain network
+    /// has no noise to apply; nothing draws a sample for one.
     pub fn forward(&self, mut x: Tensor<3>, noise: Option<&WeightNoise>) -> Tensor<3> {
-        let last = self.layers.len() - 1;
-        for (idx, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x, noise.map(|n| &n[idx]), idx < last);
+        match self {
+            QNetwork::Plain(net) => {
+                debug_assert!(noise.is_none(), "a plain network takes no weight noise");
+                lane_mlp(x, net.params.val(), &net.sizes)
+            }
+            QNetwork::Noisy(net) => {
+                let last = net.layers.len() - 1;
+                for (idx, layer) in net.layers.iter().enumerate() {
+                    x = layer.forward(x, noise.map(|n| &n[idx]), idx < last);
+                }
+                x
+            }
         }
-        x
     }
+
+    /// A network without parameters, holding the place of one that is moved out and back
+    /// (an optimizer step takes the network by value).
+    pub fn placeholder() -> Self {
+        QNetwork::Noisy(NoisyMlp { layers: Vec::new() })
+    }
+}
+
+/// A parameter tensor of `values`, tracked on an autodiff device.
+fn leaf<const D: usize>(values: Vec<f32>, dims: [usize; D], device: &Device) -> Tensor<D> {
+    let tensor = Tensor::from_data(TensorData::new(values, dims), device);
+    if device.is_autodiff() {
+        tensor.require_grad()
+    } else {
+        tensor
+    }
+}
+
+fn read<const D: usize>(tensor: Tensor<D>) -> Result<Vec<f32>, AgentError> {
+    tensor
+        .try_into_vec_as::<f32>()
+        .map_err(|e| AgentError::Tensor(format!("{e:?}")))
 }
 
 /// Draws factorised noise samples for a noisy network, one stream per lane.
@@ -319,6 +419,39 @@ mod tests {
         let q_stack = q_stack.try_into_vec_as::<f32>().unwrap();
         let q_alone = q_alone.try_into_vec_as::<f32>().unwrap();
         assert_eq!(&q_stack[10..20], &q_alone[..]);
+    }
+
+    #[test]
+    fn a_plain_network_keeps_its_host_params_in_one_row_per_lane() {
+        let device = device();
+        let net_shape = shape(&[3, 4, 2], 2, None);
+        let shapes = net_shape.host_shapes();
+        let host: HostParams = shapes
+            .iter()
+            .enumerate()
+            .map(|(t, dims)| {
+                let len = dims.iter().product::<usize>();
+                (0..len).map(|i| (100 * t + i) as f32).collect()
+            })
+            .collect();
+        let net = QNetwork::from_host(&net_shape, &host, &device).unwrap();
+        assert_eq!(net.to_host().unwrap(), host);
+        // Lane 1's row is its W1, b1, W2, b2.
+        let QNetwork::Plain(flat) = &net else {
+            panic!("a network without sigma0 is plain");
+        };
+        let rows = flat.params.val().try_into_vec_as::<f32>().unwrap();
+        let lane_1: Vec<f32> = host
+            .iter()
+            .zip(&shapes)
+            .flat_map(|(tensor, dims)| {
+                let per_lane = dims[1] * dims[2];
+                tensor[per_lane..2 * per_lane].to_vec()
+            })
+            .collect();
+        assert_eq!(rows[rows.len() / 2..], lane_1[..]);
+        let err = QNetwork::from_host(&net_shape, &host[..3].to_vec(), &device).unwrap_err();
+        assert!(err.to_string().contains("3 parameter tensors"), "{err}");
     }
 
     #[test]
