@@ -599,3 +599,42 @@ pub fn argmax(values: &[f32]) -> usize {
     }
     best
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optim::{AdamSgldConfig, NoiseStreams};
+    use crate::rng::stream;
+
+    /// The record of one Adam SGLD step on a plain network of `sizes`.
+    fn optimizer_record(shape: &NetShape) -> burn::tensor::Bytes {
+        #[allow(deprecated)]
+        let device = Device::ndarray().autodiff();
+        let network = QNetwork::new(shape, &mut [stream(1, "init")], &device);
+        let x = Tensor::<3>::from_data(TensorData::new(vec![0.5f32; 3], [1, 1, 3]), &device);
+        let grads = GradientsParams::from_grads(network.forward(x, None).sum().backward(), &network);
+        let mut optimizer = AdamSgldConfig::default().init(NoiseStreams::new(vec![stream(1, "n")]));
+        let _ = optimizer.step(0.1, network, grads);
+        optimizer.into_bytes().unwrap()
+    }
+
+    #[test]
+    fn an_optimizer_record_of_another_network_is_an_error() {
+        let shape = |sizes: Vec<usize>| NetShape {
+            sizes,
+            lanes: 1,
+            noisy_sigma0: None,
+        };
+        let plain = shape(vec![3, 4, 2]);
+        let record = optimizer_record(&plain);
+        assert!(check_optimizer_record(record.clone(), &plain.param_shapes()).is_ok());
+        // The same layers held as six tensors (a noisy network's first six), as before.
+        let layered = NetShape {
+            noisy_sigma0: Some(0.5),
+            ..plain.clone()
+        };
+        let err = check_optimizer_record(record.clone(), &layered.param_shapes()).unwrap_err();
+        assert!(err.to_string().contains("fits no parameter"), "{err}");
+        assert!(check_optimizer_record(record, &shape(vec![3, 5, 2]).param_shapes()).is_err());
+    }
+}
