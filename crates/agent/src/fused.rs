@@ -10,9 +10,9 @@
 //! node on one parameter tensor, so autodiff registers one node and one gradient per network
 //! and the optimizer makes one pass, where a node per layer and a tensor per weight and bias
 //! paid that bookkeeping per layer and per tensor. On NdArray the element-wise steps are
-//! single passes instead of allocating ops. Every step computes what the composed ops compute, the same operations in
-//! the same order, so results are bit for bit those of the composed ops (tested below):
-//! fusing changes the cost of a run, never its numbers.
+//! single passes instead of allocating ops. Every step computes what the composed ops
+//! compute, the same operations in the same order, so results are bit for bit those of the
+//! composed ops (tested below): fusing changes the cost of a run, never its numbers.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -925,7 +925,10 @@ mod tests {
             .collect();
         let row_blocks = |w: &Tensor<3>, b: &Tensor<3>| {
             let len = w.dims()[1] * w.dims()[2];
-            [w.clone().reshape([lanes, len]), b.clone().reshape([lanes, b.dims()[2]])]
+            [
+                w.clone().reshape([lanes, len]),
+                b.clone().reshape([lanes, b.dims()[2]]),
+            ]
         };
         let flat_values = Tensor::cat(
             layers.iter().flat_map(|(w, b)| row_blocks(w, b)).collect(),

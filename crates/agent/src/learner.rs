@@ -612,7 +612,8 @@ mod tests {
         let device = Device::ndarray().autodiff();
         let network = QNetwork::new(shape, &mut [stream(1, "init")], &device);
         let x = Tensor::<3>::from_data(TensorData::new(vec![0.5f32; 3], [1, 1, 3]), &device);
-        let grads = GradientsParams::from_grads(network.forward(x, None).sum().backward(), &network);
+        let grads =
+            GradientsParams::from_grads(network.forward(x, None).sum().backward(), &network);
         let mut optimizer = AdamSgldConfig::default().init(NoiseStreams::new(vec![stream(1, "n")]));
         let _ = optimizer.step(0.1, network, grads);
         optimizer.into_bytes().unwrap()

@@ -118,12 +118,10 @@ pub struct NetShape {
 impl NetShape {
     /// The shape of every [`HostParams`] tensor, in its order.
     fn host_shapes(&self) -> Vec<[usize; 3]> {
-        let layers = self.sizes.windows(2).map(|pair| {
-            [
-                [self.lanes, pair[0], pair[1]],
-                [self.lanes, 1, pair[1]],
-            ]
-        });
+        let layers = self
+            .sizes
+            .windows(2)
+            .map(|pair| [[self.lanes, pair[0], pair[1]], [self.lanes, 1, pair[1]]]);
         let copies = if self.noisy_sigma0.is_some() { 2 } else { 1 };
         layers.collect::<Vec<_>>().repeat(copies).concat()
     }
@@ -135,7 +133,11 @@ impl NetShape {
                 let n_params = row_len(&layer_blocks(&self.sizes));
                 vec![vec![self.lanes, n_params]]
             }
-            Some(_) => self.host_shapes().iter().map(|dims| dims.to_vec()).collect(),
+            Some(_) => self
+                .host_shapes()
+                .iter()
+                .map(|dims| dims.to_vec())
+                .collect(),
         }
     }
 }
