@@ -35,7 +35,7 @@ mod extension {
     /// ([`super::ndarray_kernels`]). Autodiff overrides the three ops (one node each).
     #[cfg_attr(feature = "flex", backend_extension(NdArray, Flex, Autodiff))]
     #[cfg_attr(not(feature = "flex"), backend_extension(NdArray, Autodiff))]
-    pub trait FusedBackend: Backend {
+    pub trait FusedBackend: Backend + super::FlatLayout {
         /// `x [lanes, rows, in] W [lanes, in, out] + b [lanes, 1, out]`, then ReLU if `relu`.
         fn lane_linear(
             x: FloatTensor<Self>,
@@ -179,6 +179,65 @@ mod extension {
     }
 }
 pub use extension::FusedBackend;
+
+/// How [`FusedBackend::lane_mlp`] cuts a flat MLP's `[lanes, n]` parameters into layers and
+/// puts their gradients back together: by the backend's slice, reshape and concatenation by
+/// default; on NdArray, whose ops copy element by element, by one copy per lane's row.
+pub trait FlatLayout: Backend {
+    /// Every lane's columns `start..start + rows * cols` of `params [lanes, n]`, as
+    /// `[lanes, rows, cols]` in standard layout: one layer's weight or bias.
+    fn param_block(
+        params: FloatTensor<Self>,
+        start: usize,
+        rows: usize,
+        cols: usize,
+    ) -> FloatTensor<Self> {
+        composed_param_block::<Self>(params, start, rows, cols)
+    }
+
+    /// The `[lanes, n_i]` tensors `parts` side by side, `[lanes, sum of n_i]`: the layers'
+    /// gradients as one gradient of the flat parameters.
+    fn cat_columns(parts: Vec<FloatTensor<Self>>) -> FloatTensor<Self> {
+        Self::float_cat(parts, 1)
+    }
+}
+
+#[allow(deprecated)] // NdArray is deprecated upstream but still the design's default backend.
+impl FlatLayout for burn::backend::NdArray {
+    fn param_block(
+        params: FloatTensor<Self>,
+        start: usize,
+        rows: usize,
+        cols: usize,
+    ) -> FloatTensor<Self> {
+        ndarray_kernels::param_block(params, start, rows, cols)
+    }
+
+    fn cat_columns(parts: Vec<FloatTensor<Self>>) -> FloatTensor<Self> {
+        ndarray_kernels::cat_columns(parts)
+    }
+}
+
+#[cfg(feature = "flex")]
+impl FlatLayout for burn::backend::Flex {}
+
+/// [`FlatLayout::param_block`] by the backend's slice and reshape.
+fn composed_param_block<B: Backend>(
+    params: FloatTensor<B>,
+    start: usize,
+    rows: usize,
+    cols: usize,
+) -> FloatTensor<B> {
+    let lanes = params.shape().as_slice()[0];
+    let columns = Slice::from(start..start + rows * cols);
+    let block = B::float_slice(params, &[Slice::from(0..lanes), columns]);
+    B::float_reshape(block, [lanes, rows, cols].into())
+}
+
+// Autodiff and dispatch tensors never reach these: the fused MLP cuts its parameters on the
+// inner backend's tensors.
+impl<B: Backend, C: CheckpointStrategy> FlatLayout for Autodiff<B, C> {}
+impl FlatLayout for Dispatch {}
 
 fn composed_bias_activation<B: Backend>(
     z: FloatTensor<B>,
@@ -437,6 +496,58 @@ mod ndarray_kernels {
             .into()
     }
 
+    /// [`super::FlatLayout::param_block`] as one copy of each lane's columns, where the
+    /// slice and reshape of the composed op copy element by element.
+    pub fn param_block(
+        params: FloatTensor<NdArray>,
+        start: usize,
+        rows: usize,
+        cols: usize,
+    ) -> FloatTensor<NdArray> {
+        let params = f32_array(params);
+        let (&[lanes, n], Some(data)) = (params.shape(), params.as_slice()) else {
+            return super::composed_param_block::<NdArray>(params.into(), start, rows, cols);
+        };
+        let columns = start..start + rows * cols;
+        let mut out = Vec::with_capacity(lanes * columns.len());
+        for row in data.chunks_exact(n.max(1)).take(lanes) {
+            out.extend_from_slice(&row[columns.clone()]);
+        }
+        Array::from_shape_vec(IxDyn(&[lanes, rows, cols]), out)
+            .expect("lanes * rows * cols values")
+            .into_shared()
+            .into()
+    }
+
+    /// [`super::FlatLayout::cat_columns`] as one copy of each lane's row of each part,
+    /// where ndarray's concatenation appends element by element.
+    pub fn cat_columns(parts: Vec<FloatTensor<NdArray>>) -> FloatTensor<NdArray> {
+        let parts: Vec<_> = parts.into_iter().map(f32_array).collect();
+        let lanes = parts.first().map_or(0, |p| p.shape()[0]);
+        let rows: Option<Vec<(&[f32], usize)>> = parts
+            .iter()
+            .map(|p| match (p.shape(), p.as_slice()) {
+                (&[l, n], Some(data)) if l == lanes => Some((data, n)),
+                _ => None,
+            })
+            .collect();
+        let Some(rows) = rows else {
+            let parts = parts.into_iter().map(Into::into).collect();
+            return <NdArray as FloatTensorOps<NdArray>>::float_cat(parts, 1);
+        };
+        let width: usize = rows.iter().map(|&(_, n)| n).sum();
+        let mut out = Vec::with_capacity(lanes * width);
+        for lane in 0..lanes {
+            for &(data, n) in &rows {
+                out.extend_from_slice(&data[lane * n..(lane + 1) * n]);
+            }
+        }
+        Array::from_shape_vec(IxDyn(&[lanes, width]), out)
+            .expect("lanes * width values")
+            .into_shared()
+            .into()
+    }
+
     pub fn sum_rows(grad: FloatTensor<NdArray>) -> FloatTensor<NdArray> {
         let grad = f32_array(grad);
         // With one column, ndarray sums the rows as a lane (a different order): leave it.
@@ -503,19 +614,6 @@ pub fn row_len(blocks: &[LayerBlock]) -> usize {
     blocks.last().map_or(0, |block| block.bias().end)
 }
 
-/// Every lane's `range` of `params [lanes, n]`, as `[lanes, rows, cols]` (a copy in standard
-/// layout, which the layer's kernels read directly).
-fn param_block<B: Backend>(
-    params: &FloatTensor<B>,
-    range: Range<usize>,
-    rows: usize,
-    cols: usize,
-) -> FloatTensor<B> {
-    let lanes = params.shape().as_slice()[0];
-    let block = B::float_slice(params.clone(), &[Slice::from(0..lanes), Slice::from(range)]);
-    B::float_reshape(block, [lanes, rows, cols].into())
-}
-
 /// The MLP forward pass of [`FusedBackend::lane_mlp`], layer by layer; with `inputs`, each
 /// layer's input is pushed on it (what the backward pass needs: the first layer's `x`, and
 /// every later layer's input is the ReLU output of the one before).
@@ -528,8 +626,8 @@ fn mlp_forward<B: FusedBackend>(
     let blocks = layer_blocks(sizes);
     let hidden = blocks.len().saturating_sub(1);
     for (idx, block) in blocks.iter().enumerate() {
-        let weight = param_block::<B>(params, block.weight(), block.fan_in, block.fan_out);
-        let bias = param_block::<B>(params, block.bias(), 1, block.fan_out);
+        let weight = B::param_block(params.clone(), block.offset, block.fan_in, block.fan_out);
+        let bias = B::param_block(params.clone(), block.bias().start, 1, block.fan_out);
         if let Some(inputs) = inputs.as_deref_mut() {
             inputs.push(x.clone());
         }
@@ -579,7 +677,8 @@ impl<B: FusedBackend> Backward<B, 2> for LaneMlpGrad {
                 param_grads.push(B::float_reshape(bias, [lanes, block.fan_out].into()));
             }
             if idx > 0 || x_node.is_some() {
-                let weight = param_block::<B>(&params, block.weight(), block.fan_in, block.fan_out);
+                let weight =
+                    B::param_block(params.clone(), block.offset, block.fan_in, block.fan_out);
                 grad = Some(B::matmul_rhs_transposed(layer_grad.clone(), weight));
             }
             if params_node.is_some() {
@@ -593,7 +692,7 @@ impl<B: FusedBackend> Backward<B, 2> for LaneMlpGrad {
         }
         if let Some(node) = params_node {
             param_grads.reverse();
-            grads.register::<B>(node.id, B::float_cat(param_grads, 1));
+            grads.register::<B>(node.id, B::cat_columns(param_grads));
         }
     }
 }
