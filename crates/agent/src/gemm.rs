@@ -66,6 +66,14 @@ impl<'a> Strided<'a> {
 /// `scratch`, which the caller keeps so that repeated products do not allocate. The output
 /// is written once, never zeroed first: on these sizes zeroing cost a fifth of a product.
 pub fn matmul(a: Strided, b: Strided, out: &mut Vec<f32>, scratch: &mut Vec<f32>) {
+    matmul_with(dispatch, a, b, out, scratch)
+}
+
+/// The kernel that writes all `m x n` values of `a b`, `b` row-major with `n` columns.
+type Kernel = fn(Strided, &[f32], usize, &mut [MaybeUninit<f32>]);
+
+/// [`matmul`] by `kernel`.
+fn matmul_with(kernel: Kernel, a: Strided, b: Strided, out: &mut Vec<f32>, scratch: &mut Vec<f32>) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     assert_eq!(b.rows, k, "inner dimensions agree");
     for (what, x) in [("a", &a), ("b", &b)] {
@@ -93,10 +101,10 @@ pub fn matmul(a: Strided, b: Strided, out: &mut Vec<f32>, scratch: &mut Vec<f32>
     if k == 0 {
         spare.fill(MaybeUninit::new(0.0));
     } else if m > 0 && n > 0 {
-        dispatch(a, b_rows, n, spare);
+        kernel(a, b_rows, n, spare);
     }
-    // SAFETY: `dispatch` wrote every one of the m x n values (the vector blocks all rows of
-    // their columns, `columns` all rows of the rest).
+    // SAFETY: the kernel wrote every one of the m x n values (the vector blocks all rows of
+    // their columns, the narrow blocks or `columns` all rows of the rest).
     unsafe { out.set_len(len + m * n) };
 }
 
@@ -137,20 +145,24 @@ mod x86 {
 
     use std::mem::MaybeUninit;
 
-    use super::{COLS, Fused, ROWS, Separate, Strided, columns};
+    use super::{COLS, ROWS, Strided};
 
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn fused(a: Strided, b: &[f32], n: usize, out: &mut [MaybeUninit<f32>]) {
         // SAFETY: the caller detected AVX2 and FMA.
-        let done = unsafe { vector_blocks::<true>(a, b, n, out) };
-        columns::<Fused>(a, b, n, done, out)
+        unsafe {
+            let done = vector_blocks::<true>(a, b, n, out);
+            narrow_blocks::<true>(a, b, n, done, out);
+        }
     }
 
     #[target_feature(enable = "avx")]
     pub(super) unsafe fn separate(a: Strided, b: &[f32], n: usize, out: &mut [MaybeUninit<f32>]) {
         // SAFETY: the caller detected AVX.
-        let done = unsafe { vector_blocks::<false>(a, b, n, out) };
-        columns::<Separate>(a, b, n, done, out)
+        unsafe {
+            let done = vector_blocks::<false>(a, b, n, out);
+            narrow_blocks::<false>(a, b, n, done, out);
+        }
     }
 
     /// `x * y + acc` as matrixmultiply's kernels form it: one fused op, or a product and a
@@ -184,23 +196,27 @@ mod x86 {
             let (m, k) = (a.rows, a.cols);
             let (a_ptr, b_ptr, out_ptr) =
                 (a.data.as_ptr(), b.as_ptr(), out.as_mut_ptr() as *mut f32);
-            let at = |i: usize, p: usize| {
-                _mm256_set1_ps(*a_ptr.add(i * a.row_stride + p * a.col_stride))
-            };
+            // Pointers step through `a`'s rows and `b`'s block rows (an index product per
+            // term cost as many instructions as the multiply-adds); `wrapping_add` because
+            // the last step points past the data and is never read.
             let blocks = n / COLS;
             for block in 0..blocks {
                 let j0 = block * COLS;
                 let mut i = 0;
                 while i + ROWS <= m {
                     let mut acc = [[_mm256_setzero_ps(); 2]; ROWS];
-                    for p in 0..k {
-                        let row = b_ptr.add(p * n + j0);
+                    let mut a_at: [*const f32; ROWS] =
+                        std::array::from_fn(|r| a_ptr.add((i + r) * a.row_stride));
+                    let mut row = b_ptr.add(j0);
+                    for _ in 0..k {
                         let (lo, hi) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
-                        for (r, acc) in acc.iter_mut().enumerate() {
-                            let x = at(i + r, p);
-                            acc[0] = multiply_add::<FUSED>(x, lo, acc[0]);
-                            acc[1] = multiply_add::<FUSED>(x, hi, acc[1]);
+                        for (acc, x) in acc.iter_mut().zip(&mut a_at) {
+                            let xv = _mm256_broadcast_ss(&**x);
+                            acc[0] = multiply_add::<FUSED>(xv, lo, acc[0]);
+                            acc[1] = multiply_add::<FUSED>(xv, hi, acc[1]);
+                            *x = x.wrapping_add(a.col_stride);
                         }
+                        row = row.wrapping_add(n);
                     }
                     for (r, acc) in acc.iter().enumerate() {
                         let dst = out_ptr.add((i + r) * n + j0);
@@ -211,11 +227,14 @@ mod x86 {
                 }
                 for i in i..m {
                     let mut acc = [_mm256_setzero_ps(); 2];
-                    for p in 0..k {
-                        let row = b_ptr.add(p * n + j0);
-                        let x = at(i, p);
-                        acc[0] = multiply_add::<FUSED>(x, _mm256_loadu_ps(row), acc[0]);
-                        acc[1] = multiply_add::<FUSED>(x, _mm256_loadu_ps(row.add(8)), acc[1]);
+                    let mut x = a_ptr.add(i * a.row_stride);
+                    let mut row = b_ptr.add(j0);
+                    for _ in 0..k {
+                        let xv = _mm256_broadcast_ss(&*x);
+                        acc[0] = multiply_add::<FUSED>(xv, _mm256_loadu_ps(row), acc[0]);
+                        acc[1] = multiply_add::<FUSED>(xv, _mm256_loadu_ps(row.add(8)), acc[1]);
+                        x = x.wrapping_add(a.col_stride);
+                        row = row.wrapping_add(n);
                     }
                     let dst = out_ptr.add(i * n + j0);
                     _mm256_storeu_ps(dst, acc[0]);
@@ -223,6 +242,73 @@ mod x86 {
                 }
             }
             blocks * COLS
+        }
+    }
+
+    /// The columns `from..n` (fewer than 16: the output layer's actions, a width's
+    /// remainder) in blocks of eight, the last one masked, `ROWS` rows at a time sharing
+    /// each load of `b`: one vector multiply-add per row and term where a scalar loop paid
+    /// one per element, with its index arithmetic and bounds checks.
+    ///
+    /// SAFETY: as [`vector_blocks`]; masked lanes are neither read nor written.
+    #[inline(always)]
+    unsafe fn narrow_blocks<const FUSED: bool>(
+        a: Strided,
+        b: &[f32],
+        n: usize,
+        from: usize,
+        out: &mut [MaybeUninit<f32>],
+    ) {
+        // SAFETY: see above; every unmasked lane lies inside the checked lengths.
+        unsafe {
+            let m = a.rows;
+            let (b_ptr, out_ptr) = (b.as_ptr(), out.as_mut_ptr() as *mut f32);
+            for j0 in (from..n).step_by(8) {
+                let width = (n - j0).min(8);
+                let lanes: [i32; 8] = std::array::from_fn(|l| -i32::from(l < width));
+                let mask = _mm256_loadu_si256(lanes.as_ptr() as *const __m256i);
+                let mut i = 0;
+                while i + ROWS <= m {
+                    narrow_block::<FUSED, ROWS>(a, b_ptr, n, i, j0, mask, out_ptr);
+                    i += ROWS;
+                }
+                for i in i..m {
+                    narrow_block::<FUSED, 1>(a, b_ptr, n, i, j0, mask, out_ptr);
+                }
+            }
+        }
+    }
+
+    /// Rows `i..i + R`, columns `j0..j0 + 8` under `mask`, of [`narrow_blocks`].
+    ///
+    /// SAFETY: as [`narrow_blocks`].
+    #[inline(always)]
+    unsafe fn narrow_block<const FUSED: bool, const R: usize>(
+        a: Strided,
+        b_ptr: *const f32,
+        n: usize,
+        i: usize,
+        j0: usize,
+        mask: __m256i,
+        out_ptr: *mut f32,
+    ) {
+        // SAFETY: see above.
+        unsafe {
+            let mut acc = [_mm256_setzero_ps(); R];
+            let mut a_at: [*const f32; R] =
+                std::array::from_fn(|r| a.data.as_ptr().add((i + r) * a.row_stride));
+            let mut row = b_ptr.add(j0);
+            for _ in 0..a.cols {
+                let y = _mm256_maskload_ps(row, mask);
+                for (acc, x) in acc.iter_mut().zip(&mut a_at) {
+                    *acc = multiply_add::<FUSED>(_mm256_broadcast_ss(&**x), y, *acc);
+                    *x = x.wrapping_add(a.col_stride);
+                }
+                row = row.wrapping_add(n);
+            }
+            for (r, acc) in acc.iter().enumerate() {
+                _mm256_maskstore_ps(out_ptr.add((i + r) * n + j0), mask, *acc);
+            }
         }
     }
 }
@@ -233,8 +319,10 @@ trait MultiplyAdd {
 }
 
 /// One rounding: `a * b + acc` exactly, then rounded.
+#[cfg(any(target_arch = "aarch64", test))]
 struct Fused;
 
+#[cfg(any(target_arch = "aarch64", test))]
 impl MultiplyAdd for Fused {
     #[inline(always)]
     fn multiply_add(a: f32, b: f32, acc: f32) -> f32 {
@@ -252,9 +340,8 @@ impl MultiplyAdd for Separate {
     }
 }
 
-/// The columns `from..n`, one at a time, `ROWS` rows sharing each value of `b` (what is
-/// left after the vector blocks: the output layer's two actions; everything on a CPU
-/// without them).
+/// The columns `from..n`, one at a time, `ROWS` rows sharing each value of `b`: every
+/// product where the x86 vector loops are not compiled or not available.
 #[inline(always)]
 fn columns<M: MultiplyAdd>(
     a: Strided,
@@ -264,15 +351,17 @@ fn columns<M: MultiplyAdd>(
     out: &mut [MaybeUninit<f32>],
 ) {
     let (m, k) = (a.rows, a.cols);
-    let at = |i: usize, p: usize| a.data[i * a.row_stride + p * a.col_stride];
     for j in from..n {
+        // `b`'s column j, and the offset of each row's term p in `a` stepped, not multiplied.
+        let column = || b[j..].iter().step_by(n).take(k);
         let mut i = 0;
         while i + ROWS <= m {
             let mut acc = [0.0f32; ROWS];
-            for p in 0..k {
-                let y = b[p * n + j];
-                for (r, acc) in acc.iter_mut().enumerate() {
-                    *acc = M::multiply_add(at(i + r, p), y, *acc);
+            let mut at: [usize; ROWS] = std::array::from_fn(|r| (i + r) * a.row_stride);
+            for &y in column() {
+                for (acc, at) in acc.iter_mut().zip(&mut at) {
+                    *acc = M::multiply_add(a.data[*at], y, *acc);
+                    *at += a.col_stride;
                 }
             }
             for (r, &acc) in acc.iter().enumerate() {
@@ -282,8 +371,10 @@ fn columns<M: MultiplyAdd>(
         }
         for i in i..m {
             let mut acc = 0.0f32;
-            for p in 0..k {
-                acc = M::multiply_add(at(i, p), b[p * n + j], acc);
+            let mut at = i * a.row_stride;
+            for &y in column() {
+                acc = M::multiply_add(a.data[at], y, acc);
+                at += a.col_stride;
             }
             out[i * n + j].write(acc);
         }
@@ -341,12 +432,29 @@ mod tests {
         )
     }
 
-    /// Every shape a Q-network product takes (forward, x's and W's gradients, 1 and 25
-    /// inputs, widths 2, 25, 32, 64, batches 1, 32 and a round's 1280 rows), plain and
-    /// transposed operands: identical bits to matrixmultiply.
     #[test]
     fn products_equal_matrixmultiply_bit_for_bit() {
-        let sizes = [1, 2, 3, 5, 16, 17, 25, 32, 33, 64];
+        every_shape_equals_matrixmultiply(dispatch);
+    }
+
+    /// The portable loop, which aarch64 runs fused: where matrixmultiply fuses here too, the
+    /// same bits (x86 runs its vector loops instead, so only this test reaches it there).
+    #[test]
+    fn the_portable_fused_loop_equals_matrixmultiply() {
+        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+        if !(std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2")) {
+            return;
+        }
+        #[cfg(not(any(target_arch = "x86", target_arch = "x86_64", target_arch = "aarch64")))]
+        return;
+        every_shape_equals_matrixmultiply(|a, b, n, out| columns::<Fused>(a, b, n, 0, out));
+    }
+
+    /// Every shape a Q-network product takes (forward, x's and W's gradients, 1 and 25
+    /// inputs, widths 2, 25, 32, 64, batches 1, 32 and a round's 1280 rows), plain and
+    /// transposed operands, by `kernel`: identical bits to matrixmultiply.
+    fn every_shape_equals_matrixmultiply(kernel: Kernel) {
+        let sizes = [1, 2, 3, 5, 8, 9, 16, 17, 25, 32, 33, 64];
         let mut seed = 0;
         let mut scratch = Vec::new();
         for &m in &sizes {
@@ -359,7 +467,7 @@ mod tests {
                         let (a, a_view) = operand(&a_data, m, k, ta);
                         let (b, b_view) = operand(&b_data, k, n, tb);
                         let mut out = vec![f32::NAN];
-                        matmul(a, b, &mut out, &mut scratch);
+                        matmul_with(kernel, a, b, &mut out, &mut scratch);
                         assert_eq!(out.remove(0).to_bits(), f32::NAN.to_bits(), "appends");
                         assert_eq!(
                             bits(&out),
