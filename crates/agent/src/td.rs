@@ -540,11 +540,11 @@ mod tests {
         };
         let loss = scalar(td_loss(&net, None, batch, y, shape, &device()));
         let mut expected = 0.0;
-        for seed in 0..2 {
+        for (seed, &y_seed) in y_host.iter().enumerate() {
             for copy in 0..3 {
                 let lane = seed * 3 + copy;
                 let action = 1 - seed;
-                let err = q[lane * 2 + action] - (y_host[seed] + xi[lane]);
+                let err = q[lane * 2 + action] - (y_seed + xi[lane]);
                 expected += err * err;
             }
         }

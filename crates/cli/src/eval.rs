@@ -109,6 +109,9 @@ fn restored_protagonist<E: VecEnv>(
     Ok(protagonist)
 }
 
+/// An attacker, its trained agent if it has one, and its label.
+type NamedAttacker = (Attacker, Option<Box<dyn Agent>>, String);
+
 /// The attacker `--adversary` names, its trained agent if it has one, and its label.
 fn attacker_of<E: VecEnv + Clone>(
     config: &RunConfig,
@@ -117,7 +120,7 @@ fn attacker_of<E: VecEnv + Clone>(
     env: &E,
     seeds: &[u64],
     p: f64,
-) -> Result<(Attacker, Option<Box<dyn Agent>>, String)> {
+) -> Result<NamedAttacker> {
     Ok(match args.adversary.as_str() {
         "none" => (Attacker::None, None, "none".to_string()),
         "random" => (Attacker::Random, None, "random".to_string()),

@@ -215,7 +215,7 @@ fn landscape_rows(reading: &Reading, measured: &[Measured], out: &mut String) {
         let beta = MeanSe::of(&m.beta(reading));
         let (stimulation, hz) = match m.frequency_hz {
             None => ("healthy".to_string(), 0.0),
-            Some(hz) if hz == 0.0 => ("untreated".to_string(), 0.0),
+            Some(0.0) => ("untreated".to_string(), 0.0),
             Some(hz) => ("constant".to_string(), hz),
         };
         let ei = m.ei();

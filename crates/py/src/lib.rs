@@ -3,7 +3,7 @@
 //!
 //! - [`DbsLanes`]: a [`DbsVecEnv`] (one batched simulator for every lane) behind both the
 //!   single DBS env (one lane) and the vector env (one lane per sub-env);
-//! - [`NChainEnv`]: [`NChain`];
+//! - [`NChainEnv`], over [`NChain`];
 //! - the P_beta calibration cache ([`BetaReferenceCache`], the one the `real` command uses);
 //! - [`bgm_simulate`]: the open-loop run of `real bgm`.
 //!

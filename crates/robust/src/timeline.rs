@@ -63,7 +63,7 @@ impl TimelineSpec {
             key: key.into(),
             message,
         };
-        if !(self.off_ms >= env.warmup_ms) {
+        if self.off_ms.is_nan() || self.off_ms < env.warmup_ms {
             return Err(invalid(
                 "off_ms",
                 format!(
