@@ -432,10 +432,9 @@ mod ndarray_kernels {
             .iter_mut()
             .zip(output.as_slice().expect("standard layout"))
         {
-            // relu_backward fills 0 where `output <= 0`.
-            if oi <= 0.0 {
-                *gi = 0.0;
-            }
+            // relu_backward fills 0 where `output <= 0` (a select, so that the loop
+            // vectorises).
+            *gi = if oi <= 0.0 { 0.0 } else { *gi };
         }
         grad.into()
     }
