@@ -32,6 +32,18 @@
 //! it ran 2-3 times slower (issue 15, second round). Check with `objdump -d` that each loop
 //! still has its `vdivpd` on `zmm` registers after a change to a loop body.
 //!
+//! Two more levers that did not pay (issue 15, third round; ratios of CPU time pinned to one
+//! core of the busy 2-core dev machine). Padding to 2 and running each nucleus loop as a
+//! multiple-of-8 piece plus pieces of 4 and 2 of known length, so that one network of 10
+//! neurons would cost 8 + 2 elements' work instead of 16: LLVM compiles the short pieces
+//! mostly to scalar code, not `ymm`/`xmm` (presumably its rule against vectorising loops of
+//! fewer than 16 iterations that need run-time checks), and it ran 1.3 times slower for one
+//! network, 1.15 times for ten.
+//! Computing the ring couplings without a modulo per neuron: no measurable change. For
+//! scale: with every division of the gating functions replaced by a multiply (wrong
+//! results, measurement only) a step takes 16% less time for one network and 22% less for
+//! ten, so even a free division leaves the exponentials and the padding as the cost.
+//!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
 //! once per time constant (`1/tau = (1+e)/(101+e)` for `tau = 1 + 100/(1+e)`). These are
