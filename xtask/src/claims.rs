@@ -196,6 +196,13 @@ fn within_margin(d: &Difference) -> bool {
 /// delays: a tenth of the best return.
 const DELAY_MARGIN: f64 = 1.0;
 
+/// `share` as a whole percentage; a share that rounds to zero reads 0%, not -0% (a trained
+/// attacker doing no damage comes out as a rounding error of either sign).
+fn percent(share: f64) -> String {
+    // Adding +0 turns -0 into +0.
+    format!("{:.0}%", (100.0 * share).round() + 0.0)
+}
+
 fn verdict(held: usize, of: usize) -> &'static str {
     match (held, of) {
         (_, 0) => "not testable here",
@@ -348,10 +355,10 @@ fn fig1_sentences(results: &Path, prefix: &str, label: &str) -> Result<Vec<Strin
             "The attacker of (b) and (c), trained until its damage stopped growing, evaluated \
              exactly by dynamic programming on the chain: over {} protagonists whose exact best \
              response does damage, it does at least 95% of that damage for {}, and at least \
-             {:.0}% for every one.",
+             {} for every one.",
             ratios.len(),
             ratios.len() - below,
-            100.0 * min
+            percent(min)
         ));
     }
 
@@ -700,6 +707,13 @@ mod tests {
 
     fn shifted(by: f64) -> Vec<f64> {
         SPREAD.iter().map(|v| v + by).collect()
+    }
+
+    #[test]
+    fn percentages_round_and_never_read_minus_zero() {
+        assert_eq!(percent(-3.6e-15), "0%");
+        assert_eq!(percent(0.954), "95%");
+        assert_eq!(percent(-0.2), "-20%");
     }
 
     #[test]
