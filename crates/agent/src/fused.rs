@@ -613,22 +613,22 @@ pub fn row_len(blocks: &[LayerBlock]) -> usize {
     blocks.last().map_or(0, |block| block.bias().end)
 }
 
-/// The MLP forward pass of [`FusedBackend::lane_mlp`], layer by layer; with `inputs`, each
-/// layer's input is pushed on it (what the backward pass needs: the first layer's `x`, and
-/// every later layer's input is the ReLU output of the one before).
+/// The MLP forward pass of [`FusedBackend::lane_mlp`], layer by layer; with `saved`, each
+/// layer's input and weight block are kept for the backward pass.
 fn mlp_forward<B: FusedBackend>(
     mut x: FloatTensor<B>,
     params: &FloatTensor<B>,
     sizes: &[usize],
-    mut inputs: Option<&mut Vec<FloatTensor<B>>>,
+    mut saved: Option<&mut LaneMlpState<B>>,
 ) -> FloatTensor<B> {
     let blocks = layer_blocks(sizes);
     let hidden = blocks.len().saturating_sub(1);
     for (idx, block) in blocks.iter().enumerate() {
         let weight = B::param_block(params.clone(), block.offset, block.fan_in, block.fan_out);
         let bias = B::param_block(params.clone(), block.bias().start, 1, block.fan_out);
-        if let Some(inputs) = inputs.as_deref_mut() {
-            inputs.push(x.clone());
+        if let Some(saved) = saved.as_deref_mut() {
+            saved.inputs.push(x.clone());
+            saved.weights.push(weight.clone());
         }
         x = B::lane_linear(x, weight, bias, idx < hidden);
     }
@@ -645,9 +645,10 @@ struct LaneMlpGrad {
 
 #[derive(Debug, Clone)]
 struct LaneMlpState<B: Backend> {
-    params: FloatTensor<B>,
     /// Each layer's input: `x`, then the hidden layers' ReLU outputs.
     inputs: Vec<FloatTensor<B>>,
+    /// Each layer's weight block `[lanes, in, out]`, as the forward pass cut it out.
+    weights: Vec<FloatTensor<B>>,
 }
 
 impl<B: FusedBackend> Backward<B, 2> for LaneMlpGrad {
@@ -655,8 +656,8 @@ impl<B: FusedBackend> Backward<B, 2> for LaneMlpGrad {
 
     fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
         let [x_node, params_node] = ops.parents;
-        let LaneMlpState { params, inputs } = ops.state;
-        let lanes = params.shape().as_slice()[0];
+        let LaneMlpState { inputs, weights } = ops.state;
+        let lanes = inputs[0].shape().as_slice()[0];
         let blocks = layer_blocks(&self.sizes);
         let hidden = blocks.len().saturating_sub(1);
         // Last layer first, each bias before its weight; reversed at the end into row order.
@@ -676,8 +677,7 @@ impl<B: FusedBackend> Backward<B, 2> for LaneMlpGrad {
                 param_grads.push(B::float_reshape(bias, [lanes, block.fan_out].into()));
             }
             if idx > 0 || x_node.is_some() {
-                let weight =
-                    B::param_block(params.clone(), block.offset, block.fan_in, block.fan_out);
+                let weight = weights[idx].clone();
                 grad = Some(B::matmul_rhs_transposed(layer_grad.clone(), weight));
             }
             if params_node.is_some() {
@@ -782,10 +782,13 @@ impl<B: Backend + FusedBackend, C: CheckpointStrategy> FusedBackend for Autodiff
             .stateful()
         {
             OpsKind::Tracked(prep) => {
+                let mut saved = LaneMlpState {
+                    inputs: Vec::with_capacity(sizes.len()),
+                    weights: Vec::with_capacity(sizes.len()),
+                };
                 let params = params.into_primitive();
-                let mut inputs = Vec::with_capacity(sizes.len());
-                let out = mlp_forward::<B>(x.into_primitive(), &params, &sizes, Some(&mut inputs));
-                prep.finish(LaneMlpState { params, inputs }, out)
+                let out = mlp_forward::<B>(x.into_primitive(), &params, &sizes, Some(&mut saved));
+                prep.finish(saved, out)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::lane_mlp(
                 x.into_primitive(),
