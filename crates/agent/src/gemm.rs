@@ -193,55 +193,61 @@ mod x86 {
     ) -> usize {
         // SAFETY: see above; every pointer stays inside the checked lengths.
         unsafe {
-            let (m, k) = (a.rows, a.cols);
-            let (a_ptr, b_ptr, out_ptr) =
-                (a.data.as_ptr(), b.as_ptr(), out.as_mut_ptr() as *mut f32);
-            // Pointers step through `a`'s rows and `b`'s block rows (an index product per
-            // term cost as many instructions as the multiply-adds); `wrapping_add` because
-            // the last step points past the data and is never read.
+            let m = a.rows;
+            let (b_ptr, out_ptr) = (b.as_ptr(), out.as_mut_ptr() as *mut f32);
             let blocks = n / COLS;
             for block in 0..blocks {
                 let j0 = block * COLS;
                 let mut i = 0;
                 while i + ROWS <= m {
-                    let mut acc = [[_mm256_setzero_ps(); 2]; ROWS];
-                    let mut a_at: [*const f32; ROWS] =
-                        std::array::from_fn(|r| a_ptr.add((i + r) * a.row_stride));
-                    let mut row = b_ptr.add(j0);
-                    for _ in 0..k {
-                        let (lo, hi) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
-                        for (acc, x) in acc.iter_mut().zip(&mut a_at) {
-                            let xv = _mm256_broadcast_ss(&**x);
-                            acc[0] = multiply_add::<FUSED>(xv, lo, acc[0]);
-                            acc[1] = multiply_add::<FUSED>(xv, hi, acc[1]);
-                            *x = x.wrapping_add(a.col_stride);
-                        }
-                        row = row.wrapping_add(n);
-                    }
-                    for (r, acc) in acc.iter().enumerate() {
-                        let dst = out_ptr.add((i + r) * n + j0);
-                        _mm256_storeu_ps(dst, acc[0]);
-                        _mm256_storeu_ps(dst.add(8), acc[1]);
-                    }
+                    wide_block::<FUSED, ROWS>(a, b_ptr, n, i, j0, out_ptr);
                     i += ROWS;
                 }
                 for i in i..m {
-                    let mut acc = [_mm256_setzero_ps(); 2];
-                    let mut x = a_ptr.add(i * a.row_stride);
-                    let mut row = b_ptr.add(j0);
-                    for _ in 0..k {
-                        let xv = _mm256_broadcast_ss(&*x);
-                        acc[0] = multiply_add::<FUSED>(xv, _mm256_loadu_ps(row), acc[0]);
-                        acc[1] = multiply_add::<FUSED>(xv, _mm256_loadu_ps(row.add(8)), acc[1]);
-                        x = x.wrapping_add(a.col_stride);
-                        row = row.wrapping_add(n);
-                    }
-                    let dst = out_ptr.add(i * n + j0);
-                    _mm256_storeu_ps(dst, acc[0]);
-                    _mm256_storeu_ps(dst.add(8), acc[1]);
+                    wide_block::<FUSED, 1>(a, b_ptr, n, i, j0, out_ptr);
                 }
             }
             blocks * COLS
+        }
+    }
+
+    /// Rows `i..i + R`, columns `j0..j0 + 16` of [`vector_blocks`], the accumulators held
+    /// in registers while `p` runs over the inner dimension. Pointers step through `a`'s rows
+    /// and `b`'s block rows (an index product per term cost as many instructions as the
+    /// multiply-adds); `wrapping_add` because the last step points past the data and is never
+    /// read.
+    ///
+    /// SAFETY: as [`vector_blocks`].
+    #[inline(always)]
+    unsafe fn wide_block<const FUSED: bool, const R: usize>(
+        a: Strided,
+        b_ptr: *const f32,
+        n: usize,
+        i: usize,
+        j0: usize,
+        out_ptr: *mut f32,
+    ) {
+        // SAFETY: see above.
+        unsafe {
+            let mut acc = [[_mm256_setzero_ps(); 2]; R];
+            let mut a_at: [*const f32; R] =
+                std::array::from_fn(|r| a.data.as_ptr().add((i + r) * a.row_stride));
+            let mut row = b_ptr.add(j0);
+            for _ in 0..a.cols {
+                let (lo, hi) = (_mm256_loadu_ps(row), _mm256_loadu_ps(row.add(8)));
+                for (acc, x) in acc.iter_mut().zip(&mut a_at) {
+                    let xv = _mm256_broadcast_ss(&**x);
+                    acc[0] = multiply_add::<FUSED>(xv, lo, acc[0]);
+                    acc[1] = multiply_add::<FUSED>(xv, hi, acc[1]);
+                    *x = x.wrapping_add(a.col_stride);
+                }
+                row = row.wrapping_add(n);
+            }
+            for (r, acc) in acc.iter().enumerate() {
+                let dst = out_ptr.add((i + r) * n + j0);
+                _mm256_storeu_ps(dst, acc[0]);
+                _mm256_storeu_ps(dst.add(8), acc[1]);
+            }
         }
     }
 
