@@ -126,6 +126,25 @@ mod extension {
         ) -> FloatTensor<Self> {
             super::composed_td_error_grad::<Self>(errors, scale, actions, n_actions)
         }
+
+        /// Every lane's columns `start..start + rows * cols` of `t [lanes, n]`, as
+        /// `[lanes, rows, cols]`: [`super::FlatLayout::param_block`] for any tensor.
+        fn lane_columns(
+            t: FloatTensor<Self>,
+            start: usize,
+            rows: usize,
+            cols: usize,
+        ) -> FloatTensor<Self> {
+            <Self as super::FlatLayout>::param_block(t, start, rows, cols)
+        }
+
+        /// `t` with a buffer of its own, so that reading it to the host moves the buffer out
+        /// instead of copying: NdArray reads a tensor whose buffer is shared (say, with a
+        /// module that still holds it) element by element, through ndarray's n-dimensional
+        /// iterator, and a memcpy here is much cheaper. Elsewhere `t` as it is.
+        fn unshared(t: FloatTensor<Self>) -> FloatTensor<Self> {
+            t
+        }
     }
 
     #[cfg(feature = "flex")]
@@ -175,6 +194,10 @@ mod extension {
             n_actions: usize,
         ) -> FloatTensor<Self> {
             super::ndarray_kernels::td_error_grad(errors, scale, &actions, n_actions)
+        }
+
+        fn unshared(t: FloatTensor<Self>) -> FloatTensor<Self> {
+            super::ndarray_kernels::unshared(t)
         }
     }
 }
@@ -516,6 +539,16 @@ mod ndarray_kernels {
             .expect("lanes * rows * cols values")
             .into_shared()
             .into()
+    }
+
+    /// [`super::FusedBackend::unshared`]: one copy of the buffer if another handle shares it.
+    pub fn unshared(t: FloatTensor<NdArray>) -> FloatTensor<NdArray> {
+        let mut a = f32_array(t);
+        if a.is_standard_layout() {
+            // Copies the buffer only if it is shared.
+            let _ = a.as_slice_mut();
+        }
+        a.into()
     }
 
     /// [`super::FlatLayout::cat_columns`] as one copy of each lane's row of each part,
@@ -863,6 +896,27 @@ pub fn lane_mlp(x: Tensor<3>, params: Tensor<2>, sizes: &[usize]) -> Tensor<3> {
         params.into_dispatch(),
         sizes.to_vec(),
     ))
+}
+
+/// Every lane's columns `start..start + rows * cols` of `t [lanes, n]`, as
+/// `[lanes, rows, cols]`, by one copy per lane on NdArray (a slice of the middle dimension
+/// copies element by element there).
+pub fn lane_columns(t: Tensor<2>, start: usize, rows: usize, cols: usize) -> Tensor<3> {
+    Tensor::from_dispatch(<Dispatch as FusedBackend>::lane_columns(
+        t.into_dispatch(),
+        start,
+        rows,
+        cols,
+    ))
+}
+
+/// The f32 values of `t`, moved out of its buffer where it can be (see
+/// [`FusedBackend::unshared`]).
+pub fn into_f32_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    Tensor::<D>::from_dispatch(<Dispatch as FusedBackend>::unshared(t.into_dispatch()))
+        .into_data()
+        .try_into_vec::<f32>()
+        .expect("float tensors of this project are f32")
 }
 
 /// `sum over lanes and rows of (q[l, r, a_lr] - y[l, r])^2 / batch` for Q-values `q`

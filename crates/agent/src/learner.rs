@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::backend::BackendKind;
 use crate::config::AgentConfig;
 use crate::error::AgentError;
+use crate::fused::lane_columns;
 use crate::qnet::{HostParams, NetShape, NoiseSampler, QNetwork};
 use crate::replay::{ReplayBuffer, Transition};
 use crate::rng::{StreamRng, stream};
@@ -400,10 +401,11 @@ impl QLearner {
             &inner,
         );
         let heads = self.ensemble.heads();
+        // `[lanes, steps * b * heads]`, so that each step's targets are a block of columns.
+        let td_target = td_target.reshape([self.lanes, steps * b * heads]);
         let mut last_loss = None;
         for (step, batch) in online.into_iter().enumerate() {
-            let rows = step * b..(step + 1) * b;
-            let step_target = td_target.clone().slice([0..self.lanes, rows, 0..heads]);
+            let step_target = lane_columns(td_target.clone(), step * b * heads, b, heads);
             let noise = self.noise.as_mut().map(|n| n.sample(1, 1, &self.device));
             let loss = td_loss(
                 &self.online,

@@ -17,10 +17,10 @@ use std::sync::{Arc, Mutex};
 
 use burn::optim::{LearningRate, ModuleOptimizer, Optimizer, RecordState, StateSink, StateSource};
 use burn::tensor::{Device, Tensor, TensorData};
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, require};
+use crate::fused::into_f32_vec;
 use crate::rng::StreamRng;
 
 /// Hyperparameters of [`AdamSgld`] (defaults: the public reference code's N-Chain settings,
@@ -103,18 +103,7 @@ impl NoiseStreams {
     /// numbers whatever else shares the stack.
     fn add_scaled_normals(&self, w: &mut [f32], scale: f32) {
         let mut streams = self.0.lock().expect("noise streams poisoned");
-        let per_lane = w.len() / streams.len();
-        debug_assert_eq!(
-            per_lane * streams.len(),
-            w.len(),
-            "parameters have a lane dimension"
-        );
-        for (block, rng) in w.chunks_exact_mut(per_lane).zip(streams.iter_mut()) {
-            for wi in block {
-                let xi: f32 = StandardNormal.sample(rng);
-                *wi += scale * xi;
-            }
-        }
+        super::normals::add_scaled_normals(&mut streams, w, scale);
     }
 }
 
@@ -175,12 +164,8 @@ impl Optimizer for AdamSgld {
         let device = weight.device();
         let shape = weight.shape();
         let n = shape.num_elements();
-        let as_f32 = |data: TensorData| {
-            data.try_into_vec::<f32>()
-                .expect("float parameters are f32")
-        };
-        let mut w = as_f32(weight.into_data());
-        let g = as_f32(grad.into_data());
+        let mut w = into_f32_vec(weight);
+        let g = into_f32_vec(grad);
         // m and v start at zero (paper Algorithm 1, line 1).
         let mut state = state.unwrap_or_else(|| AdamSgldState {
             shape: shape.dims(),
@@ -216,6 +201,7 @@ mod tests {
     use crate::rng::stream;
     use burn::module::{Module, Param, ParamId};
     use burn::optim::GradientsParams;
+    use rand_distr::{Distribution, StandardNormal};
 
     #[derive(Module, Debug)]
     struct Scalar2 {

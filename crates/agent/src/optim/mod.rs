@@ -1,5 +1,6 @@
 //! Optimizers of our own, as Burn optimizers.
 
 mod adam_sgld;
+mod normals;
 
 pub use adam_sgld::{AdamSgld, AdamSgldConfig, AdamSgldState, NoiseStreams};
