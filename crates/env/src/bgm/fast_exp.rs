@@ -28,6 +28,17 @@ pub fn fast_exp(x: f64) -> f64 {
 /// N chains advance together.
 #[inline(always)]
 pub(crate) fn fast_exp_lockstep<const N: usize>(x: [f64; N]) -> [f64; N] {
+    fast_exp_lockstep_from::<N, true>(x)
+}
+
+/// The smallest and largest argument [`fast_exp`] takes as it is; it clamps others to them.
+pub(crate) const FAST_EXP_RANGE: (f64, f64) = (-708.0, 709.0);
+
+/// [`fast_exp_lockstep`], with the clamp to [`FAST_EXP_RANGE`] only if `CLAMP`. Without it,
+/// the result is the same, bit for bit, for every argument in the range (where the clamp
+/// returns its argument), and undefined garbage outside it.
+#[inline(always)]
+fn fast_exp_lockstep_from<const N: usize, const CLAMP: bool>(x: [f64; N]) -> [f64; N] {
     // ln 2 split so that k * LN2_HI is exact for |k| < 2^20 (fdlibm's ln2_hi, ln2_lo).
     const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
     const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
@@ -49,7 +60,11 @@ pub(crate) fn fast_exp_lockstep<const N: usize>(x: [f64; N]) -> [f64; N] {
         1.0,
         1.0,
     ];
-    let x = x.map(|x| x.clamp(-708.0, 709.0));
+    let x = if CLAMP {
+        x.map(|x| x.clamp(FAST_EXP_RANGE.0, FAST_EXP_RANGE.1))
+    } else {
+        x
+    };
     let shifted = x.map(|x| x * std::f64::consts::LOG2_E + SHIFTER);
     let k = shifted.map(|shifted| shifted - SHIFTER);
     let r: [f64; N] = std::array::from_fn(|i| (x[i] - k[i] * LN2_HI) - k[i] * LN2_LO);
@@ -80,21 +95,43 @@ pub enum ExpKind {
 /// `exp` takes the N exponentials a gating function needs at once (see
 /// [`fast_exp_lockstep`]).
 pub(crate) trait Exponential {
+    /// An exponential that gives the same bits as this one for arguments in
+    /// [`FAST_EXP_RANGE`] and may be cheaper, but is only defined there; the caller proves
+    /// that its arguments are in range before using it.
+    type InRange: Exponential;
+    /// Whether [`Exponential::InRange`] is cheaper, so that proving the range pays.
+    const IN_RANGE_IS_CHEAPER: bool;
     fn exp<const N: usize>(x: [f64; N]) -> [f64; N];
 }
 
 pub(crate) struct FastExponential;
 
 impl Exponential for FastExponential {
+    type InRange = InRangeFastExponential;
+    const IN_RANGE_IS_CHEAPER: bool = true;
     #[inline(always)]
     fn exp<const N: usize>(x: [f64; N]) -> [f64; N] {
         fast_exp_lockstep(x)
     }
 }
 
+/// [`FastExponential`] without the clamp: for arguments known to be in [`FAST_EXP_RANGE`].
+pub(crate) struct InRangeFastExponential;
+
+impl Exponential for InRangeFastExponential {
+    type InRange = Self;
+    const IN_RANGE_IS_CHEAPER: bool = false;
+    #[inline(always)]
+    fn exp<const N: usize>(x: [f64; N]) -> [f64; N] {
+        fast_exp_lockstep_from::<N, false>(x)
+    }
+}
+
 pub(crate) struct LibmExponential;
 
 impl Exponential for LibmExponential {
+    type InRange = Self;
+    const IN_RANGE_IS_CHEAPER: bool = false;
     #[inline(always)]
     fn exp<const N: usize>(x: [f64; N]) -> [f64; N] {
         x.map(f64::exp)

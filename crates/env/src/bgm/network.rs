@@ -881,32 +881,71 @@ fn step_pallidal<E: Exponential>(
     n_fired
 }
 
+/// Potentials for which every exponential of the gating functions has its argument in
+/// [`FAST_EXP_RANGE`](super::fast_exp::FAST_EXP_RANGE): each argument is affine in V (the STN's b_inf gate: in R, see
+/// [`STN_R_IN_RANGE`]), so the ends decide, and the test
+/// `every_exponential_argument_is_in_range_for_the_guarded_state` checks them. The model's
+/// potentials stay within about -100..60 mV.
+const V_IN_RANGE: (f64, f64) = (-1000.0, 1000.0);
+/// The STN gate R for which b_inf's argument is in the fast exponential's range; R stays in
+/// 0..1.
+const STN_R_IN_RANGE: (f64, f64) = (-50.0, 50.0);
+
+/// Whether every value is in `lo..=hi` (a NaN is not: it fails both comparisons).
+#[inline(always)]
+fn all_within(values: &[f64], (lo, hi): (f64, f64)) -> bool {
+    values
+        .iter()
+        .fold(true, |ok, &x| ok & (x >= lo) & (x <= hi))
+}
+
 /// One Euler step of the whole state. The thalamus reads S4 and the pallidal nuclei read the
 /// couplings before any nucleus updates its synapse, so every current uses start-of-step
 /// values. Returns, per nucleus, how many elements spiked (padding included), so that the
 /// caller looks at the spike flags only when there are some.
+///
+/// A nucleus whose state is within [`V_IN_RANGE`] (and [`STN_R_IN_RANGE`]) runs with
+/// [`Exponential::InRange`], which skips the fast exponential's clamp: there the clamp
+/// returns its argument, so the results are the same bits. Otherwise (never, in the model's
+/// dynamics; NaN, say) it runs with the clamp.
 #[inline(always)]
 fn advance<E: Exponential>(state: &mut NetworkState) -> [usize; 4] {
+    use PallidalOutput::{Alpha, FirstOrder};
     state.couple();
+    // No closures here: they would be compiled apart, without the caller's target features.
+    // For one network of 10 (two registers per nucleus) the guard cost more than the clamp
+    // (75.8 ms against 71.7 ms per network-second); from a batch of 10 on it pays.
+    let guard = E::IN_RANGE_IS_CHEAPER && state.padded_len() > 2 * PAD_TO;
+    let th_in_range = guard && all_within(&state.th.v, V_IN_RANGE);
+    let stn_in_range =
+        guard && all_within(&state.stn.v, V_IN_RANGE) && all_within(&state.stn.r, STN_R_IN_RANGE);
+    let gpe_in_range = guard && all_within(&state.gpe.v, V_IN_RANGE);
+    let gpi_in_range = guard && all_within(&state.gpi.v, V_IN_RANGE);
     let [th_fired, stn_fired, gpe_fired, gpi_fired] = &mut state.fired;
-    [
-        step_thalamus::<E>(&mut state.th, &state.gpi.s, &state.i_stim, th_fired),
-        step_stn::<E>(&mut state.stn, &state.gpe_to_stn, &state.i_dbs, stn_fired),
-        step_pallidal::<E>(
-            &mut state.gpe,
-            &state.stn_to_gp,
-            &state.gpe_to_gp,
-            PallidalOutput::FirstOrder,
-            gpe_fired,
-        ),
-        step_pallidal::<E>(
-            &mut state.gpi,
-            &state.stn_to_gp,
-            &state.gpe_to_gp,
-            PallidalOutput::Alpha,
-            gpi_fired,
-        ),
-    ]
+    let (th, gpi_s, i_stim) = (&mut state.th, &state.gpi.s, &state.i_stim);
+    let th = if th_in_range {
+        step_thalamus::<E::InRange>(th, gpi_s, i_stim, th_fired)
+    } else {
+        step_thalamus::<E>(th, gpi_s, i_stim, th_fired)
+    };
+    let (stn, gpe_to_stn, i_dbs) = (&mut state.stn, &state.gpe_to_stn, &state.i_dbs);
+    let stn = if stn_in_range {
+        step_stn::<E::InRange>(stn, gpe_to_stn, i_dbs, stn_fired)
+    } else {
+        step_stn::<E>(stn, gpe_to_stn, i_dbs, stn_fired)
+    };
+    let (stn_to_gp, gpe_to_gp) = (&state.stn_to_gp, &state.gpe_to_gp);
+    let gpe = if gpe_in_range {
+        step_pallidal::<E::InRange>(&mut state.gpe, stn_to_gp, gpe_to_gp, FirstOrder, gpe_fired)
+    } else {
+        step_pallidal::<E>(&mut state.gpe, stn_to_gp, gpe_to_gp, FirstOrder, gpe_fired)
+    };
+    let gpi = if gpi_in_range {
+        step_pallidal::<E::InRange>(&mut state.gpi, stn_to_gp, gpe_to_gp, Alpha, gpi_fired)
+    } else {
+        step_pallidal::<E>(&mut state.gpi, stn_to_gp, gpe_to_gp, Alpha, gpi_fired)
+    };
+    [th, stn, gpe, gpi]
 }
 
 /// The compiled step chosen for this machine and exponential. It is stored as its
@@ -1075,6 +1114,43 @@ mod tests {
         )
         .unwrap();
         assert!(batch.copy_lane_from(0, &other_size, 0).is_err());
+    }
+
+    /// An exponential that fails the test if an argument is outside the fast exponential's
+    /// range, where skipping its clamp would change the result.
+    struct InRangeOnly;
+
+    impl Exponential for InRangeOnly {
+        type InRange = Self;
+        const IN_RANGE_IS_CHEAPER: bool = false;
+        fn exp<const N: usize>(x: [f64; N]) -> [f64; N] {
+            let (lo, hi) = crate::bgm::fast_exp::FAST_EXP_RANGE;
+            for x in x {
+                assert!((lo..=hi).contains(&x), "argument {x} outside {lo}..={hi}");
+            }
+            x.map(f64::exp)
+        }
+    }
+
+    /// Each exponential argument is affine in V or in the STN's R, so its extremes over the
+    /// guarded box are at the box's corners.
+    #[test]
+    fn every_exponential_argument_is_in_range_for_the_guarded_state() {
+        for v in [V_IN_RANGE.0, V_IN_RANGE.1] {
+            th_gates::<InRangeOnly>(v);
+            gp_gates::<InRangeOnly>(v, INITIAL_CA);
+            for r in [STN_R_IN_RANGE.0, STN_R_IN_RANGE.1] {
+                stn_gates::<InRangeOnly>(v, r, INITIAL_CA);
+            }
+        }
+    }
+
+    #[test]
+    fn the_range_guard_fails_for_nan_and_out_of_range_values() {
+        assert!(all_within(&[0.0, -1000.0, 1000.0], V_IN_RANGE));
+        assert!(!all_within(&[0.0, f64::NAN], V_IN_RANGE));
+        assert!(!all_within(&[1000.5, 0.0], V_IN_RANGE));
+        assert!(!all_within(&[0.0, -f64::INFINITY], V_IN_RANGE));
     }
 
     /// Every instruction set this machine can run the kernel with.
