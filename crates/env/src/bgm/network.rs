@@ -44,6 +44,17 @@
 //! results, measurement only) a step takes 16% less time for one network and 22% less for
 //! ten, so even a free division leaves the exponentials and the padding as the cost.
 //!
+//! Where the limit is (issue 15, fourth round, measured on the dev machine: 3.31 GHz with
+//! zmm work in flight, two 512-bit FP ops per cycle, `vdivpd zmm` one per 16 cycles). One
+//! column of the four nucleus loops (8 elements each) is 1223 zmm ALU uops and 35 divisions
+//! (the clamp's min and max 46 of them, skipped when a range guard proves them the
+//! identity). A synthetic loop with exactly that op mix and no dependences runs at 672
+//! cycles per column: 26 ms per network-second in a batch of 10 for the kernel loops alone,
+//! 41 ms for one network (16 padded elements). The batch today reaches 57% of that peak, so
+//! 30 ms for a batch would need the whole step at about 90% of peak: less arithmetic, not
+//! better scheduling. One network runs at about half the ALU rate: two iterations per
+//! nucleus leave the exponentials' chains (some 180 cycles each) exposed.
+//!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
 //! once per time constant (`1/tau = (1+e)/(101+e)` for `tau = 1 + 100/(1+e)`). These are
