@@ -27,7 +27,14 @@ pub struct Transition<'a> {
     pub next_action: Option<usize>,
 }
 
-/// A fixed-capacity ring buffer of transitions, stored as flat arrays.
+/// A fixed-capacity ring buffer of transitions, each slot's fields side by side in one row:
+/// `obs | next_obs | extras | reward | continue | action | next_action`, all f32.
+///
+/// One row per slot because sampling is random access: with every field in an array of its
+/// own, a sampled transition touched some ten cache lines (two observation rows and a line
+/// for each scalar field), and copying them out was a seventh of a ten-seed training run
+/// once the buffers (2 MB a lane on N-Chain) outgrew the caches; a row touches four or five.
+/// Actions are stored as f32, exact below 2^24.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ReplayBuffer {
     capacity: usize,
@@ -37,34 +44,25 @@ pub struct ReplayBuffer {
     /// Next slot to write.
     cursor: usize,
     len: usize,
-    obs: Vec<f32>,
-    next_obs: Vec<f32>,
-    actions: Vec<u32>,
-    /// [`Transition::next_action`], 0 where it is `None`.
-    next_actions: Vec<u32>,
-    rewards: Vec<f32>,
-    /// 0 where the transition is terminal, else 1: multiplies the bootstrapped value.
-    continues: Vec<f32>,
-    /// `[capacity, extras_dim]`.
-    extras: Vec<f32>,
+    /// `[capacity, row_len]`.
+    rows: Vec<f32>,
 }
+
+/// The largest action a row stores exactly.
+const MAX_ACTION: usize = 1 << 24;
 
 impl ReplayBuffer {
     pub fn new(capacity: usize, obs_dim: usize, extras_dim: usize) -> Self {
-        Self {
+        let mut buffer = Self {
             capacity,
             obs_dim,
             extras_dim,
             cursor: 0,
             len: 0,
-            obs: vec![0.0; capacity * obs_dim],
-            next_obs: vec![0.0; capacity * obs_dim],
-            actions: vec![0; capacity],
-            next_actions: vec![0; capacity],
-            rewards: vec![0.0; capacity],
-            continues: vec![0.0; capacity],
-            extras: vec![0.0; capacity * extras_dim],
-        }
+            rows: Vec::new(),
+        };
+        buffer.rows = vec![0.0; capacity * buffer.row_len()];
+        buffer
     }
 
     pub fn len(&self) -> usize {
@@ -75,6 +73,11 @@ impl ReplayBuffer {
         self.len == 0
     }
 
+    /// Values per slot: two observations, the extras and four scalars.
+    fn row_len(&self) -> usize {
+        2 * self.obs_dim + self.extras_dim + 4
+    }
+
     /// Whether `self` (say, read from a checkpoint) has the sizes of `other` and consistent
     /// contents, so that it can stand in for it.
     pub fn fits(&self, other: &ReplayBuffer) -> bool {
@@ -82,13 +85,7 @@ impl ReplayBuffer {
         (c, d, e) == (other.capacity, other.obs_dim, other.extras_dim)
             && self.cursor < c
             && self.len <= c
-            && self.obs.len() == c * d
-            && self.next_obs.len() == c * d
-            && self.actions.len() == c
-            && self.next_actions.len() == c
-            && self.rewards.len() == c
-            && self.continues.len() == c
-            && self.extras.len() == c * e
+            && self.rows.len() == c * self.row_len()
     }
 
     /// Stores a transition and its `extras_dim` extras, overwriting the oldest once full.
@@ -98,16 +95,21 @@ impl ReplayBuffer {
             self.extras_dim,
             "the strategy sizes its extras"
         );
-        let slot = self.cursor;
-        let d = self.obs_dim;
-        let e = self.extras_dim;
-        self.extras[slot * e..(slot + 1) * e].copy_from_slice(extras);
-        self.obs[slot * d..(slot + 1) * d].copy_from_slice(t.obs);
-        self.next_obs[slot * d..(slot + 1) * d].copy_from_slice(t.next_obs);
-        self.actions[slot] = t.action as u32;
-        self.next_actions[slot] = t.next_action.unwrap_or(0) as u32;
-        self.rewards[slot] = t.reward;
-        self.continues[slot] = if t.terminal { 0.0 } else { 1.0 };
+        let next_action = t.next_action.unwrap_or(0);
+        assert!(
+            t.action < MAX_ACTION && next_action < MAX_ACTION,
+            "actions below 2^24 are stored exactly"
+        );
+        let (d, width) = (self.obs_dim, self.row_len());
+        let row = &mut self.rows[self.cursor * width..(self.cursor + 1) * width];
+        let (obs, rest) = row.split_at_mut(d);
+        let (next_obs, rest) = rest.split_at_mut(d);
+        let (stored_extras, scalars) = rest.split_at_mut(self.extras_dim);
+        obs.copy_from_slice(t.obs);
+        next_obs.copy_from_slice(t.next_obs);
+        stored_extras.copy_from_slice(extras);
+        let continues = if t.terminal { 0.0 } else { 1.0 };
+        scalars.copy_from_slice(&[t.reward, continues, t.action as f32, next_action as f32]);
         self.cursor = (self.cursor + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
@@ -120,24 +122,57 @@ impl ReplayBuffer {
     /// Appends the stored fields of `slots`: what the online network needs (and the extras,
     /// which weight or shift its TD errors) to `online`, what the TD target needs to `target`.
     pub fn gather_into(&self, slots: &[usize], online: &mut OnlineBatch, target: &mut TargetBatch) {
-        let d = self.obs_dim;
-        let e = self.extras_dim;
-        for &slot in slots {
-            online
-                .obs
-                .extend_from_slice(&self.obs[slot * d..(slot + 1) * d]);
-            online.actions.push(self.actions[slot] as i64);
-            online
-                .extras
-                .extend_from_slice(&self.extras[slot * e..(slot + 1) * e]);
-            target
-                .next_obs
-                .extend_from_slice(&self.next_obs[slot * d..(slot + 1) * d]);
-            target.next_actions.push(self.next_actions[slot] as i64);
-            target.rewards.push(self.rewards[slot]);
-            target.continues.push(self.continues[slot]);
+        let (d, e, width) = (self.obs_dim, self.extras_dim, self.row_len());
+        let row_of = |slot: usize| &self.rows[slot * width..(slot + 1) * width];
+        // The rows are random and mostly not in cache: asking for a few rows ahead keeps
+        // several misses in flight instead of one at a time.
+        const AHEAD: usize = 4;
+        for &slot in slots.iter().take(AHEAD) {
+            prefetch(row_of(slot));
+        }
+        for (i, &slot) in slots.iter().enumerate() {
+            if let Some(&ahead) = slots.get(i + AHEAD) {
+                prefetch(row_of(ahead));
+            }
+            let row = row_of(slot);
+            let (obs, rest) = row.split_at(d);
+            let (next_obs, rest) = rest.split_at(d);
+            let (extras, scalars) = rest.split_at(e);
+            let &[reward, continues, action, next_action] = scalars else {
+                unreachable!("a row ends in four scalars")
+            };
+            online.obs.extend_from_slice(obs);
+            online.actions.push(action as i64);
+            online.extras.extend_from_slice(extras);
+            target.next_obs.extend_from_slice(next_obs);
+            target.next_actions.push(next_action as i64);
+            target.rewards.push(reward);
+            target.continues.push(continues);
         }
     }
+}
+
+/// Asks the CPU to bring `row`'s cache lines in; a hint, without effect on any value.
+#[inline(always)]
+fn prefetch(row: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let start = row.as_ptr().cast::<i8>();
+        let bytes = std::mem::size_of_val(row);
+        // SAFETY: SSE is part of x86-64, and a prefetch never faults (every address is in
+        // `row` anyway).
+        unsafe {
+            for offset in (0..bytes).step_by(64) {
+                _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(offset));
+            }
+            if bytes > 0 {
+                _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(bytes - 1));
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = row;
 }
 
 #[cfg(test)]
@@ -171,6 +206,25 @@ mod tests {
         assert_eq!(target.next_obs, vec![3.0, 4.0, 2.0]);
         assert_eq!(target.next_actions, vec![1, 0, 2]);
         assert_eq!(target.continues, vec![1.0, 1.0, 0.0]);
+    }
+
+    #[test]
+    fn actions_come_back_exactly_up_to_the_largest_storable() {
+        let mut buf = ReplayBuffer::new(2, 1, 0);
+        let largest = MAX_ACTION - 1;
+        let t = Transition {
+            obs: &[0.5],
+            action: largest,
+            reward: 1.0,
+            next_obs: &[0.5],
+            terminal: false,
+            next_action: Some(largest - 1),
+        };
+        buf.push(&t, &[]);
+        let (mut online, mut target) = (OnlineBatch::default(), TargetBatch::default());
+        buf.gather_into(&[0], &mut online, &mut target);
+        assert_eq!(online.actions, vec![largest as i64]);
+        assert_eq!(target.next_actions, vec![largest as i64 - 1]);
     }
 
     #[test]
