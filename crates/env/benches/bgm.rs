@@ -6,11 +6,10 @@
 //! Targets (issue 15), on an idle machine: `one_network_1s` at most 0.05 s, and at most
 //! 0.03 s per network-second in a batch of 10 or more (`batch_of_10_1s` at most 0.3 s,
 //! `batch_of_16_1s` at most 0.48 s); not reached yet. On the 2-core dev machine (Xeon,
-//! AVX-512), with a long job on the other core, the CPU time per network-second (least of
-//! seven runs, pinned to one core) is 0.079 s for one network and 0.042 s and 0.040 s in
-//! batches of 10 and 16 (0.089, 0.051 and 0.050 s before the lockstep exponentials and the
-//! in-loop spike flags); criterion's wall-clock times there are higher, by the time the
-//! other job takes from this one.
+//! AVX-512), idle, pinned to one core: 0.076 s for one network, 0.041 s and 0.039 s per
+//! network-second in batches of 10 and 16. The kernel's measured throughput floor there is
+//! about 0.026 s per network-second in a batch and 0.041 s for one network (see the module
+//! documentation of `bgm/network.rs`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use real_env::bgm::{
