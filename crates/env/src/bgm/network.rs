@@ -52,8 +52,11 @@
 //! cycles per column: 26 ms per network-second in a batch of 10 for the kernel loops alone,
 //! 41 ms for one network (16 padded elements). The batch today reaches 57% of that peak, so
 //! 30 ms for a batch would need the whole step at about 90% of peak: less arithmetic, not
-//! better scheduling. One network runs at about half the ALU rate: two iterations per
-//! nucleus leave the exponentials' chains (some 180 cycles each) exposed.
+//! better scheduling (the kernel is 98% of a batch's step in a perf profile of the bench).
+//! One network runs at about half the ALU rate: two iterations per nucleus leave the
+//! exponentials' chains (some 180 cycles each) exposed. Splitting the STN loop in two (the
+//! gating functions into scratch arrays, then the update), so that shorter bodies overlap,
+//! ran 1.1-1.25 times slower for a batch of 10.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
