@@ -56,7 +56,9 @@
 //! One network runs at about half the ALU rate: two iterations per nucleus leave the
 //! exponentials' chains (some 180 cycles each) exposed. Splitting the STN loop in two (the
 //! gating functions into scratch arrays, then the update), so that shorter bodies overlap,
-//! ran 1.1-1.25 times slower for a batch of 10.
+//! ran 1.1-1.25 times slower for a batch of 10; two elements per iteration with their
+//! exponentials in lockstep (the thalamus, the halves of each array as separate slices,
+//! padded to 16) left LLVM's loop scalar: 1.85 times slower.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
