@@ -58,7 +58,9 @@
 //! gating functions into scratch arrays, then the update), so that shorter bodies overlap,
 //! ran 1.1-1.25 times slower for a batch of 10; two elements per iteration with their
 //! exponentials in lockstep (the thalamus, the halves of each array as separate slices,
-//! padded to 16) left LLVM's loop scalar: 1.85 times slower.
+//! padded to 16) left LLVM's loop scalar: 1.85 times slower. Forcing LLVM to interleave
+//! two vector iterations (`-C llvm-args=-force-vector-interleave=2`): one network unchanged
+//! (75.1 against 75.5 ms), a batch of 10 1.15 times slower.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
