@@ -60,7 +60,11 @@
 //! exponentials in lockstep (the thalamus, the halves of each array as separate slices,
 //! padded to 16) left LLVM's loop scalar: 1.85 times slower. Forcing LLVM to interleave
 //! two vector iterations (`-C llvm-args=-force-vector-interleave=2`): one network unchanged
-//! (75.1 against 75.5 ms), a batch of 10 1.15 times slower.
+//! (75.1 against 75.5 ms), a batch of 10 1.15 times slower. The thalamus loop written with
+//! AVX-512 intrinsics, two vectors per iteration with their twelve exponentials in lockstep
+//! (same bits): one network 74.3-74.9 -> 72.0-74.0 ms, a batch of 10 unchanged; so more
+//! independent chains per iteration buy little, and what holds the loops at about 57% of
+//! peak is not yet understood.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
