@@ -5,8 +5,7 @@
 //! Why not just call rand_distr in the loop: its sampler inlines the ziggurat's fast path
 //! together with calls on its rare slow path (`exp`, `ln`), and around those calls LLVM kept
 //! the loop's pointer, the scale and each normal on the stack; the loop then ran at the speed
-//! of those store-to-load round trips (a perf profile of ten seeds of Adam LMCDQN: a fifth of
-//! the time). Here the fast path (about 99% of draws: one `u64`, a table look-up, a multiply
+//! of those store-to-load round trips. Here the fast path (about 99% of draws: one `u64`, a table look-up, a multiply
 //! and a compare) is ours and the slow path is one out-of-line call: a candidate the fast path
 //! does not accept is finished by rand_distr's own sampler on an adapter that first replays
 //! the `u64` already drawn. rand_distr then redoes the fast-path test and runs its own slow
@@ -18,6 +17,12 @@
 //! The fast path needs rand_distr's strip table `X`, which is private to it. It is read back
 //! once through the public sampler ([`Ziggurat::recover`]) and then checked by drawing normals
 //! both ways; if anything disagrees, every draw goes through rand_distr.
+//!
+//! Drawing takes about six cycles a normal, a fifth of a ten-seed Adam LMCDQN run (perf).
+//! Four lanes at once in AVX2 registers (the generators side by side, the fast path on four
+//! candidates with gathered table entries) cut the function's share of the profile from 22%
+//! to 17% but not the run's time (pinned, alternating: 5.82 against 5.83 s), so it is not
+//! here.
 
 use std::convert::Infallible;
 use std::sync::OnceLock;
