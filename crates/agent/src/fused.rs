@@ -128,14 +128,15 @@ mod extension {
         }
 
         /// Every lane's columns `start..start + rows * cols` of `t [lanes, n]`, as
-        /// `[lanes, rows, cols]`: [`super::FlatLayout::param_block`] for any tensor.
+        /// `[lanes, rows, cols]` in standard layout: one layer's weight or bias out of a flat
+        /// MLP's parameters, one gradient step's TD targets out of a round's.
         fn lane_columns(
             t: FloatTensor<Self>,
             start: usize,
             rows: usize,
             cols: usize,
         ) -> FloatTensor<Self> {
-            <Self as super::FlatLayout>::param_block(t, start, rows, cols)
+            super::composed_lane_columns::<Self>(t, start, rows, cols)
         }
 
         /// `t` with a buffer of its own, so that reading it to the host moves the buffer out
@@ -196,6 +197,15 @@ mod extension {
             super::ndarray_kernels::td_error_grad(errors, scale, &actions, n_actions)
         }
 
+        fn lane_columns(
+            t: FloatTensor<Self>,
+            start: usize,
+            rows: usize,
+            cols: usize,
+        ) -> FloatTensor<Self> {
+            super::ndarray_kernels::lane_columns(t, start, rows, cols)
+        }
+
         fn unshared(t: FloatTensor<Self>) -> FloatTensor<Self> {
             super::ndarray_kernels::unshared(t)
         }
@@ -203,21 +213,11 @@ mod extension {
 }
 pub use extension::FusedBackend;
 
-/// How [`FusedBackend::lane_mlp`] cuts a flat MLP's `[lanes, n]` parameters into layers and
-/// puts their gradients back together: by the backend's slice, reshape and concatenation by
-/// default; on NdArray, whose ops copy element by element, by one copy per lane's row.
+/// How [`FusedBackend::lane_mlp`] puts its layers' gradients back together: by the backend's
+/// concatenation by default; on NdArray, whose concatenation appends element by element, by
+/// one copy per lane's row. (Not a [`FusedBackend`] method: its argument is a list of
+/// tensors, and the fused MLP calls it on the inner backend only.)
 pub trait FlatLayout: Backend {
-    /// Every lane's columns `start..start + rows * cols` of `params [lanes, n]`, as
-    /// `[lanes, rows, cols]` in standard layout: one layer's weight or bias.
-    fn param_block(
-        params: FloatTensor<Self>,
-        start: usize,
-        rows: usize,
-        cols: usize,
-    ) -> FloatTensor<Self> {
-        composed_param_block::<Self>(params, start, rows, cols)
-    }
-
     /// The `[lanes, n_i]` tensors `parts` side by side, `[lanes, sum of n_i]`: the layers'
     /// gradients as one gradient of the flat parameters.
     fn cat_columns(parts: Vec<FloatTensor<Self>>) -> FloatTensor<Self> {
@@ -227,15 +227,6 @@ pub trait FlatLayout: Backend {
 
 #[allow(deprecated)] // NdArray is deprecated upstream but still the design's default backend.
 impl FlatLayout for burn::backend::NdArray {
-    fn param_block(
-        params: FloatTensor<Self>,
-        start: usize,
-        rows: usize,
-        cols: usize,
-    ) -> FloatTensor<Self> {
-        ndarray_kernels::param_block(params, start, rows, cols)
-    }
-
     fn cat_columns(parts: Vec<FloatTensor<Self>>) -> FloatTensor<Self> {
         ndarray_kernels::cat_columns(parts)
     }
@@ -244,8 +235,8 @@ impl FlatLayout for burn::backend::NdArray {
 #[cfg(feature = "flex")]
 impl FlatLayout for burn::backend::Flex {}
 
-/// [`FlatLayout::param_block`] by the backend's slice and reshape.
-fn composed_param_block<B: Backend>(
+/// [`FusedBackend::lane_columns`] by the backend's slice and reshape.
+fn composed_lane_columns<B: Backend>(
     params: FloatTensor<B>,
     start: usize,
     rows: usize,
@@ -257,8 +248,8 @@ fn composed_param_block<B: Backend>(
     B::float_reshape(block, [lanes, rows, cols].into())
 }
 
-// Autodiff and dispatch tensors never reach these: the fused MLP cuts its parameters on the
-// inner backend's tensors.
+// Autodiff and dispatch tensors never reach these: the fused MLP runs on the inner backend's
+// tensors.
 impl<B: Backend, C: CheckpointStrategy> FlatLayout for Autodiff<B, C> {}
 impl FlatLayout for Dispatch {}
 
@@ -518,9 +509,9 @@ mod ndarray_kernels {
             .into()
     }
 
-    /// [`super::FlatLayout::param_block`] as one copy of each lane's columns, where the
+    /// [`super::FusedBackend::lane_columns`] as one copy of each lane's columns, where the
     /// slice and reshape of the composed op copy element by element.
-    pub fn param_block(
+    pub fn lane_columns(
         params: FloatTensor<NdArray>,
         start: usize,
         rows: usize,
@@ -528,7 +519,7 @@ mod ndarray_kernels {
     ) -> FloatTensor<NdArray> {
         let params = f32_array(params);
         let (&[lanes, n], Some(data)) = (params.shape(), params.as_slice()) else {
-            return super::composed_param_block::<NdArray>(params.into(), start, rows, cols);
+            return super::composed_lane_columns::<NdArray>(params.into(), start, rows, cols);
         };
         let columns = start..start + rows * cols;
         let mut out = Vec::with_capacity(lanes * columns.len());
@@ -657,8 +648,8 @@ fn mlp_forward<B: FusedBackend>(
     let blocks = layer_blocks(sizes);
     let hidden = blocks.len().saturating_sub(1);
     for (idx, block) in blocks.iter().enumerate() {
-        let weight = B::param_block(params.clone(), block.offset, block.fan_in, block.fan_out);
-        let bias = B::param_block(params.clone(), block.bias().start, 1, block.fan_out);
+        let weight = B::lane_columns(params.clone(), block.offset, block.fan_in, block.fan_out);
+        let bias = B::lane_columns(params.clone(), block.bias().start, 1, block.fan_out);
         if let Some(saved) = saved.as_deref_mut() {
             saved.inputs.push(x.clone());
             saved.weights.push(weight.clone());
@@ -898,9 +889,7 @@ pub fn lane_mlp(x: Tensor<3>, params: Tensor<2>, sizes: &[usize]) -> Tensor<3> {
     ))
 }
 
-/// Every lane's columns `start..start + rows * cols` of `t [lanes, n]`, as
-/// `[lanes, rows, cols]`, by one copy per lane on NdArray (a slice of the middle dimension
-/// copies element by element there).
+/// [`FusedBackend::lane_columns`] on any of the project's backends.
 pub fn lane_columns(t: Tensor<2>, start: usize, rows: usize, cols: usize) -> Tensor<3> {
     Tensor::from_dispatch(<Dispatch as FusedBackend>::lane_columns(
         t.into_dispatch(),
