@@ -56,10 +56,23 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
     let stderr = String::from_utf8_lossy(&first.stderr);
     assert!(first.status.success(), "{stderr}");
     assert!(stderr.contains("calibrating P_beta"), "{stderr}");
-    let cached: Vec<_> = std::fs::read_dir(tmp.path().join("results/cache"))
-        .unwrap()
-        .collect();
-    assert_eq!(cached.len(), 1);
+    let files_in = |dir: &str| -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(tmp.path().join(dir))
+            .unwrap()
+            .map(|entry| entry.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    };
+    let references = || -> Vec<String> {
+        let mut names = files_in("results/cache");
+        names.retain(|name| name.starts_with("dbs-beta-reference-"));
+        names
+    };
+    assert_eq!(references().len(), 1);
+    // Every episode's warm-up (training, evaluation, time line) is cached.
+    let warmups = files_in("results/cache/warmups");
+    assert!(warmups.len() >= 3, "{warmups:?}");
 
     // Another run of the same model (C and the episode length do not enter the constant)
     // reads the cache, and its per-step rewards are on the calibrated scale: an episode of
@@ -69,6 +82,14 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
     let stderr = String::from_utf8_lossy(&second.stderr);
     assert!(second.status.success(), "{stderr}");
     assert!(!stderr.contains("calibrating"), "{stderr}");
+    assert_eq!(references().len(), 1);
+    // The same seed draws the same episodes: every warm-up was read, none added, and the
+    // run's numbers are the first run's.
+    assert_eq!(files_in("results/cache/warmups"), warmups);
+    for file in ["evals.csv", "timeline-agent.csv"] {
+        let [a, b] = ["a", "b"].map(|run| std::fs::read(tmp.path().join(run).join(file)).unwrap());
+        assert!(a == b, "{file} differs between the runs");
+    }
     let s = summary(&tmp.path().join("b"));
     assert_eq!(s["env"], "dbs");
     let ret = s["final_return"].as_f64().unwrap();

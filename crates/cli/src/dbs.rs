@@ -3,17 +3,22 @@
 //! The DBS gym normalises P_beta by the mean of untreated Parkinsonian (or healthy) runs of
 //! the same model configuration and reading. Computing it takes a few seconds, so it is done
 //! once per configuration and kept under `results/cache/` by `real_env::BetaReferenceCache`
-//! (which the Python package shares).
+//! (which the Python package shares). The episodes' warm-ups are kept there too
+//! (`real_env::WarmupCache`, `results/cache/warmups/`), so that the runs of a sweep, which
+//! train and test on the same episodes, simulate each warm-up once.
 
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
-use real_env::{BetaReferenceCache, DbsConfig, DbsVecEnv};
+use real_env::{BetaReferenceCache, DbsConfig, DbsVecEnv, WarmupCache};
 
 use crate::config::{EnvConfig, RunConfig};
 
 /// Where calibrations are cached, relative to the working folder like `results/runs`.
 const CACHE_DIR: &str = "results/cache";
+/// Where warm-ups are cached, likewise: about 20 kB per episode of a seed's streams (some
+/// 500 per seed of the Fig. 3 runs); deleting it costs only their simulation.
+const WARMUP_CACHE_DIR: &str = "results/cache/warmups";
 
 #[derive(clap::Args)]
 pub struct CalibrateArgs {
@@ -40,9 +45,11 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
 }
 
 /// A `DbsVecEnv` of `lanes` lanes for `config`, its P_beta reference read from the cache or
-/// computed and cached.
+/// computed and cached, its warm-ups cached (a checkpoint keeps the cache's folder).
 pub fn calibrated_env(config: &DbsConfig, lanes: usize) -> Result<DbsVecEnv> {
-    Ok(DbsVecEnv::new(config, beta_reference(config)?, lanes)?)
+    let mut env = DbsVecEnv::new(config, beta_reference(config)?, lanes)?;
+    env.set_warmup_cache(Some(WarmupCache::new(WARMUP_CACHE_DIR)));
+    Ok(env)
 }
 
 /// The P_beta reference of `config`, read from the cache or computed and cached.

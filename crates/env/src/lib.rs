@@ -22,7 +22,7 @@ mod vec_env;
 
 pub use dbs::{
     BetaCalibration, BetaNormalisation, BetaReferenceCache, BetaSource, DbsConfig, DbsEnv,
-    DbsStepInfo, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES, action_frequency_hz,
+    DbsStepInfo, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES, WarmupCache, action_frequency_hz,
 };
 pub use error::{CsvProblem, EnvError};
 pub use files::{write_atomic, write_atomic_with};

@@ -305,6 +305,7 @@ pub fn dbs_timelines(
         ..base.clone()
     };
     let mut envs = DbsVecEnv::new(&config, env.beta_reference(), seeds.len())?;
+    envs.set_warmup_cache(env.warmup_cache().cloned());
     let mut env_seeds: Vec<_> = seeds.iter().map(|&s| stream(s, "timeline/env")).collect();
     let mut coins: Vec<_> = seeds.iter().map(|&s| stream(s, "timeline/coin")).collect();
     let mut random: Vec<_> = seeds

@@ -362,6 +362,29 @@ impl BatchedNetwork {
         Ok(())
     }
 
+    /// `lane` alone, as a batch of one: what [`BatchedNetwork::copy_lane_from`] copies
+    /// (the padding is zeros; nothing reads it).
+    pub fn single_lane(&self, lane: usize) -> Result<BatchedNetwork, EnvError> {
+        let Some(smc) = self.smc.get(lane) else {
+            return Err(EnvError::InvalidConfig {
+                key: "lane".into(),
+                message: format!("lane {lane} of a batch of {}", self.n_lanes),
+            });
+        };
+        let mut single = BatchedNetwork {
+            n_neurons: self.n_neurons,
+            n_lanes: 1,
+            samples: vec![0],
+            state: NetworkState::zeroed(self.n_neurons, 1),
+            smc: vec![smc.clone()],
+            spikes: vec![Vec::new(); Nucleus::ALL.len() * self.n_neurons],
+            kernel: self.kernel,
+            held: Vec::new(),
+        };
+        single.copy_lane_from(0, self, lane)?;
+        Ok(single)
+    }
+
     /// The membrane potential of one neuron, mV.
     pub fn potential(&self, nucleus: Nucleus, lane: usize, neuron: usize) -> f64 {
         self.state.potentials(nucleus)[neuron * self.n_lanes + lane]

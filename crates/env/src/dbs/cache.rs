@@ -1,4 +1,7 @@
-//! The P_beta reference of a DBS config, cached in a folder. [`BetaCalibration::run`]
+//! What the DBS gym computes again and again, cached in a folder: the P_beta reference of a
+//! config ([`BetaReferenceCache`]) and episodes' warm-ups ([`WarmupCache`]).
+//!
+//! The P_beta reference: [`BetaCalibration::run`]
 //! simulates 16 untreated episodes of 6 s (warm-up included) as one batch, about 4.5 s of
 //! CPU time with the default model, so each configuration's value is computed once and kept in a file named by the
 //! hash of its key ([`BetaCalibration::key`]); the key is stored inside too and checked on
@@ -10,8 +13,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use super::reading::MeasuredNetwork;
 use super::{BetaCalibration, DbsConfig};
 use crate::EnvError;
+use crate::bgm::stable_hash;
 use crate::files::write_atomic;
 
 /// A folder of cached P_beta references.
@@ -89,6 +94,59 @@ impl BetaReferenceCache {
             Some(value) => Ok(value),
             None => self.calibrate(config),
         }
+    }
+}
+
+/// Networks after an episode's warm-up, one file per warm-up, so that runs that draw the
+/// same episodes (every strategy and stimulation cost of a sweep trains and tests on its
+/// seeds' same episode streams) simulate each warm-up once. A warm-up is untreated and a
+/// function of its episode seed and the model alone (`DbsVecEnv`'s `warmup_key`), so a
+/// cached one is the same bits as a fresh one. The file holds its key, checked on every
+/// read; a file that cannot be read as the warm-up of exactly this key is treated as absent
+/// and written anew. About 20 kB per warm-up (n = 10 neurons per nucleus).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WarmupCache {
+    dir: PathBuf,
+}
+
+/// One cached warm-up, as its file holds it.
+#[derive(Serialize, Deserialize)]
+struct CachedWarmup {
+    key: String,
+    network: MeasuredNetwork,
+}
+
+impl WarmupCache {
+    /// The cache in `dir` (created when the first warm-up is stored).
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self { dir: dir.into() }
+    }
+
+    /// The folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    pub(crate) fn file(&self, key: &str) -> PathBuf {
+        self.dir
+            .join(format!("dbs-warmup-{:016x}.bin", stable_hash(key)))
+    }
+
+    /// The one-lane network cached under `key`, if there is one.
+    pub(crate) fn load(&self, key: &str) -> Option<MeasuredNetwork> {
+        let bytes = std::fs::read(self.file(key)).ok()?;
+        let entry: CachedWarmup = postcard::from_bytes(&bytes).ok()?;
+        (entry.key == key && entry.network.network.n_lanes() == 1).then_some(entry.network)
+    }
+
+    /// Stores the one-lane `network` under `key`.
+    pub(crate) fn store(&self, key: &str, network: MeasuredNetwork) -> Result<(), EnvError> {
+        let entry = CachedWarmup {
+            key: key.to_owned(),
+            network,
+        };
+        let bytes = postcard::to_stdvec(&entry).expect("a network serialises");
+        write_atomic(&self.file(key), &bytes)
     }
 }
 

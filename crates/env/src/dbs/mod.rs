@@ -34,7 +34,7 @@ use crate::{Env, EnvError, LaneStep, Step, VecEnv};
 mod cache;
 mod reading;
 
-pub use cache::BetaReferenceCache;
+pub use cache::{BetaReferenceCache, WarmupCache};
 use reading::MeasuredNetwork;
 pub use reading::{BetaNormalisation, BetaSource};
 
@@ -318,6 +318,37 @@ fn episode_seed(stream_seed: u64, episode_index: u64) -> u64 {
     rng.next_u64()
 }
 
+/// Bumped whenever the simulator changes what a warm-up computes (the network's bit test,
+/// `every_bit_is_as_recorded_on_every_instruction_set`, fails then), so that cached
+/// warm-ups are simulated again.
+const WARMUP_VERSION: u32 = 1;
+
+/// Every input of [`warmed_up_network`] for one seed, as a stable string: the
+/// [`WarmupCache`] key.
+fn warmup_key(
+    config: &DbsConfig,
+    condition: Condition,
+    seed: u64,
+    timing: Timing,
+    total_samples: u64,
+) -> String {
+    let exp = match config.exp {
+        ExpKind::Fast => "fast",
+        ExpKind::Libm => "libm",
+    };
+    let condition = match condition {
+        Condition::Healthy => "healthy",
+        Condition::Parkinsonian => "pd",
+    };
+    format!(
+        "dbs-warmup-v{WARMUP_VERSION};n_neurons={};exp={exp};beta_source={};condition={condition};\
+         warmup_samples={};total_samples={total_samples};seed={seed}",
+        config.n_neurons,
+        config.beta_source.name(),
+        timing.warmup_samples,
+    )
+}
+
 /// The networks of `seeds`, warmed up without stimulation: one lane per seed, SMC pulses
 /// drawn for `total_samples`, recorded for the config's P_beta source.
 fn warmed_up_network(
@@ -489,6 +520,9 @@ pub struct DbsVecEnv {
     measured: MeasuredNetwork,
     readout: StepBetaReadout,
     lanes: Vec<DbsLane>,
+    /// Where warm-ups are looked up and stored, if anywhere (checkpoints keep it, and so do
+    /// clones).
+    warmup_cache: Option<WarmupCache>,
     /// Per-step scratch: each lane's DBS current, whether it steps, and its actions'
     /// frequencies.
     #[serde(skip)]
@@ -546,6 +580,7 @@ impl DbsVecEnv {
             measured,
             readout: StepBetaReadout::new(config, timing)?,
             lanes: vec![lane; lanes],
+            warmup_cache: None,
             currents: vec![0.0; lanes],
             active: vec![false; lanes],
             frequencies_hz: Vec::with_capacity(lanes),
@@ -555,6 +590,17 @@ impl DbsVecEnv {
     /// The configuration.
     pub fn config(&self) -> &DbsConfig {
         &self.config
+    }
+
+    /// Looks warm-ups up in `cache` and stores the ones simulated there (`None`: simulates
+    /// every warm-up). The results are the same bits either way.
+    pub fn set_warmup_cache(&mut self, cache: Option<WarmupCache>) {
+        self.warmup_cache = cache;
+    }
+
+    /// See [`DbsVecEnv::set_warmup_cache`].
+    pub fn warmup_cache(&self) -> Option<&WarmupCache> {
+        self.warmup_cache.as_ref()
     }
 
     /// The untreated-PD P_beta that normalises the observation and reward, (spikes/ms)^2.
@@ -705,9 +751,9 @@ impl VecEnv for DbsVecEnv {
     }
 
     /// Draws each lane's new network from the next seed of its stream (`Some(seed)` restarts
-    /// the stream at `seed`), warms the new networks up together without stimulation, and
-    /// fills each lane's whole history with the P_beta of the warm-up's last step-length
-    /// interval.
+    /// the stream at `seed`), warms the new networks up together without stimulation (or
+    /// reads their warm-ups from the cache), and fills each lane's whole history with the
+    /// P_beta of the warm-up's last step-length interval.
     fn reset(&mut self, resets: &[(usize, Option<u64>)]) {
         if resets.is_empty() {
             return;
@@ -724,17 +770,49 @@ impl VecEnv for DbsVecEnv {
             seeds.push(lane.episode_seed);
         }
         let total_samples = self.timing.episode_samples(self.config.steps_per_episode);
-        let warm = warmed_up_network(
-            &self.config,
-            self.config.condition,
-            &seeds,
-            self.timing,
-            total_samples,
-        )
-        .expect("a validated config builds a valid network");
-        for (warm_lane, &(index, _)) in resets.iter().enumerate() {
+        let (condition, timing) = (self.config.condition, self.timing);
+        let keys: Vec<String> = match &self.warmup_cache {
+            Some(_) => seeds
+                .iter()
+                .map(|&seed| warmup_key(&self.config, condition, seed, timing, total_samples))
+                .collect(),
+            None => Vec::new(),
+        };
+        let cached: Vec<Option<MeasuredNetwork>> = match &self.warmup_cache {
+            Some(cache) => keys.iter().map(|key| cache.load(key)).collect(),
+            None => vec![None; seeds.len()],
+        };
+        let missing: Vec<usize> = (0..seeds.len()).filter(|&i| cached[i].is_none()).collect();
+        let missing_seeds: Vec<u64> = missing.iter().map(|&i| seeds[i]).collect();
+        let warm = (!missing.is_empty()).then(|| {
+            warmed_up_network(
+                &self.config,
+                condition,
+                &missing_seeds,
+                timing,
+                total_samples,
+            )
+            .expect("a validated config builds a valid network")
+        });
+        if let (Some(cache), Some(warm)) = (&self.warmup_cache, &warm) {
+            for (warm_lane, &i) in missing.iter().enumerate() {
+                let single = warm.single_lane(warm_lane).expect("a lane of the batch");
+                // A cache that cannot be written leaves the run's results as they are, only
+                // its later warm-ups simulated again; nothing to report here.
+                let _ = cache.store(&keys[i], single);
+            }
+        }
+        let mut next_missing = 0..;
+        for (i, &(index, _)) in resets.iter().enumerate() {
+            let (source, source_lane) = match &cached[i] {
+                Some(single) => (single, 0),
+                None => (
+                    warm.as_ref().expect("simulated above"),
+                    next_missing.next().expect("unbounded"),
+                ),
+            };
             self.measured
-                .copy_lane_from(index, &warm, warm_lane)
+                .copy_lane_from(index, source, source_lane)
                 .expect("the same model");
             let lane = &mut self.lanes[index];
             lane.smc = SmcPulses::from_seed(lane.episode_seed, total_samples as f64 * DT_MS);
@@ -1161,6 +1239,90 @@ mod tests {
         assert!(steps[0].truncated && !steps[1].truncated && !steps[2].truncated);
         let finished = batch.step(&[Some(0), None, None], &mut steps);
         assert_eq!(finished.unwrap_err(), EnvError::EpisodeOver);
+    }
+
+    /// Two episodes per lane of a batch of two (the second lane restarts alone), stepped at
+    /// a few frequencies: every lane's observations, rewards and infos.
+    fn two_episodes_each(env: &mut DbsVecEnv) -> Vec<(Vec<f32>, f64, DbsStepInfo)> {
+        let steps_per_episode = env.config().steps_per_episode;
+        let mut seen = Vec::new();
+        let mut steps = [LaneStep::default(); 2];
+        env.reset(&[(0, Some(3)), (1, Some(4))]);
+        for episode in 0..2 {
+            if episode == 1 {
+                env.reset(&[(1, None)]);
+                env.reset(&[(0, None)]);
+            }
+            for t in 0..steps_per_episode {
+                env.step(&[Some(t), Some(11 - t)], &mut steps).unwrap();
+                for (lane, step) in steps.iter().enumerate() {
+                    let observation = env.observation(lane).to_vec();
+                    seen.push((observation, step.reward, *env.info(lane)));
+                }
+            }
+        }
+        seen
+    }
+
+    #[test]
+    fn cached_warm_ups_give_the_same_episodes_and_are_read_back() {
+        let dir = std::env::temp_dir().join(format!("real-warmup-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cache = WarmupCache::new(&dir);
+        let env_with = |cache: Option<WarmupCache>| {
+            let mut env = DbsVecEnv::new(&config(3), 2e-3, 2).unwrap();
+            env.set_warmup_cache(cache);
+            env
+        };
+        let uncached = two_episodes_each(&mut env_with(None));
+        // The first run fills the cache (four warm-ups), the second reads it.
+        assert_eq!(
+            two_episodes_each(&mut env_with(Some(cache.clone()))),
+            uncached
+        );
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|entry| entry.unwrap().path())
+            .collect();
+        files.sort();
+        assert_eq!(files.len(), 4, "{files:?}");
+        assert_eq!(
+            two_episodes_each(&mut env_with(Some(cache.clone()))),
+            uncached
+        );
+
+        // The cache is read: an entry whose network is another seed's changes the episode.
+        let env = env_with(None);
+        let key = |seed| {
+            let total = env.timing.episode_samples(env.config.steps_per_episode);
+            warmup_key(&env.config, env.config.condition, seed, env.timing, total)
+        };
+        let first_seed = episode_seed(3, 0);
+        let other = warmed_up_network(&env.config, env.config.condition, &[99], env.timing, {
+            env.timing.episode_samples(env.config.steps_per_episode)
+        })
+        .unwrap();
+        cache.store(&key(first_seed), other).unwrap();
+        assert_ne!(
+            two_episodes_each(&mut env_with(Some(cache.clone()))),
+            uncached
+        );
+
+        // A damaged file, or one written for another key, is simulated again and replaced.
+        let path = cache.file(&key(first_seed));
+        std::fs::write(&path, b"not a warm-up").unwrap();
+        assert_eq!(
+            two_episodes_each(&mut env_with(Some(cache.clone()))),
+            uncached
+        );
+        let second_seed = episode_seed(4, 0);
+        std::fs::copy(cache.file(&key(second_seed)), &path).unwrap();
+        assert_eq!(
+            two_episodes_each(&mut env_with(Some(cache.clone()))),
+            uncached
+        );
+        assert!(cache.load(&key(first_seed)).is_some());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -122,6 +122,17 @@ impl MeasuredNetwork {
         Ok(())
     }
 
+    /// `lane` alone, as a batch of one.
+    pub(crate) fn single_lane(&self, lane: usize) -> Result<MeasuredNetwork, EnvError> {
+        Ok(MeasuredNetwork {
+            network: self.network.single_lane(lane)?,
+            potentials: self
+                .potentials
+                .as_ref()
+                .map(|potentials| vec![potentials[lane].clone()]),
+        })
+    }
+
     /// Forgets `lane`'s spikes and potentials before `sample`.
     pub(crate) fn forget_before(&mut self, lane: usize, sample: u64) {
         self.network.forget_spikes_before(lane, sample);
