@@ -99,7 +99,10 @@ pub fn kill_once_written(mut command: Command, marker: &Path) {
 
 /// `real train --resume DIR`, run to its end.
 pub fn resume(dir: &Path) -> Output {
+    // In the run's parent folder, so that the run's caches (relative to the working folder,
+    // like `results/cache/`) stay beside it.
     real()
+        .current_dir(dir.parent().expect("a run folder has a parent"))
         .arg("train")
         .arg("--resume")
         .arg(dir)
