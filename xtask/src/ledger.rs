@@ -5,8 +5,8 @@
 //! The results a folder holds are those of the invocations since the last one that began
 //! with no finished run in it (`fresh`): run folders are not committed, so a fresh clone's
 //! first invocation starts a new total. An invocation writes its row when it starts and
-//! rewrites it whenever a sweep ends, so one that is killed leaves its time up to then
-//! (`ended` false).
+//! rewrites it whenever a sweep ends and every minute, with the CPU time of the runs still
+//! going, so one that is killed leaves its time up to then (`ended` false).
 
 use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -192,6 +192,32 @@ pub fn running_cpu_s(pid: u32) -> Option<f64> {
     (per_second > 0).then(|| ticks / per_second as f64)
 }
 
+/// CPU seconds of the running process `pid`, of its children that have ended and been
+/// waited for, and of its children still running ([`running_cpu_s`] of each): a sweep's and
+/// its training runs' so far. `0` once it is gone (its time is then in [`cpu_s`]).
+pub fn tree_cpu_s(pid: u32) -> f64 {
+    let children: f64 = std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|entry| entry.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|&child| parent_of(child) == Some(pid))
+        .filter_map(running_cpu_s)
+        .sum();
+    running_cpu_s(pid).map_or(0.0, |own| own + children)
+}
+
+/// The parent of the running process `pid` (field 4 of `/proc/<pid>/stat`).
+fn parent_of(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit_once(')')?
+        .1
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
 /// `time` as UTC ISO 8601, to the second.
 pub fn iso8601(time: SystemTime) -> String {
     let secs = time.duration_since(UNIX_EPOCH).map_or(0, |d| d.as_secs());
@@ -293,6 +319,33 @@ mod tests {
         assert!(
             spent > 0.01,
             "the busy child's CPU time is counted: {spent}"
+        );
+    }
+
+    #[test]
+    fn a_process_tree_counts_its_running_children() {
+        use std::os::unix::process::CommandExt;
+        // The shell waits for a child that never ends, so the child's time can only come
+        // from counting it running.
+        let mut shell = std::process::Command::new("sh")
+            .args(["-c", "sh -c 'while :; do :; done' & wait"])
+            .process_group(0)
+            .spawn()
+            .unwrap();
+        let mut spent = 0.0;
+        for _ in 0..200 {
+            std::thread::sleep(Duration::from_millis(25));
+            spent = tree_cpu_s(shell.id());
+            if spent > 0.05 {
+                break;
+            }
+        }
+        // SAFETY: kill only sends a signal, to the group the shell leads.
+        unsafe { libc::kill(-(shell.id() as libc::pid_t), libc::SIGKILL) };
+        shell.wait().unwrap();
+        assert!(
+            spent > 0.05,
+            "the running child's CPU time is counted: {spent}"
         );
     }
 

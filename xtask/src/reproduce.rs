@@ -367,7 +367,8 @@ fn write_plan(results: &Path, name: &str, specs: &[SweepSpec]) -> Result<PathBuf
 /// Runs `stage1` as one `real sweep` queue (`executor`: the arguments saying where its runs
 /// go), and for each strategy of `fig3_algos`, as soon as the queue reports its C-tuning
 /// table written, queues its stage 2 on the same queue; brings the `invocation`'s ledger row
-/// up to date whenever a sweep ends. Returns whether every combination completed.
+/// up to date whenever a sweep ends and at least every [`LEDGER_EVERY`], so that a killed
+/// invocation leaves its time up to then. Returns whether every combination completed.
 fn run_sweeps(
     real: &Path,
     results: &Path,
@@ -402,15 +403,31 @@ fn run_sweeps(
     let mut child = command.spawn().context("cannot start `real sweep`")?;
     let mut stdin = child.stdin.take();
     let stdout = child.stdout.take().expect("stdout is piped");
-    for line in BufReader::new(stdout).lines() {
-        let line = line.context("cannot read the output of `real sweep`")?;
+    // The sweep's lines arrive through a channel, so that the ledger is also brought up to
+    // date while no line comes (a DBS run can take twenty minutes).
+    let (lines_tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            if lines_tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let sweep = child.id();
+    loop {
+        let line = match lines.recv_timeout(LEDGER_EVERY) {
+            Ok(line) => line.context("cannot read the output of `real sweep`")?,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                invocation.update(ledger::cpu_s() + ledger::tree_cpu_s(sweep), false)?;
+                continue;
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        };
         println!("{line}");
         let Some(table) = line.strip_prefix(TABLE_WRITTEN) else {
             continue;
         };
-        // The sweep's CPU time so far: its own and that of the runs that have ended.
-        let sweep_cpu_s = ledger::running_cpu_s(child.id()).unwrap_or(0.0);
-        invocation.update(ledger::cpu_s() + sweep_cpu_s, false)?;
+        invocation.update(ledger::cpu_s() + ledger::tree_cpu_s(sweep), false)?;
         let Some(i) = waiting.iter().position(|(_, t)| t == Path::new(table)) else {
             continue;
         };
@@ -435,6 +452,9 @@ fn run_sweeps(
     let status = child.wait().context("cannot wait for `real sweep`")?;
     Ok(status.success())
 }
+
+/// How often a running invocation rewrites its ledger row at least.
+const LEDGER_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
 
 pub fn reproduce(
     profile: Profile,
