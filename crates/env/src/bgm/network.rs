@@ -66,6 +66,20 @@
 //! independent chains per iteration buy little, and what holds the loops at about 57% of
 //! peak is not yet understood.
 //!
+//! Two more that did not pay (issue 15, fifth round, criterion, pinned, idle machine; same
+//! bits, the bit test passes). llvm-mca's model of these loops (its Sapphire Rapids entry)
+//! predicts 949 cycles per column, near the 1053 measured for a batch of 10, with the
+//! scheduler full most of the time and the divider busy for 574 of them: each vector's
+//! divisions wait for its own exponentials, which suggested overlapping them across
+//! vectors. The four loops written once for an explicit AVX-512 vector type (operators on
+//! intrinsics) and run one vector ahead (vector i's divisions, then vector i + 1's
+//! exponentials, then vector i's update): one network 76.1 ms, batches of 10 and 16 447 and
+//! 666 ms, against 78.5, 482 and 685 ms for these loops in the same session (within noise;
+//! llvm-mca predicts no gain either, the carried exponentials spilling). Two vectors per
+//! iteration in lockstep on top (16 elements): a batch of 16 768-800 ms, slower; one
+//! network 77-82 ms. The divider's rate was checked directly: one `vdivpd zmm` per 16.4
+//! cycles, so 35 divisions take 574 cycles of a column's 1053.
+//!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
 //! once per time constant (`1/tau = (1+e)/(101+e)` for `tau = 1 + 100/(1+e)`). These are
