@@ -16,7 +16,7 @@ use crate::config::{EnvConfig, RunConfig};
 
 /// Where calibrations are cached, relative to the working folder like `results/runs`.
 const CACHE_DIR: &str = "results/cache";
-/// Where warm-ups are cached, likewise: about 20 kB per episode of a seed's streams (some
+/// Where warm-ups are cached, likewise: about 12 kB per episode of a seed's streams (some
 /// 500 per seed of the Fig. 3 runs); deleting it costs only their simulation.
 const WARMUP_CACHE_DIR: &str = "results/cache/warmups";
 

@@ -338,7 +338,7 @@ impl BatchedNetwork {
         source: &BatchedNetwork,
         source_lane: usize,
     ) -> Result<(), EnvError> {
-        if source.n_neurons != self.n_neurons || source.kernel.exp != self.kernel.exp {
+        if !self.same_model(source) {
             return Err(EnvError::InvalidConfig {
                 key: "lanes".into(),
                 message: format!(
@@ -374,6 +374,12 @@ impl BatchedNetwork {
             }
         }
         Ok(())
+    }
+
+    /// Whether `other`'s networks have this batch's size and exponential, so that
+    /// [`BatchedNetwork::copy_lane_from`] can take its lanes.
+    pub fn same_model(&self, other: &BatchedNetwork) -> bool {
+        other.n_neurons == self.n_neurons && other.kernel.exp == self.kernel.exp
     }
 
     /// `lane` alone, as a batch of one: what [`BatchedNetwork::copy_lane_from`] copies

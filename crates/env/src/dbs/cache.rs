@@ -103,7 +103,7 @@ impl BetaReferenceCache {
 /// function of its episode seed and the model alone (`DbsVecEnv`'s `warmup_key`), so a
 /// cached one is the same bits as a fresh one. The file holds its key, checked on every
 /// read; a file that cannot be read as the warm-up of exactly this key is treated as absent
-/// and written anew. About 20 kB per warm-up (n = 10 neurons per nucleus).
+/// and written anew. About 12 kB per warm-up (n = 10 neurons per nucleus).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WarmupCache {
     dir: PathBuf,
@@ -120,11 +120,6 @@ impl WarmupCache {
     /// The cache in `dir` (created when the first warm-up is stored).
     pub fn new(dir: impl Into<PathBuf>) -> Self {
         Self { dir: dir.into() }
-    }
-
-    /// The folder.
-    pub fn dir(&self) -> &Path {
-        &self.dir
     }
 
     pub(crate) fn file(&self, key: &str) -> PathBuf {

@@ -779,7 +779,15 @@ impl VecEnv for DbsVecEnv {
             None => Vec::new(),
         };
         let cached: Vec<Option<MeasuredNetwork>> = match &self.warmup_cache {
-            Some(cache) => keys.iter().map(|key| cache.load(key)).collect(),
+            // A file holding another model (written by hand, say) is simulated again too.
+            Some(cache) => keys
+                .iter()
+                .map(|key| {
+                    cache
+                        .load(key)
+                        .filter(|single| self.measured.same_model(single))
+                })
+                .collect(),
             None => vec![None; seeds.len()],
         };
         let missing: Vec<usize> = (0..seeds.len()).filter(|&i| cached[i].is_none()).collect();

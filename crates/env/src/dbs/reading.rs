@@ -122,6 +122,13 @@ impl MeasuredNetwork {
         Ok(())
     }
 
+    /// Whether [`MeasuredNetwork::copy_lane_from`] can take `source`'s lanes: the same model
+    /// and the same recordings.
+    pub(crate) fn same_model(&self, source: &MeasuredNetwork) -> bool {
+        self.network.same_model(&source.network)
+            && self.potentials.is_some() == source.potentials.is_some()
+    }
+
     /// `lane` alone, as a batch of one.
     pub(crate) fn single_lane(&self, lane: usize) -> Result<MeasuredNetwork, EnvError> {
         Ok(MeasuredNetwork {
