@@ -102,7 +102,7 @@ pub fn read(results: &Path) -> Result<Vec<Entry>> {
 fn write(results: &Path, entries: &[Entry]) -> Result<()> {
     let mut rows = vec![HEADER.to_string()];
     rows.extend(entries.iter().map(Entry::row));
-    crate::tables::write_table(&results.join(LEDGER), &rows)
+    crate::tables::write_rows(&results.join(LEDGER), &rows)
 }
 
 /// This invocation's row of a results folder's ledger, kept up to date.

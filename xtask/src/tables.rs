@@ -91,13 +91,20 @@ pub fn baseline_stem(stimulation: &str) -> String {
 /// Writes `rows` as lines through a temp file and a rename: an interrupted task never leaves
 /// a half-written table.
 pub fn write_table(path: &Path, rows: &[String]) -> Result<()> {
+    write_rows(path, rows)?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+/// [`write_table`] without saying so: for the ledger, which a running reproduction rewrites
+/// every minute.
+pub fn write_rows(path: &Path, rows: &[String]) -> Result<()> {
     let tmp = path.with_extension("csv.tmp");
     std::fs::create_dir_all(path.parent().expect("tables live in a folder"))?;
     std::fs::write(&tmp, rows.join("\n") + "\n")
         .with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path)
         .with_context(|| format!("cannot move {} into place", path.display()))?;
-    println!("wrote {}", path.display());
     Ok(())
 }
 
