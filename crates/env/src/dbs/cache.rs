@@ -100,8 +100,9 @@ impl BetaReferenceCache {
 /// Networks after an episode's warm-up, one file per warm-up, so that runs that draw the
 /// same episodes (every strategy and stimulation cost of a sweep trains and tests on its
 /// seeds' same episode streams) simulate each warm-up once. A warm-up is untreated and a
-/// function of its episode seed and the model alone (`DbsVecEnv`'s `warmup_key`), so a
-/// cached one is the same bits as a fresh one. The file holds its key, checked on every
+/// function of its episode seed and the model alone (`DbsVecEnv`'s `warmup_key`, which also
+/// holds a fingerprint of the simulator's arithmetic), so a cached one is the same bits as a
+/// fresh one. The file holds its key, checked on every
 /// read; a file that cannot be read as the warm-up of exactly this key is treated as absent
 /// and written anew. About 12 kB per warm-up (n = 10 neurons per nucleus).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

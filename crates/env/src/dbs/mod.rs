@@ -318,10 +318,54 @@ fn episode_seed(stream_seed: u64, episode_index: u64) -> u64 {
     rng.next_u64()
 }
 
-/// Bumped whenever the simulator changes what a warm-up computes (the network's bit test,
-/// `every_bit_is_as_recorded_on_every_instruction_set`, fails then), so that cached
-/// warm-ups are simulated again.
+/// Bumped whenever the cached warm-ups' file format changes. A simulator that computes other
+/// bits changes the keys by itself ([`simulator_fingerprint`]).
 const WARMUP_VERSION: u32 = 1;
+
+/// A hash of what the simulator computes with `exp`: 200 ms of one fixed Parkinsonian
+/// network under 130 Hz DBS, every potential at the end and every spike. It is part of every
+/// warm-up key, so that a build whose model or kernel computes other bits (which the
+/// network's bit test would flag) never reads an older build's warm-ups. Computed once per
+/// process and exponential (about 15 ms with the fast one).
+fn simulator_fingerprint(exp: ExpKind) -> u64 {
+    static FINGERPRINTS: [std::sync::OnceLock<u64>; 2] =
+        [std::sync::OnceLock::new(), std::sync::OnceLock::new()];
+    let slot = match exp {
+        ExpKind::Fast => 0,
+        ExpKind::Libm => 1,
+    };
+    *FINGERPRINTS[slot].get_or_init(|| {
+        const MS: f64 = 200.0;
+        let setup = LaneSetup {
+            condition: Condition::Parkinsonian,
+            initial: InitialState::from_seed(1, 10),
+            smc: SmcPulses::from_seed(1, MS),
+        };
+        let mut network = BatchedNetwork::new(&[setup], exp).expect("a valid network");
+        let mut train = DbsTrain::new(130.0).expect("a valid frequency");
+        for sample in 1..=(MS / DT_MS) as u64 {
+            let current = train.current_at(sample);
+            network.step(&[current]).expect("one lane");
+        }
+        let mut words = Vec::new();
+        let mut potentials = vec![0.0; network.n_neurons()];
+        for nucleus in Nucleus::ALL {
+            network.potentials_into(nucleus, 0, &mut potentials);
+            words.extend(potentials.iter().map(|v| v.to_bits()));
+            for neuron in 0..network.n_neurons() {
+                words.extend_from_slice(network.spike_samples(0, nucleus, neuron));
+                words.push(u64::MAX);
+            }
+        }
+        // FNV-1a over the words' bytes.
+        words
+            .iter()
+            .flat_map(|word| word.to_le_bytes())
+            .fold(0xcbf2_9ce4_8422_2325_u64, |hash, byte| {
+                (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3)
+            })
+    })
+}
 
 /// Every input of [`warmed_up_network`] for one seed, as a stable string: the
 /// [`WarmupCache`] key.
@@ -341,8 +385,9 @@ fn warmup_key(
         Condition::Parkinsonian => "pd",
     };
     format!(
-        "dbs-warmup-v{WARMUP_VERSION};n_neurons={};exp={exp};beta_source={};condition={condition};\
-         warmup_samples={};total_samples={total_samples};seed={seed}",
+        "dbs-warmup-v{WARMUP_VERSION};simulator={:016x};n_neurons={};exp={exp};beta_source={};\
+         condition={condition};warmup_samples={};total_samples={total_samples};seed={seed}",
+        simulator_fingerprint(config.exp),
         config.n_neurons,
         config.beta_source.name(),
         timing.warmup_samples,
@@ -1270,6 +1315,14 @@ mod tests {
             }
         }
         seen
+    }
+
+    #[test]
+    fn the_simulator_fingerprint_sees_a_few_ulp_of_difference() {
+        // The two exponentials differ by a few ulp; 200 ms of simulation show it.
+        let fast = simulator_fingerprint(ExpKind::Fast);
+        assert_eq!(simulator_fingerprint(ExpKind::Fast), fast);
+        assert_ne!(simulator_fingerprint(ExpKind::Libm), fast);
     }
 
     #[test]
