@@ -91,6 +91,16 @@ pub enum ExpKind {
     Libm,
 }
 
+impl ExpKind {
+    /// The name in configs and cache keys.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExpKind::Fast => "fast",
+            ExpKind::Libm => "libm",
+        }
+    }
+}
+
 /// The exponential as a type, so the kernel is compiled once per kind with the call inlined.
 /// `exp` takes the N exponentials a gating function needs at once (see
 /// [`fast_exp_lockstep`]).

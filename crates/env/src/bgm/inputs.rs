@@ -17,7 +17,12 @@ const SMC_RATE_CV: f64 = 0.2;
 /// FNV-1a: a stable hash, so stream ids (and cache keys) do not change between builds or
 /// platforms.
 pub(crate) fn stable_hash(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+    stable_hash_of_bytes(text.bytes())
+}
+
+/// [`stable_hash`] of any bytes.
+pub(crate) fn stable_hash_of_bytes(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
         (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
     })
 }

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::bgm::{
     BatchedNetwork, BetaPowerEstimator, Condition, DT_MS, DbsTrain, ExpKind, InitialState,
     LaneSetup, Nucleus, RESPONSE_WINDOW_MS, SAMPLES_PER_MS, SmcPulses, TRANSIENT_MS, TimeWindow,
-    error_index, stable_hash,
+    error_index, stable_hash, stable_hash_of_bytes,
 };
 use crate::{Env, EnvError, LaneStep, Step, VecEnv};
 
@@ -357,13 +357,7 @@ fn simulator_fingerprint(exp: ExpKind) -> u64 {
                 words.push(u64::MAX);
             }
         }
-        // FNV-1a over the words' bytes.
-        words
-            .iter()
-            .flat_map(|word| word.to_le_bytes())
-            .fold(0xcbf2_9ce4_8422_2325_u64, |hash, byte| {
-                (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3)
-            })
+        stable_hash_of_bytes(words.iter().flat_map(|word| word.to_le_bytes()))
     })
 }
 
@@ -376,19 +370,16 @@ fn warmup_key(
     timing: Timing,
     total_samples: u64,
 ) -> String {
-    let exp = match config.exp {
-        ExpKind::Fast => "fast",
-        ExpKind::Libm => "libm",
-    };
     let condition = match condition {
         Condition::Healthy => "healthy",
         Condition::Parkinsonian => "pd",
     };
     format!(
-        "dbs-warmup-v{WARMUP_VERSION};simulator={:016x};n_neurons={};exp={exp};beta_source={};\
+        "dbs-warmup-v{WARMUP_VERSION};simulator={:016x};n_neurons={};exp={};beta_source={};\
          condition={condition};warmup_samples={};total_samples={total_samples};seed={seed}",
         simulator_fingerprint(config.exp),
         config.n_neurons,
+        config.exp.name(),
         config.beta_source.name(),
         timing.warmup_samples,
     )
@@ -457,19 +448,16 @@ impl BetaCalibration {
     /// Every parameter the constant depends on, as a stable, human-readable string: a cache
     /// key (see also [`BetaCalibration::key_hash`]).
     pub fn key(&self, config: &DbsConfig) -> String {
-        let exp = match config.exp {
-            ExpKind::Fast => "fast",
-            ExpKind::Libm => "libm",
-        };
         format!(
             "dbs-beta-reference-v{CALIBRATION_VERSION};n_neurons={};step_ms={};warmup_ms={};\
-             beta_window_ms={};beta_evaluations_per_step={};exp={exp};n_seeds={};n_steps={};\
+             beta_window_ms={};beta_evaluations_per_step={};exp={};n_seeds={};n_steps={};\
              beta_source={};beta_normalisation={}",
             config.n_neurons,
             config.step_ms,
             config.warmup_ms,
             config.beta_window_ms,
             config.beta_evaluations_per_step,
+            config.exp.name(),
             self.n_seeds,
             self.n_steps,
             config.beta_source.name(),
