@@ -18,11 +18,15 @@
 //! once through the public sampler ([`Ziggurat::recover`]) and then checked by drawing normals
 //! both ways; if anything disagrees, every draw goes through rand_distr.
 //!
-//! Drawing takes about six cycles a normal, a fifth of a ten-seed Adam LMCDQN run (perf).
-//! Four lanes at once in AVX2 registers (the generators side by side, the fast path on four
-//! candidates with gathered table entries) cut the function's share of the profile from 22%
-//! to 17% but not the run's time (pinned, alternating: 5.82 against 5.83 s), so it is not
-//! here.
+//! One lane at a time, drawing takes about six cycles a normal, a fifth of a ten-seed Adam
+//! LMCDQN run (perf). Where the CPU has AVX-512, groups of three to eight lanes run side by
+//! side in 512-bit registers (`eight_lanes`): the fast path on eight candidates with gathered
+//! table entries, a rejected lane finished by rand_distr on the spot. Per normal, in CPU time
+//! on this project's 2-core machine: 1.75 ns for eight lanes against 2.5 ns one at a time,
+//! 2.1 against 2.6 ns for ten (eight, then two alone). The gathers and the rejections are
+//! most of it: without rejections the eight-lane loop takes 0.8 ns, and each rejection costs
+//! a branch miss behind two gathers' latency. (A four-lane AVX2 version, tried before, cut
+//! the function's share of a profile from 22% to 17% but not the run's time.)
 
 use std::convert::Infallible;
 use std::sync::OnceLock;
@@ -37,7 +41,7 @@ use crate::rng::StreamRng;
 /// same numbers whatever else shares the stack.
 pub(super) fn add_scaled_normals(streams: &mut [StreamRng], w: &mut [f32], scale: f32) {
     match Ziggurat::verified() {
-        Some(table) => add_with(streams, w, scale, |rng, xi| table.fill(rng, xi)),
+        Some(table) => table.add_scaled_normals(streams, w, scale),
         None => add_with(streams, w, scale, fill_with_rand_distr),
     }
 }
@@ -190,19 +194,54 @@ impl Ziggurat {
     }
 
     /// Draws normals both ways from fixed streams, long enough that every kind of draw occurs
-    /// (rejections, the slow path, the base strip's tail), and compares every bit.
+    /// (rejections, the slow path, the base strip's tail), one lane and five side by side (the
+    /// vector path where there is one), and compares every bit.
     fn agrees_with_rand_distr(&self) -> bool {
-        let fresh = || crate::rng::stream(0, "optim/ziggurat-check");
-        let (mut ours, mut theirs) = (fresh(), fresh());
-        let mut drawn_ours = vec![0.0f32; 20_000];
-        let mut drawn_theirs = drawn_ours.clone();
-        self.fill(&mut ours, &mut drawn_ours);
-        fill_with_rand_distr(&mut theirs, &mut drawn_theirs);
-        let same_bits = drawn_ours
-            .iter()
-            .zip(&drawn_theirs)
-            .all(|(a, b)| a.to_bits() == b.to_bits());
-        same_bits && ours == theirs
+        [1, 5].into_iter().all(|lanes| {
+            let fresh = || -> Vec<StreamRng> {
+                (0..lanes)
+                    .map(|k| crate::rng::stream(k, "optim/ziggurat-check"))
+                    .collect()
+            };
+            let (mut ours, mut theirs) = (fresh(), fresh());
+            let mut w_ours = vec![0.0f32; lanes as usize * 20_000];
+            let mut w_theirs = w_ours.clone();
+            self.add_scaled_normals(&mut ours, &mut w_ours, 1.0);
+            add_with(&mut theirs, &mut w_theirs, 1.0, fill_with_rand_distr);
+            let same_bits = w_ours
+                .iter()
+                .zip(&w_theirs)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            same_bits && ours == theirs
+        })
+    }
+
+    /// [`add_scaled_normals`] with this table: eight lanes at a time in AVX-512 registers
+    /// where the CPU has them, one lane at a time otherwise (and for a group of one).
+    fn add_scaled_normals(&self, streams: &mut [StreamRng], w: &mut [f32], scale: f32) {
+        #[cfg(target_arch = "x86_64")]
+        if streams.len() > 1 && std::is_x86_feature_detected!("avx512f") {
+            let per_lane = w.len() / streams.len();
+            assert_eq!(
+                per_lane * streams.len(),
+                w.len(),
+                "parameters have a lane dimension"
+            );
+            for (group, block) in streams
+                .chunks_mut(eight_lanes::LANES)
+                .zip(w.chunks_mut(eight_lanes::LANES * per_lane.max(1)))
+            {
+                if group.len() < 3 {
+                    add_with(group, block, scale, |rng, xi| self.fill(rng, xi));
+                } else {
+                    // SAFETY: AVX-512F was just detected; `block` holds `group.len()` lanes
+                    // of `per_lane`.
+                    unsafe { eight_lanes::add_scaled_normals(self, group, block, per_lane, scale) };
+                }
+            }
+            return;
+        }
+        add_with(streams, w, scale, |rng, xi| self.fill(rng, xi));
     }
 
     /// Fills `out` with normals from `rng`, as [`fill_with_rand_distr`] does. The generator
@@ -226,6 +265,223 @@ impl Ziggurat {
             };
         }
         *rng = from_words(words);
+    }
+}
+
+/// Up to eight lanes' normals side by side, lane `k` of every register one stream: its
+/// generator's state words, its candidate, its strip's width and bound.
+///
+/// Why: one lane at a time, a normal is some 25 scalar instructions (the generator's step,
+/// the candidate, two look-ups, the test), about six cycles. In 512-bit registers the same
+/// instructions serve eight streams. Lanes stay in lockstep because every draw yields one
+/// normal: a lane whose candidate the fast path rejects is finished on the spot by
+/// rand_distr (as [`Ziggurat::fill`] does), its state words taken out of the registers and
+/// put back. A group of fewer than eight lanes fills the other register lanes with a copy of
+/// its last stream, whose draws are never used.
+#[cfg(target_arch = "x86_64")]
+mod eight_lanes {
+    use std::arch::x86_64::*;
+
+    use super::{Ziggurat, finish_with_rand_distr, from_words, state_words};
+    use crate::rng::StreamRng;
+
+    /// Streams in a register.
+    pub(super) const LANES: usize = 8;
+
+    /// Adds `scale * xi` to the `streams.len()` (2 to 8) blocks of `per_lane` in `w`, block `k`
+    /// from `streams[k]`, each normal as [`Ziggurat::fill`] draws it.
+    ///
+    /// SAFETY: the CPU has AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn add_scaled_normals(
+        table: &Ziggurat,
+        streams: &mut [StreamRng],
+        w: &mut [f32],
+        per_lane: usize,
+        scale: f32,
+    ) {
+        let lanes = streams.len();
+        assert!((1..=LANES).contains(&lanes) && w.len() == lanes * per_lane);
+        let mut words = [[0u64; LANES]; 4];
+        for slot in 0..LANES {
+            let stream = &streams[slot.min(lanes - 1)];
+            for (word, value) in words.iter_mut().zip(state_words(stream)) {
+                word[slot] = value;
+            }
+        }
+        let used = (u16::MAX >> (16 - lanes)) as __mmask8;
+        // SAFETY (whole body): AVX-512F is available; every load and store below is of a
+        // local array of the register's size, and the gathers' indices are `bits & 0xff`,
+        // inside the 256-entry tables.
+        unsafe {
+            let mut s = words.map(|word| _mm512_loadu_epi64(word.as_ptr().cast()));
+            // staged[r][k]: lane k's r-th normal of the current run of up to eight.
+            let mut staged = [[0.0f32; LANES]; LANES];
+            let mut done = 0;
+            while done < per_lane {
+                let count = (per_lane - done).min(LANES);
+                let mut drawn = 0;
+                while let Some((at, bits, rejected)) =
+                    draw_until_rejected(table, &mut s, &mut staged[drawn..count], used)
+                {
+                    s = finish_rejected(s, bits, rejected, &mut staged[drawn + at]);
+                    drawn += at + 1;
+                }
+                if count == LANES {
+                    // Eight normals of every lane: a transpose makes each lane's a register.
+                    let columns = transpose(staged.map(|row| _mm256_loadu_ps(row.as_ptr())));
+                    let scale = _mm256_set1_ps(scale);
+                    for (block, column) in w.chunks_exact_mut(per_lane).zip(columns) {
+                        let at = block[done..done + LANES].as_mut_ptr();
+                        let noise = _mm256_mul_ps(scale, column);
+                        _mm256_storeu_ps(at, _mm256_add_ps(_mm256_loadu_ps(at), noise));
+                    }
+                } else {
+                    for (k, block) in w.chunks_exact_mut(per_lane).enumerate() {
+                        for (wi, row) in block[done..done + count].iter_mut().zip(&staged) {
+                            *wi += scale * row[k];
+                        }
+                    }
+                }
+                done += count;
+            }
+            for (word, register) in words.iter_mut().zip(s) {
+                _mm512_storeu_epi64(word.as_mut_ptr().cast(), register);
+            }
+        }
+        for (slot, stream) in streams.iter_mut().enumerate() {
+            *stream = from_words(words.map(|word| word[slot]));
+        }
+    }
+
+    /// Draws a normal per lane into each of `rows` in turn, until a lane's candidate is
+    /// rejected: then returns that row's index, its `u64`s and the rejected lanes (among
+    /// `used`), the row holding the accepted lanes' normals.
+    ///
+    /// No call inside, so the generators stay in registers; the caller finishes a rejection
+    /// and calls again.
+    ///
+    /// SAFETY: the CPU has AVX-512F.
+    #[inline(always)]
+    unsafe fn draw_until_rejected(
+        table: &Ziggurat,
+        s: &mut [__m512i; 4],
+        rows: &mut [[f32; LANES]],
+        used: __mmask8,
+    ) -> Option<(usize, __m512i, __mmask8)> {
+        // SAFETY: register arithmetic, stores into `rows`, and gathers at `bits & 0xff`,
+        // inside the 256-entry tables.
+        unsafe {
+            for (at, row) in rows.iter_mut().enumerate() {
+                let bits = next_u64(s);
+                let strip = _mm512_and_si512(bits, _mm512_set1_epi64(0xff));
+                let mantissa = _mm512_or_si512(
+                    _mm512_srli_epi64::<12>(bits),
+                    _mm512_set1_epi64(0x4000_0000_0000_0000),
+                );
+                let u = _mm512_sub_pd(_mm512_castsi512_pd(mantissa), _mm512_set1_pd(3.0));
+                let width = _mm512_i64gather_pd::<8>(strip, table.width.as_ptr());
+                let bound = _mm512_i64gather_pd::<8>(strip, table.bound.as_ptr());
+                let candidate = _mm512_mul_pd(u, width);
+                let accepted = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_abs_pd(candidate), bound);
+                _mm256_storeu_ps(row.as_mut_ptr(), _mm512_cvtpd_ps(candidate));
+                let rejected = !accepted & used;
+                if rejected != 0 {
+                    return Some((at, bits, rejected));
+                }
+            }
+            None
+        }
+    }
+
+    /// Finishes the normals of the `rejected` lanes with rand_distr (see
+    /// [`finish_with_rand_distr`]), from their state words in `s` and their first `u64`s in
+    /// `bits`; writes them to `row` and the streams' new states back into `s`.
+    ///
+    /// SAFETY: the CPU has AVX-512F.
+    #[cold]
+    #[inline(never)]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn finish_rejected(
+        s: [__m512i; 4],
+        bits: __m512i,
+        rejected: __mmask8,
+        row: &mut [f32; LANES],
+    ) -> [__m512i; 4] {
+        let mut words = [[0u64; LANES]; 4];
+        let mut drawn = [0u64; LANES];
+        // SAFETY: local arrays of the register's size.
+        unsafe {
+            for (word, register) in words.iter_mut().zip(s.iter()) {
+                _mm512_storeu_epi64(word.as_mut_ptr().cast(), *register);
+            }
+            _mm512_storeu_epi64(drawn.as_mut_ptr().cast(), bits);
+        }
+        let mut s = s;
+        for slot in (0..LANES).filter(|slot| rejected & (1 << slot) != 0) {
+            let mut stream = from_words(words.map(|word| word[slot]));
+            row[slot] = finish_with_rand_distr(&mut stream, drawn[slot]);
+            // Put back in the registers, not through memory: a vector load of words just
+            // stored one by one would wait for the stores to retire.
+            for (register, value) in s.iter_mut().zip(state_words(&stream)) {
+                *register = _mm512_mask_set1_epi64(*register, 1 << slot, value as i64);
+            }
+        }
+        s
+    }
+
+    /// The 8 x 8 transpose of `rows`: element `k` of result `r` is element `r` of row `k`.
+    ///
+    /// SAFETY: the CPU has AVX-512F (and so AVX).
+    #[inline(always)]
+    unsafe fn transpose(rows: [__m256; 8]) -> [__m256; 8] {
+        // SAFETY: register shuffles only.
+        unsafe {
+            let [r0, r1, r2, r3, r4, r5, r6, r7] = rows;
+            // Pairs of rows interleaved, then pairs of pairs: each 128-bit half then holds
+            // four consecutive elements of one column.
+            let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpackhi_ps(r0, r1));
+            let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
+            let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
+            let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
+            let q0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+            let q1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+            let q2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+            let q3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+            let q4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+            let q5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+            let q6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+            let q7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+            [
+                _mm256_permute2f128_ps::<0x20>(q0, q4),
+                _mm256_permute2f128_ps::<0x20>(q1, q5),
+                _mm256_permute2f128_ps::<0x20>(q2, q6),
+                _mm256_permute2f128_ps::<0x20>(q3, q7),
+                _mm256_permute2f128_ps::<0x31>(q0, q4),
+                _mm256_permute2f128_ps::<0x31>(q1, q5),
+                _mm256_permute2f128_ps::<0x31>(q2, q6),
+                _mm256_permute2f128_ps::<0x31>(q3, q7),
+            ]
+        }
+    }
+
+    /// [`super::next_u64`] on eight generators at once.
+    ///
+    /// SAFETY: the CPU has AVX-512F.
+    #[inline(always)]
+    unsafe fn next_u64(s: &mut [__m512i; 4]) -> __m512i {
+        // SAFETY: register arithmetic only.
+        unsafe {
+            let out = _mm512_add_epi64(_mm512_rol_epi64::<23>(_mm512_add_epi64(s[0], s[3])), s[0]);
+            let t = _mm512_slli_epi64::<17>(s[1]);
+            s[2] = _mm512_xor_si512(s[2], s[0]);
+            s[3] = _mm512_xor_si512(s[3], s[1]);
+            s[1] = _mm512_xor_si512(s[1], s[2]);
+            s[0] = _mm512_xor_si512(s[0], s[3]);
+            s[2] = _mm512_xor_si512(s[2], t);
+            s[3] = _mm512_rol_epi64::<45>(s[3]);
+            out
+        }
     }
 }
 
