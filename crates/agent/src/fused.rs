@@ -356,22 +356,29 @@ mod ndarray_kernels {
         }
         let b = bias.as_slice().expect("standard layout");
         let out = z.as_slice_mut().expect("standard layout");
-        let per_lane = out.len() / lanes.max(1);
-        for (block, b) in out
-            .chunks_exact_mut(per_lane.max(1))
-            .zip(b.chunks_exact(n.max(1)))
-        {
-            for row in block.chunks_exact_mut(n.max(1)) {
-                for (v, &bi) in row.iter_mut().zip(b) {
-                    *v += bi;
-                    // NdArray's relu: `x < 0` becomes 0; -0.0 and NaN stay.
-                    if relu && *v < 0.0 {
-                        *v = 0.0;
+        add_bias(out, b, lanes, n, relu);
+        z.into()
+    }
+
+    crate::widest::widest! {
+        /// `out [lanes, rows, n] += b [lanes, 1, n]`, then NdArray's relu when `relu`.
+        fn add_bias(out: &mut [f32], b: &[f32], lanes: usize, n: usize, relu: bool) {
+            let per_lane = out.len() / lanes.max(1);
+            for (block, b) in out
+                .chunks_exact_mut(per_lane.max(1))
+                .zip(b.chunks_exact(n.max(1)))
+            {
+                for row in block.chunks_exact_mut(n.max(1)) {
+                    for (v, &bi) in row.iter_mut().zip(b) {
+                        *v += bi;
+                        // NdArray's relu: `x < 0` becomes 0; -0.0 and NaN stay.
+                        if relu && *v < 0.0 {
+                            *v = 0.0;
+                        }
                     }
                 }
             }
         }
-        z.into()
     }
 
     /// `a b` lane by lane, `a` or `b` optionally transposed, by [`crate::gemm`]: the values
@@ -442,15 +449,18 @@ mod ndarray_kernels {
             return <NdArray as ActivationOps<NdArray>>::relu_backward(output.into(), grad.into());
         }
         let g = grad.as_slice_mut().expect("standard layout");
-        for (gi, &oi) in g
-            .iter_mut()
-            .zip(output.as_slice().expect("standard layout"))
-        {
-            // relu_backward fills 0 where `output <= 0` (a select, so that the loop
-            // vectorises).
-            *gi = if oi <= 0.0 { 0.0 } else { *gi };
-        }
+        mask_by_output(g, output.as_slice().expect("standard layout"));
         grad.into()
+    }
+
+    crate::widest::widest! {
+        /// relu_backward: `g` becomes 0 where `output <= 0` (a select, so that the loop
+        /// vectorises).
+        fn mask_by_output(g: &mut [f32], output: &[f32]) {
+            for (gi, &oi) in g.iter_mut().zip(output) {
+                *gi = if oi <= 0.0 { 0.0 } else { *gi };
+            }
+        }
     }
 
     pub fn td_errors(
@@ -578,19 +588,26 @@ mod ndarray_kernels {
             return <NdArray as FloatTensorOps<NdArray>>::float_sum_dim(grad.into(), 1);
         };
         let g = grad.as_slice().expect("standard layout");
-        // `sum_axis` starts from zeros and adds the rows in order.
         let mut out = vec![0.0f32; lanes * n];
-        for (acc, block) in out.chunks_exact_mut(n).zip(g.chunks_exact(rows * n)) {
-            for row in block.chunks_exact(n) {
-                for (a, &x) in acc.iter_mut().zip(row) {
-                    *a += x;
-                }
-            }
-        }
+        add_rows(&mut out, g, rows, n);
         Array::from_shape_vec(IxDyn(&[lanes, 1, n]), out)
             .expect("lanes * n values")
             .into_shared()
             .into()
+    }
+
+    crate::widest::widest! {
+        /// `out [lanes, n] += sum of g's rows [lanes, rows, n]`, each column's rows added in
+        /// order from zero, as `sum_axis` does (vectorised across columns only).
+        fn add_rows(out: &mut [f32], g: &[f32], rows: usize, n: usize) {
+            for (acc, block) in out.chunks_exact_mut(n).zip(g.chunks_exact(rows * n)) {
+                for row in block.chunks_exact(n) {
+                    for (a, &x) in acc.iter_mut().zip(row) {
+                        *a += x;
+                    }
+                }
+            }
+        }
     }
 }
 

@@ -17,6 +17,7 @@ pub mod replay;
 pub mod rng;
 pub mod strategy;
 pub mod td;
+mod widest;
 
 pub use backend::{BackendKind, flush_denormals};
 pub use config::{AgentConfig, Algo};

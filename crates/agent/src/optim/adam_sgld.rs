@@ -117,41 +117,14 @@ struct Moments {
     lr_a: f32,
 }
 
-impl Moments {
+crate::widest::widest! {
     /// The step on every element: `m`, `v`, then `w`. Written over zipped slices so that LLVM
     /// vectorises it (indexing four slices kept a bounds check per element, and the loop
-    /// scalar), and compiled a second time for AVX-512 where the CPU has it. Element-wise
-    /// only, with no fused multiply-add (Rust never contracts one), so every vector width
-    /// computes the same bits.
-    fn update(self, w: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the feature the function is compiled for was just detected.
-            return unsafe { self.update_avx512(w, g, m, v) };
-        }
-        self.update_any(w, g, m, v)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn update_avx512(self, w: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-        self.update_any(w, g, m, v)
-    }
-
-    #[inline(always)]
-    fn update_any(self, w: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    /// scalar), in the widest vectors the CPU has.
+    fn moment_step(k: Moments, w: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
         let n = w.len();
-        assert!(
-            g.len() == n && m.len() == n && v.len() == n,
-            "one moment per weight"
-        );
-        let Self {
-            b1,
-            b2,
-            eps,
-            lr,
-            lr_a,
-        } = self;
+        assert!(g.len() == n && m.len() == n && v.len() == n, "one moment per weight");
+        let Moments { b1, b2, eps, lr, lr_a } = k;
         for (((wi, &gi), mi), vi) in w.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
             *mi = b1 * *mi + (1.0 - b1) * gi;
             *vi = b2 * *vi + (1.0 - b2) * gi * gi;
@@ -235,7 +208,7 @@ impl Optimizer for AdamSgld {
             lr: lr32,
             lr_a,
         };
-        moments.update(&mut w, &g, m, v);
+        moment_step(moments, &mut w, &g, m, v);
         if c.noise_scale > 0.0 {
             let scale = (c.noise_scale * (2.0 * lr).sqrt()) as f32;
             self.noise.add_scaled_normals(&mut w, scale);
