@@ -10,6 +10,12 @@
 //! `alpha * ab + 0` with `alpha = 1`, changes nothing: an accumulator that starts at +0 never
 //! holds -0. So the products are identical, which the tests check against `general_mat_mul`
 //! on every shape the networks use.
+//!
+//! Tried and not kept: the same loops in 512-bit registers where the CPU has AVX-512F (the
+//! same fused terms per element, so the same bits). Pinned side by side on this project's
+//! 2-core machine, one seed of Adam LMCDQN (10^5 steps) took 12.9 CPU-s against 12.0 for
+//! these 256-bit loops, and ten seeds were no faster; the machine seems to gain nothing from
+//! the wider multiply-adds, and pays for them in clock.
 
 use std::mem::MaybeUninit;
 
@@ -113,12 +119,7 @@ fn dispatch(a: Strided, b: &[f32], n: usize, out: &mut [MaybeUninit<f32>]) {
     #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
     {
         if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
-            // The same fused terms in the same order, sixteen columns to a register.
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the features the function is compiled for were just detected.
-                return unsafe { x86::fused_avx512(a, b, n, out) };
-            }
-            // SAFETY: as above.
+            // SAFETY: the features the function is compiled for were just detected.
             return unsafe { x86::fused(a, b, n, out) };
         }
         if std::is_x86_feature_detected!("avx") {
@@ -158,122 +159,6 @@ mod x86 {
         unsafe {
             let done = vector_blocks::<true>(a, b, n, out);
             narrow_blocks::<true>(a, b, n, done, out);
-        }
-    }
-
-    /// [`fused`] in 512-bit registers: each output element still takes its fused terms one
-    /// at a time in `p` order into one accumulator, so the vector width changes no bit; a
-    /// register holds twice the columns, and the FMA units do twice the work per instruction.
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    pub(super) unsafe fn fused_avx512(
-        a: Strided,
-        b: &[f32],
-        n: usize,
-        out: &mut [MaybeUninit<f32>],
-    ) {
-        // SAFETY: the caller detected AVX-512F, AVX2 and FMA; `matmul` checked the lengths,
-        // and every unmasked lane lies inside them.
-        unsafe {
-            let m = a.rows;
-            let (b_ptr, out_ptr) = (b.as_ptr(), out.as_mut_ptr() as *mut f32);
-            let mut j0 = 0;
-            while j0 + 2 * WIDE <= n {
-                let mut i = 0;
-                while i + ROWS <= m {
-                    pair_block_avx512::<ROWS>(a, b_ptr, n, i, j0, out_ptr);
-                    i += ROWS;
-                }
-                for i in i..m {
-                    pair_block_avx512::<1>(a, b_ptr, n, i, j0, out_ptr);
-                }
-                j0 += 2 * WIDE;
-            }
-            while j0 < n {
-                let mask: __mmask16 = ((1u32 << (n - j0).min(WIDE)) - 1) as __mmask16;
-                let mut i = 0;
-                while i + ROWS <= m {
-                    masked_block_avx512::<ROWS>(a, b_ptr, n, i, j0, mask, out_ptr);
-                    i += ROWS;
-                }
-                for i in i..m {
-                    masked_block_avx512::<1>(a, b_ptr, n, i, j0, mask, out_ptr);
-                }
-                j0 += WIDE;
-            }
-        }
-    }
-
-    /// f32 lanes of a 512-bit register.
-    const WIDE: usize = 16;
-
-    /// Rows `i..i + R`, columns `j0..j0 + 32` of [`fused_avx512`]: two registers per row,
-    /// held while `p` runs over the inner dimension, as [`wide_block`] does with four.
-    ///
-    /// SAFETY: as [`fused_avx512`].
-    #[inline(always)]
-    unsafe fn pair_block_avx512<const R: usize>(
-        a: Strided,
-        b_ptr: *const f32,
-        n: usize,
-        i: usize,
-        j0: usize,
-        out_ptr: *mut f32,
-    ) {
-        // SAFETY: see above.
-        unsafe {
-            let mut acc = [[_mm512_setzero_ps(); 2]; R];
-            let mut a_at: [*const f32; R] =
-                std::array::from_fn(|r| a.data.as_ptr().add((i + r) * a.row_stride));
-            let mut row = b_ptr.add(j0);
-            for _ in 0..a.cols {
-                let (lo, hi) = (_mm512_loadu_ps(row), _mm512_loadu_ps(row.add(WIDE)));
-                for (acc, x) in acc.iter_mut().zip(&mut a_at) {
-                    let xv = _mm512_set1_ps(**x);
-                    acc[0] = _mm512_fmadd_ps(xv, lo, acc[0]);
-                    acc[1] = _mm512_fmadd_ps(xv, hi, acc[1]);
-                    *x = x.wrapping_add(a.col_stride);
-                }
-                row = row.wrapping_add(n);
-            }
-            for (r, acc) in acc.iter().enumerate() {
-                let dst = out_ptr.add((i + r) * n + j0);
-                _mm512_storeu_ps(dst, acc[0]);
-                _mm512_storeu_ps(dst.add(WIDE), acc[1]);
-            }
-        }
-    }
-
-    /// Rows `i..i + R`, columns `j0..j0 + 16` under `mask` (the last columns: sixteen of a
-    /// width's remainder, the output layer's actions), of [`fused_avx512`].
-    ///
-    /// SAFETY: as [`fused_avx512`]; masked lanes are neither read nor written.
-    #[inline(always)]
-    unsafe fn masked_block_avx512<const R: usize>(
-        a: Strided,
-        b_ptr: *const f32,
-        n: usize,
-        i: usize,
-        j0: usize,
-        mask: __mmask16,
-        out_ptr: *mut f32,
-    ) {
-        // SAFETY: see above.
-        unsafe {
-            let mut acc = [_mm512_setzero_ps(); R];
-            let mut a_at: [*const f32; R] =
-                std::array::from_fn(|r| a.data.as_ptr().add((i + r) * a.row_stride));
-            let mut row = b_ptr.add(j0);
-            for _ in 0..a.cols {
-                let y = _mm512_maskz_loadu_ps(mask, row);
-                for (acc, x) in acc.iter_mut().zip(&mut a_at) {
-                    *acc = _mm512_fmadd_ps(_mm512_set1_ps(**x), y, *acc);
-                    *x = x.wrapping_add(a.col_stride);
-                }
-                row = row.wrapping_add(n);
-            }
-            for (r, acc) in acc.iter().enumerate() {
-                _mm512_mask_storeu_ps(out_ptr.add((i + r) * n + j0), mask, *acc);
-            }
         }
     }
 
@@ -562,16 +447,6 @@ mod tests {
     #[test]
     fn products_equal_matrixmultiply_bit_for_bit() {
         every_shape_equals_matrixmultiply(dispatch);
-    }
-
-    /// The 256-bit fused loop, which a machine with AVX-512 skips: the same bits as well.
-    #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
-    #[test]
-    fn the_avx2_fused_loop_equals_matrixmultiply() {
-        if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the loop's features were just detected.
-            every_shape_equals_matrixmultiply(|a, b, n, out| unsafe { x86::fused(a, b, n, out) });
-        }
     }
 
     /// The portable loop, which aarch64 runs fused: where matrixmultiply fuses here too, the
