@@ -288,7 +288,7 @@ mod eight_lanes {
     /// Streams in a register.
     pub(super) const LANES: usize = 8;
 
-    /// Adds `scale * xi` to the `streams.len()` (2 to 8) blocks of `per_lane` in `w`, block `k`
+    /// Adds `scale * xi` to the `streams.len()` (up to 8) blocks of `per_lane` in `w`, block `k`
     /// from `streams[k]`, each normal as [`Ziggurat::fill`] draws it.
     ///
     /// SAFETY: the CPU has AVX-512F.
@@ -311,8 +311,8 @@ mod eight_lanes {
         }
         let used = (u16::MAX >> (16 - lanes)) as __mmask8;
         // SAFETY (whole body): AVX-512F is available; every load and store below is of a
-        // local array of the register's size, and the gathers' indices are `bits & 0xff`,
-        // inside the 256-entry tables.
+        // local array of the register's size or of eight weights of a bounds-checked
+        // subslice, and the gathers' indices are `bits & 0xff`, inside the 256-entry tables.
         unsafe {
             let mut s = words.map(|word| _mm512_loadu_epi64(word.as_ptr().cast()));
             // staged[r][k]: lane k's r-th normal of the current run of up to eight.
