@@ -414,11 +414,13 @@ fn run_sweeps(
         }
     });
     let sweep = child.id();
+    // This process's CPU time and the sweep's, with its running training runs.
+    let cpu_so_far = || ledger::cpu_s() + ledger::tree_cpu_s(sweep);
     loop {
         let line = match lines.recv_timeout(LEDGER_EVERY) {
             Ok(line) => line.context("cannot read the output of `real sweep`")?,
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
-                invocation.update(ledger::cpu_s() + ledger::tree_cpu_s(sweep), false)?;
+                invocation.update(cpu_so_far(), false)?;
                 continue;
             }
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
@@ -427,7 +429,7 @@ fn run_sweeps(
         let Some(table) = line.strip_prefix(TABLE_WRITTEN) else {
             continue;
         };
-        invocation.update(ledger::cpu_s() + ledger::tree_cpu_s(sweep), false)?;
+        invocation.update(cpu_so_far(), false)?;
         let Some(i) = waiting.iter().position(|(_, t)| t == Path::new(table)) else {
             continue;
         };

@@ -16,9 +16,10 @@ use crate::config::{EnvConfig, RunConfig};
 
 /// Where calibrations are cached, relative to the working folder like `results/runs`.
 const CACHE_DIR: &str = "results/cache";
-/// Where warm-ups are cached, likewise: about 12 kB per episode of a seed's streams (some
-/// 500 per seed of the Fig. 3 runs); deleting it costs only their simulation.
-const WARMUP_CACHE_DIR: &str = "results/cache/warmups";
+/// The subfolder of [`CACHE_DIR`] where warm-ups are cached: about 12 kB per episode of a
+/// seed's streams (some 500 per seed of the Fig. 3 runs); deleting it costs only their
+/// simulation.
+const WARMUP_SUBDIR: &str = "warmups";
 
 #[derive(clap::Args)]
 pub struct CalibrateArgs {
@@ -48,7 +49,9 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
 /// computed and cached, its warm-ups cached (a checkpoint keeps the cache's folder).
 pub fn calibrated_env(config: &DbsConfig, lanes: usize) -> Result<DbsVecEnv> {
     let mut env = DbsVecEnv::new(config, beta_reference(config)?, lanes)?;
-    env.set_warmup_cache(Some(WarmupCache::new(WARMUP_CACHE_DIR)));
+    env.set_warmup_cache(Some(WarmupCache::new(
+        PathBuf::from(CACHE_DIR).join(WARMUP_SUBDIR),
+    )));
     Ok(env)
 }
 

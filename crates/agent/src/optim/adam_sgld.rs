@@ -199,14 +199,12 @@ impl Optimizer for AdamSgld {
             v: vec![0.0; n],
         });
         let (m, v) = (&mut state.m, &mut state.v);
-        let (b1, b2, eps) = (c.beta1 as f32, c.beta2 as f32, c.eps as f32);
-        let (lr32, lr_a) = (lr as f32, (lr * c.a) as f32);
         let moments = Moments {
-            b1,
-            b2,
-            eps,
-            lr: lr32,
-            lr_a,
+            b1: c.beta1 as f32,
+            b2: c.beta2 as f32,
+            eps: c.eps as f32,
+            lr: lr as f32,
+            lr_a: (lr * c.a) as f32,
         };
         moment_step(moments, &mut w, &g, m, v);
         if c.noise_scale > 0.0 {

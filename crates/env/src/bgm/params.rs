@@ -22,6 +22,14 @@ pub enum Condition {
 }
 
 impl Condition {
+    /// The name in configs and cache keys: `healthy` or `pd`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Condition::Healthy => "healthy",
+            Condition::Parkinsonian => "pd",
+        }
+    }
+
     /// The model's `pd` flag.
     pub fn pd(self) -> f64 {
         match self {

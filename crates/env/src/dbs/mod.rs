@@ -370,17 +370,14 @@ fn warmup_key(
     timing: Timing,
     total_samples: u64,
 ) -> String {
-    let condition = match condition {
-        Condition::Healthy => "healthy",
-        Condition::Parkinsonian => "pd",
-    };
     format!(
         "dbs-warmup-v{WARMUP_VERSION};simulator={:016x};n_neurons={};exp={};beta_source={};\
-         condition={condition};warmup_samples={};total_samples={total_samples};seed={seed}",
+         condition={};warmup_samples={};total_samples={total_samples};seed={seed}",
         simulator_fingerprint(config.exp),
         config.n_neurons,
         config.exp.name(),
         config.beta_source.name(),
+        condition.name(),
         timing.warmup_samples,
     )
 }
