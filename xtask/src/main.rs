@@ -6,6 +6,7 @@ mod figures;
 mod landscape;
 mod ledger;
 mod plots;
+mod protocol;
 mod reproduce;
 mod speed;
 mod tables;

@@ -30,6 +30,7 @@ use real_results::layout::{RUNS, SUMMARY, TABLE, TABLE_WRITTEN};
 
 use crate::fig3::{chosen_cost, real_sweep, tuning_sweep};
 use crate::ledger::{self, Entry, Invocation};
+use crate::protocol::{Protocol, Seeds};
 use crate::tables::{ADVERSARIAL_TRAINING, CHAIN_LENGTH, DELAY_LAMBDA, STIMULATION_COST};
 use crate::{FIG1_ALGOS, FIG3_ALGOS, plots, real_binary, render_figures, repo};
 
@@ -87,11 +88,11 @@ pub struct Scale {
     /// Where the sweeps, tables, figures and README go, relative to the repository.
     pub results: &'static str,
     pub ns: Vec<usize>,
-    /// The training seeds of every N-Chain cell.
-    pub seeds: &'static str,
-    /// The training seeds of every DBS controller (C tuning and REAL), batched in one
-    /// process per C.
-    pub dbs_seeds: &'static str,
+    /// Training seeds per arm: every N-Chain cell, the headline strategy's cells
+    /// ([`Seeds::headline_algo`]), every DBS controller (batched in one process per C), every
+    /// delay; where each arm's seeds start comes from the protocol.
+    pub arm_seeds: ArmSeeds,
+    pub first_seeds: Seeds,
     /// Extra overrides of every N-Chain run.
     pub nchain_set: Vec<&'static str>,
     /// Extra overrides of every DBS run.
@@ -103,18 +104,62 @@ pub struct Scale {
     pub landscape: Vec<&'static str>,
 }
 
+/// Seeds per arm.
+pub struct ArmSeeds {
+    pub nchain: u64,
+    pub nchain_headline: u64,
+    pub dbs: u64,
+    pub delay: u64,
+}
+
+impl Scale {
+    /// The seeds of the N-Chain arm of `algo`, standard or REAL training.
+    fn nchain_seeds(&self, algo: &str, real: bool) -> String {
+        let n = match algo == self.first_seeds.headline_algo {
+            true => self.arm_seeds.nchain_headline,
+            false => self.arm_seeds.nchain,
+        };
+        Seeds::range(self.first(real), n)
+    }
+
+    /// The seeds of a DBS controller arm, standard or REAL training.
+    fn dbs_seeds(&self, real: bool) -> String {
+        Seeds::range(self.first(real), self.arm_seeds.dbs)
+    }
+
+    /// The seeds of a delay arm, standard or REAL training.
+    fn delay_seeds(&self, real: bool) -> String {
+        let first = match real {
+            true => self.first_seeds.delay_real_first,
+            false => self.first_seeds.delay_standard_first,
+        };
+        Seeds::range(first, self.arm_seeds.delay)
+    }
+
+    fn first(&self, real: bool) -> u64 {
+        match real {
+            true => self.first_seeds.real_first,
+            false => self.first_seeds.standard_first,
+        }
+    }
+}
+
 impl Profile {
-    pub fn scale(self) -> Scale {
+    /// The scale of the profile; the full profile's seeds per arm are the protocol's, the
+    /// quick profile's two per arm (a smoke test of the pipeline, no evidence either way).
+    pub fn scale(self, protocol: &Protocol) -> Scale {
+        let seeds = &protocol.seeds;
         match self {
             Profile::Full => Scale {
                 results: "results",
                 ns: vec![25, 50, 75],
-                seeds: "1..10",
-                // A DBS seed costs about 265 CPU-s of standard training and twice that under
-                // REAL (issue 15): 5 seeds of 9 tuning runs and 3 REAL runs are about 5.5
-                // CPU-hours (2.8 h on 2 cores) with today's simulator, so 5 (the issue's
-                // least) until the simulator is faster, and 10 (its goal) after.
-                dbs_seeds: "1..5",
+                arm_seeds: ArmSeeds {
+                    nchain: seeds.nchain,
+                    nchain_headline: seeds.nchain_headline,
+                    dbs: seeds.dbs,
+                    delay: seeds.delay,
+                },
+                first_seeds: seeds.clone(),
                 nchain_set: vec![],
                 dbs_set: vec![],
                 costs: "0.09,0.13,0.17",
@@ -127,11 +172,15 @@ impl Profile {
             Profile::Quick => Scale {
                 results: "results/quick",
                 ns: vec![5, 8],
-                seeds: "1..2",
-                // Two, so that the statistics over DBS training seeds run; each with one
-                // test network (`timeline.episodes=1` below): the quick profile then takes
-                // 197 CPU-s, against 132 with one seed of two test networks (measured here).
-                dbs_seeds: "1..2",
+                // Two DBS seeds, so that the statistics over training seeds run; each with
+                // one test network (`timeline.episodes=1` below).
+                arm_seeds: ArmSeeds {
+                    nchain: 2,
+                    nchain_headline: 2,
+                    dbs: 2,
+                    delay: 2,
+                },
+                first_seeds: seeds.clone(),
                 nchain_set: vec![
                     "train.env_steps=2000",
                     "train.eval_every=500",
@@ -289,7 +338,7 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
                     config: configs(&format!("nchain/real-{algo}.toml")),
                     grid: vec![format!("{CHAIN_LENGTH}={}", ns.join(","))],
                     set,
-                    seeds: scale.seeds.into(),
+                    seeds: scale.nchain_seeds(algo, adversarial),
                     out: sweeps.join(fig1_sweep(prefix, setting, algo)),
                     priority: Priority::NChain,
                 });
@@ -304,20 +353,20 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
                 config: configs(&format!("dbs/real-{algo}.toml")),
                 grid: vec![format!("{STIMULATION_COST}={}", scale.costs)],
                 set,
-                seeds: scale.dbs_seeds.into(),
+                seeds: scale.dbs_seeds(false),
                 out: tuning_sweep(sweeps, algo),
                 priority: Priority::DbsTuning,
             });
         }
     }
     if wants(Only::Delay) {
-        for (name, config) in [
-            ("delay-lmcdqn", "nchain/delay-lmcdqn-poisson.toml"),
-            ("delay-real-lmcdqn", "nchain/delay-real-lmcdqn.toml"),
+        for (name, config, real) in [
+            ("delay-lmcdqn", "nchain/delay-lmcdqn-poisson.toml", false),
+            ("delay-real-lmcdqn", "nchain/delay-real-lmcdqn.toml", true),
         ] {
             let mut set = owned(&scale.nchain_set);
             set.push(format!("{CHAIN_LENGTH}={}", scale.delay_n));
-            if !config.contains("real") {
+            if !real {
                 // Only REAL configs have an attack test to shorten.
                 set.retain(|s| !s.starts_with("robust."));
             }
@@ -325,7 +374,7 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
                 config: configs(config),
                 grid: vec![format!("{DELAY_LAMBDA}={}", scale.lambdas)],
                 set,
-                seeds: scale.seeds.into(),
+                seeds: scale.delay_seeds(real),
                 out: sweeps.join(name),
                 priority: Priority::NChain,
             });
@@ -346,7 +395,7 @@ fn stage2(scale: &Scale, sweeps: &Path, algo: &str) -> Result<Option<SweepSpec>>
         // One combination, whose folder `fig3::fig3_table` reads.
         grid: vec![format!("{ADVERSARIAL_TRAINING}=true")],
         set,
-        seeds: scale.dbs_seeds.into(),
+        seeds: scale.dbs_seeds(true),
         out: real_sweep(sweeps, algo),
         priority: Priority::DbsReal,
     }))
@@ -465,7 +514,8 @@ pub fn reproduce(
     executor: &ExecutorArgs,
 ) -> Result<()> {
     let root = repo();
-    let mut scale = profile.scale();
+    let protocol = Protocol::load(&root)?;
+    let mut scale = profile.scale(&protocol);
     let reading = FIG3_READINGS.iter().find(|r| Some(r.0) == only);
     let results = match reading {
         Some((_, folder, set, _)) => {
