@@ -1,100 +1,1196 @@
-//! One sentence per claim of the paper, computed from the result tables: what the paper
-//! says, what the runs here give, and whether that reproduces it.
-//!
-//! Each sentence states the rule it applies, one of two:
-//! - *paired* (the same protagonists tested two ways, as (a) and (b)): the mean of the
-//!   per-seed differences with a 95% bootstrap interval over seeds; a change counts when the
-//!   interval excludes zero ([`paired_change`]);
-//! - *unpaired* (seeds trained two ways, as (b) and (c), or standard and delayed training):
-//!   the difference of means with a 95% bootstrap interval that resamples each side on its
-//!   own, and the probability of improvement P(Y > X) (Agarwal et al. 2021); a change counts
-//!   when the interval excludes zero ([`unpaired_change`]).
+//! One sentence per claim of the paper, judged by the verdict protocol
+//! (`results/PROTOCOL.md`, [`crate::protocol`]): what the paper says, what the runs here
+//! give, and one of three words ([`crate::verdict`]). Every level, margin and threshold comes
+//! from the protocol; a claim the protocol lists with another statistic or test than the one
+//! computed here is an error, not a sentence.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::Result;
-use real_results::layout::columns;
-use real_results::stats::{
-    Difference, paired_difference, probability_of_improvement, unpaired_difference,
+use real_results::layout::{EVALS, RUNS, SUMMARY};
+use real_results::means::{TEstimate, paired_t, t_interval, welch};
+use real_results::multiplicity::holm;
+use real_results::proportions::{
+    Count, Stratum, cochran_mantel_haenszel, exact_stratified, fisher_exact,
+    fisher_minimum_detectable, mantel_haenszel_difference, newcombe_difference,
+    pooled_minimum_detectable, sign_minimum_detectable, sign_test,
 };
 
+use crate::fig1::{Cell, Fig1, Training};
 use crate::plots::strategy_label;
+use crate::protocol::{Claim, Direction, Protocol, Rule};
 use crate::tables::{
-    CHAIN_LENGTH, SOLVED_RETURN, SweepTable, TRAINED, UNATTACKED, split_csv_line, sweep_table,
+    CHAIN_LENGTH, DELAY_LAMBDA, TRAINED, UNATTACKED, combination_dir, dirs_with, split_csv_line,
 };
+use crate::verdict::{self, Judgement, MemberTest, Verdict};
 
-/// Which way a difference went under a rule.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Change {
-    /// The interval lies wholly below zero.
-    Lower,
-    /// The interval lies wholly above zero.
-    Higher,
-    /// The interval contains zero.
-    None,
+/// A sentence of the results README, with the claim and verdict it states, if any.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sentence {
+    /// `(claim id, setting)`, e.g. `("fig1c-real-improves", "p = 0.1")`.
+    pub claim: Option<(String, String)>,
+    pub verdict: Option<Verdict>,
+    pub text: String,
 }
 
-impl Change {
-    fn of(d: &Difference) -> Self {
-        if d.clearly_negative() {
-            Change::Lower
-        } else if d.clearly_positive() {
-            Change::Higher
-        } else {
-            Change::None
+impl Sentence {
+    fn judged(claim: &Claim, setting: &str, judgement: &Judgement, text: String) -> Self {
+        Self {
+            claim: Some((claim.id.clone(), setting.to_string())),
+            verdict: Some(judgement.verdict),
+            text: format!("{text}{}", judgement.ending()),
+        }
+    }
+
+    fn plain(text: String) -> Self {
+        Self {
+            claim: None,
+            verdict: None,
+            text,
         }
     }
 }
 
-/// The paired rule: `after - before` on the same seeds (`None` without matching seeds).
-pub fn paired_change(before: &[f64], after: &[f64]) -> Option<(Change, Difference)> {
-    let d = paired_difference(before, after)?;
-    Some((Change::of(&d), d))
+/// `0.026`, `7.1e-6`: a p-value.
+fn p(value: f64) -> String {
+    if value < 1e-3 {
+        format!("{value:.1e}")
+    } else {
+        format!("{value:.3}")
+    }
 }
 
-/// The unpaired rule: `mean(y) - mean(x)` of independent seeds, and P(y > x).
-pub fn unpaired_change(x: &[f64], y: &[f64]) -> Option<(Change, Difference, f64)> {
-    let d = unpaired_difference(x, y)?;
-    Some((Change::of(&d), d, probability_of_improvement(x, y)))
+/// `+0.12 [-0.05, +0.30]`.
+fn signed(value: f64, low: f64, high: f64) -> String {
+    format!("{value:+.2} [{low:+.2}, {high:+.2}]")
+}
+
+/// `7/10`.
+fn count(c: Count) -> String {
+    format!("{}/{}", c.successes, c.trials)
+}
+
+/// What a Fisher test of `trials` could detect from the comparison's `base` rate at `level`.
+fn could_detect_gain(
+    trials: (u64, u64),
+    base: f64,
+    level: f64,
+    protocol: &Protocol,
+    direction: Direction,
+) -> String {
+    let higher = direction == Direction::Higher;
+    let word = if higher { "gain" } else { "drop" };
+    match fisher_minimum_detectable(trials, base, level, protocol.power, higher) {
+        Some(d) => format!("a {word} of >= {d:.2} from {base:.2}"),
+        None => format!("no {word} from {base:.2}"),
+    }
+}
+
+/// What the pooled test over `strata` could detect.
+fn could_detect_pooled(strata: &[Stratum], protocol: &Protocol, direction: Direction) -> String {
+    let higher = direction == Direction::Higher;
+    let word = if higher { "gain" } else { "drop" };
+    match pooled_minimum_detectable(strata, protocol.alpha, protocol.power, higher) {
+        Some(d) => format!(
+            "the pooled test could detect a common {word} of >= {d:.2} in the solve rate at {:.0}% power",
+            100.0 * protocol.power
+        ),
+        None => format!("the pooled test could detect no common {word} from these rates"),
+    }
+}
+
+/// The level a member of a Holm family of `m` must pass at first.
+fn holm_level(protocol: &Protocol, m: usize) -> f64 {
+    protocol.alpha / m.max(1) as f64
+}
+
+/// The sentences of a results folder; `delay_n` is the chain length of its delay experiment.
+pub fn sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Result<Vec<Sentence>> {
+    let tables = results.join("tables");
+    let fig1 = Fig1::read(&tables.join("fig1-seeds.csv"))?;
+    let stronger = Fig1::read(&tables.join("fig1-p0.1-seeds.csv"))?;
+    let mut out = Vec::new();
+    if fig1.is_empty() {
+        out.push(Sentence::plain(
+            "Fig. 1: not run in this results folder yet (`cargo xtask reproduce-figures --only fig1`).".into(),
+        ));
+    } else {
+        out.extend(fig1a_drop(&fig1, protocol)?);
+        out.extend(leads(&fig1, Training::Standard, "p = 0.01", protocol)?);
+    }
+    for (experiment, setting) in [(&fig1, "p = 0.01"), (&stronger, "p = 0.1")] {
+        if experiment.is_empty() {
+            continue;
+        }
+        out.extend(attacker(experiment, setting, protocol));
+        out.extend(fig1b_attack_drop(experiment, setting, protocol)?);
+        out.extend(fig1c_real_improves(experiment, setting, protocol)?);
+        out.extend(fig1c_real_lmcdqn(experiment, setting, protocol)?);
+        out.extend(leads(experiment, Training::Real, setting, protocol)?);
+    }
+    out.extend(delay_sentences(results, delay_n, protocol)?);
+    out.extend(fig3_sentences(results, protocol)?);
+    for (_, folder, _, description) in crate::reproduce::FIG3_READINGS {
+        let reading = fig3_sentences(&results.join(folder), protocol)?;
+        if reading.is_empty() {
+            out.push(Sentence::plain(format!(
+                "Fig. 3 with {description}: not run in this results folder yet (`cargo xtask \
+                 reproduce-figures --only {folder}`)."
+            )));
+        }
+        out.extend(reading.into_iter().map(|s| Sentence {
+            claim: s.claim.map(|(id, setting)| (id, format!("{setting}, {folder}"))),
+            verdict: s.verdict,
+            text: format!(
+                "Sensitivity analysis of an unstated choice, not a tuning toward the paper: with \
+                 {description} (`--only {folder}`, {folder}/README.md): {}",
+                s.text
+            ),
+        }));
+    }
+    out.extend(
+        crate::landscape::sentences(results)?
+            .into_iter()
+            .map(Sentence::plain),
+    );
+    Ok(out)
 }
 
 /// The sentences of the results folder of Fig. 3 under another reading of P_beta
 /// ([`crate::reproduce::FIG3_READINGS`]), described by `description`.
-pub fn reading_sentences(results: &Path, description: &str) -> Result<Vec<String>> {
-    let mut out = vec![format!(
+pub fn reading_sentences(
+    results: &Path,
+    description: &str,
+    protocol: &Protocol,
+) -> Result<Vec<Sentence>> {
+    let mut out = vec![Sentence::plain(format!(
         "This folder is Fig. 3 with {description}, instead of the default GPi spike trains: a \
          sensitivity analysis of a choice the paper leaves unstated, not a tuning toward its \
          claims. Same strategies, C grid, seeds and rules as the default reading's Fig. 3."
-    )];
-    let fig3 = fig3_sentences(results)?;
+    ))];
+    let fig3 = fig3_sentences(results, protocol)?;
     if fig3.is_empty() {
-        out.push("Fig. 3: no DBS run has finished here yet.".to_string());
+        out.push(Sentence::plain(
+            "Fig. 3: no DBS run has finished here yet.".into(),
+        ));
     }
     out.extend(fig3);
     Ok(out)
 }
 
-/// `m [lo, hi]` of a difference.
-fn show(d: &Difference) -> String {
-    format!("{:+.2} [{:+.2}, {:+.2}]", d.mean, d.ci95.0, d.ci95.1)
+/// `fig1a-drop`: Bootstrapped DQN and PHE solve the chain less often at the largest N than
+/// at the smallest, pooled over the two.
+fn fig1a_drop(fig1: &Fig1, protocol: &Protocol) -> Result<Vec<Sentence>> {
+    let claim = protocol.claim("fig1a-drop", "solve_rate", "fisher", Rule::Pooled)?;
+    let ns = fig1.ns();
+    let (first, last) = (ns[0], ns[ns.len() - 1]);
+    let solved = |algo: &str, n: usize| {
+        fig1.cell(algo, n)
+            .map(|c| c.solved(Training::Standard, protocol))
+    };
+    let mut strata = Vec::new();
+    let mut shown = Vec::new();
+    for algo in ["bootstrapped", "phe"] {
+        let (Some(small), Some(large)) = (solved(algo, first), solved(algo, last)) else {
+            continue;
+        };
+        let stratum = Stratum::new(large, small);
+        shown.push(format!(
+            "{} {} at N = {first} -> {} at N = {last} (Fisher p = {})",
+            strategy_label(algo),
+            count(small),
+            count(large),
+            p(fisher_exact(stratum))
+        ));
+        strata.push(stratum);
+    }
+    if strata.is_empty() {
+        return Ok(vec![]);
+    }
+    let every: Vec<String> = fig1
+        .algos()
+        .iter()
+        .map(|algo| {
+            let per_n: Vec<String> = ns
+                .iter()
+                .filter_map(|&n| fig1.cell(algo, n))
+                .map(|c| count(c.solved(Training::Standard, protocol)))
+                .collect();
+            format!("{} {}", strategy_label(algo), per_n.join(" -> "))
+        })
+        .collect();
+    let members: Vec<MemberTest> = strata
+        .iter()
+        .map(|&s| MemberTest {
+            p_value: fisher_exact(s),
+            effect: s.arm.rate() - s.comparison.rate(),
+        })
+        .collect();
+    let (_, adjusted) = verdict::all_members(&members, claim.direction, protocol);
+    let alone = adjusted.iter().filter(|&&a| a <= protocol.alpha).count();
+    let pooled = pooled_test(&strata, claim, protocol);
+    let ns_text: Vec<String> = ns.iter().map(usize::to_string).collect();
+    Ok(vec![Sentence::judged(
+        claim,
+        "",
+        &pooled.judgement,
+        format!(
+            "Fig. 1 (a) [`{}`]: the paper finds Bootstrapped DQN and PHE competitive at N = 25 but \
+             dropping as N grows. Solve rates of the standard protagonists (greedy policy optimal \
+             by the exact oracle; N = {}): {}. Here {}; pooled over the two, {}; significant alone \
+             after Holm in {alone} of {}",
+            claim.id,
+            ns_text.join(", "),
+            every.join("; "),
+            shown.join(", "),
+            pooled.text,
+            strata.len()
+        ),
+    )])
+}
+
+/// A pooled test's judgement and its description.
+struct Pooled {
+    judgement: Judgement,
+    text: String,
+}
+
+/// The exact stratified test over `strata` under `claim`'s pooled rule, with the
+/// Mantel-Haenszel difference, its interval and the CMH statistic.
+fn pooled_test(strata: &[Stratum], claim: &Claim, protocol: &Protocol) -> Pooled {
+    let level = 1.0 - protocol.alpha;
+    let exact = exact_stratified(strata);
+    let mh = mantel_haenszel_difference(strata, level);
+    let effect = mh.map_or(0.0, |d| d.value);
+    let verdict = verdict::pooled(
+        MemberTest {
+            p_value: exact,
+            effect,
+        },
+        claim.direction,
+        protocol,
+    );
+    let cmh = cochran_mantel_haenszel(strata).map_or(String::new(), |(s, q)| {
+        format!(", CMH chi2 = {s:.2} (p = {})", p(q))
+    });
+    let text = format!(
+        "the Mantel-Haenszel difference of solve rates {} (95%), exact stratified p = {}{cmh}",
+        mh.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
+        p(exact)
+    );
+    Pooled {
+        judgement: Judgement {
+            verdict,
+            could_detect: Some(could_detect_pooled(strata, protocol, claim.direction)),
+        },
+        text,
+    }
+}
+
+/// The attacker behind (b) and (c), against the exact best response (described, not judged).
+fn attacker(fig1: &Fig1, setting: &str, protocol: &Protocol) -> Vec<Sentence> {
+    let ratios: Vec<f64> = fig1
+        .cells
+        .iter()
+        .flat_map(|c| c.standard.iter().chain(&c.real))
+        .filter_map(|p| p.exact)
+        .filter_map(|e| real_results::stats::damage_ratio(e[0], e[1], e[2]))
+        .collect();
+    if ratios.is_empty() {
+        return vec![];
+    }
+    let share = protocol.nchain.attacker_damage_share;
+    let near = ratios.iter().filter(|&&r| r >= share).count();
+    let min = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+    vec![Sentence::plain(format!(
+        "The attacker of (b) and (c) at {setting}, trained until its damage stopped growing, \
+         evaluated exactly by dynamic programming on the chain: over {} protagonists whose exact \
+         best response does damage, it does at least {:.0}% of that damage for {near}, and at least \
+         {:.0}% for every one.",
+        ratios.len(),
+        100.0 * share,
+        (100.0 * min).round() + 0.0
+    ))]
+}
+
+/// `fig1b-attack-drop`: per strategy, the attacked return of each standard protagonist
+/// against its unattacked one, by the exact sign test; Holm over the strategies.
+fn fig1b_attack_drop(fig1: &Fig1, setting: &str, protocol: &Protocol) -> Result<Vec<Sentence>> {
+    let claim = protocol.claim("fig1b-attack-drop", "return", "sign", Rule::AllMembers)?;
+    let level = 1.0 - protocol.alpha;
+    let algos = fig1.algos();
+    let mut members = Vec::new();
+    let mut shown = Vec::new();
+    let mut untied = Vec::new();
+    for algo in &algos {
+        let cells: Vec<&Cell> = fig1.cells.iter().filter(|c| c.algo == *algo).collect();
+        let drops: Vec<f64> = cells.iter().flat_map(|c| c.attack_drops()).collect();
+        let (p_value, downs, ups) = sign_test(&drops);
+        let mean = t_interval(&drops, level);
+        members.push(MemberTest {
+            p_value,
+            effect: ups as f64 - downs as f64,
+        });
+        untied.push(downs + ups);
+        shown.push(format!(
+            "{} {downs} of {} drop and {ups} rise (p = {}; mean (b) - (a) {})",
+            strategy_label(algo),
+            drops.len(),
+            p(p_value),
+            mean.map_or("-".into(), |t| signed(t.value, t.low, t.high))
+        ));
+    }
+    let (verdict, adjusted) = verdict::all_members(&members, claim.direction, protocol);
+    let significant = adjusted.iter().filter(|&&a| a <= protocol.alpha).count();
+    let level_m = holm_level(protocol, members.len());
+    let fewest = untied.iter().copied().min().unwrap_or(0);
+    let could_detect = match sign_minimum_detectable(fewest, level_m, protocol.power) {
+        Some(share) => format!(
+            "with {fewest} untied protagonists the sign test at the Holm level could detect drops in >= {:.0}% of them",
+            100.0 * share
+        ),
+        None => format!("{fewest} untied protagonists are too few for the Holm level"),
+    };
+    Ok(vec![Sentence::judged(
+        claim,
+        setting,
+        &Judgement {
+            verdict,
+            could_detect: Some(could_detect),
+        },
+        format!(
+            "Fig. 1 (b) at {setting} [`{}`]: the paper finds every method's return dropping under \
+             attack. Per strategy, each standard protagonist's return under the attacker trained \
+             against it minus its unattacked return, over its protagonists of every N, exact sign \
+             test (95% paired t interval of the mean): {}; significant after Holm over the {} \
+             strategies in {significant}",
+            claim.id,
+            shown.join("; "),
+            members.len()
+        ),
+    )])
+}
+
+/// The runner-up of `algo` at `n` in `training`: the other strategy with the most solves.
+fn runner_up<'a>(
+    fig1: &'a Fig1,
+    algo: &str,
+    n: usize,
+    training: Training,
+    protocol: &Protocol,
+) -> Option<&'a Cell> {
+    fig1.cells
+        .iter()
+        .filter(|c| c.n == n && c.algo != algo && c.solved(training, protocol).trials > 0)
+        .max_by(|a, b| {
+            let rate = |c: &Cell| c.solved(training, protocol).rate();
+            rate(a).total_cmp(&rate(b))
+        })
+}
+
+/// `fig1b-lmcdqn-leads` (standard protagonists) and `fig1c-lmcdqn-leads` (REAL): the
+/// headline strategy against the runner-up per N, Fisher, Holm over the N.
+fn leads(
+    fig1: &Fig1,
+    training: Training,
+    setting: &str,
+    protocol: &Protocol,
+) -> Result<Vec<Sentence>> {
+    let (id, figure) = match training {
+        Training::Standard => ("fig1b-lmcdqn-leads", "Fig. 1 (a, b)"),
+        Training::Real => ("fig1c-lmcdqn-leads", "Fig. 1 (c)"),
+    };
+    let claim = protocol.claim(id, "solve_rate", "fisher", Rule::AllMembers)?;
+    let headline = protocol.seeds.headline_algo.as_str();
+    let mut members = Vec::new();
+    let mut rows = Vec::new();
+    for n in fig1.ns() {
+        let (Some(own), Some(other)) = (
+            fig1.cell(headline, n),
+            runner_up(fig1, headline, n, training, protocol),
+        ) else {
+            continue;
+        };
+        let stratum = Stratum::new(
+            own.solved(training, protocol),
+            other.solved(training, protocol),
+        );
+        members.push(MemberTest {
+            p_value: fisher_exact(stratum),
+            effect: stratum.arm.rate() - stratum.comparison.rate(),
+        });
+        rows.push((n, other.algo.clone(), stratum));
+    }
+    if members.is_empty() {
+        return Ok(vec![]);
+    }
+    let (verdict, adjusted) = verdict::all_members(&members, claim.direction, protocol);
+    let level = 1.0 - protocol.alpha;
+    let level_m = holm_level(protocol, members.len());
+    let mut shown = Vec::new();
+    let mut detect = Vec::new();
+    for ((n, other, stratum), holm_p) in rows.iter().zip(&adjusted) {
+        let d = newcombe_difference(*stratum, level);
+        shown.push(format!(
+            "N = {n}: {} {} against {} {}, {} (p = {}, Holm p = {})",
+            strategy_label(headline),
+            count(stratum.arm),
+            strategy_label(other),
+            count(stratum.comparison),
+            d.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
+            p(fisher_exact(*stratum)),
+            p(*holm_p)
+        ));
+        detect.push(format!(
+            "{} at N = {n}",
+            could_detect_gain(
+                (stratum.arm.trials, stratum.comparison.trials),
+                stratum.comparison.rate(),
+                level_m,
+                protocol,
+                claim.direction
+            )
+        ));
+    }
+    let what = match training {
+        Training::Standard => {
+            "ahead of the others under attack (the attacked return of a protagonist follows whether it solves the chain)"
+        }
+        Training::Real => "the most robust under REAL training",
+    };
+    Ok(vec![Sentence::judged(
+        claim,
+        setting,
+        &Judgement {
+            verdict,
+            could_detect: Some(format!(
+                "at the Holm level it could detect {}",
+                detect.join(", ")
+            )),
+        },
+        format!(
+            "{figure}{} [`{}`]: the paper finds {} {what}. Solve rate of the {} protagonists \
+             against the runner-up (the other strategy with the most solves), Fisher, Holm over \
+             the N: {}",
+            match training {
+                Training::Standard => String::new(),
+                Training::Real => format!(" at {setting}"),
+            },
+            claim.id,
+            strategy_label(headline),
+            match training {
+                Training::Standard => "standard",
+                Training::Real => "REAL",
+            },
+            shown.join("; ")
+        ),
+    )])
+}
+
+/// `fig1c-real-improves`: REAL against standard training by solve rate, every cell a
+/// stratum of the pooled test.
+fn fig1c_real_improves(fig1: &Fig1, setting: &str, protocol: &Protocol) -> Result<Vec<Sentence>> {
+    let claim = protocol.claim("fig1c-real-improves", "solve_rate", "fisher", Rule::Pooled)?;
+    let cells: Vec<&Cell> = fig1
+        .cells
+        .iter()
+        .filter(|c| !c.real.is_empty() && !c.standard.is_empty())
+        .collect();
+    if cells.is_empty() {
+        return Ok(vec![]);
+    }
+    let strata: Vec<Stratum> = cells
+        .iter()
+        .map(|c| c.real_against_standard(protocol))
+        .collect();
+    let tests: Vec<f64> = strata.iter().map(|&s| fisher_exact(s)).collect();
+    let adjusted = holm(&tests);
+    let (mut higher, mut lower, mut up_sig, mut down_sig) = (0, 0, 0, 0);
+    for (s, a) in strata.iter().zip(&adjusted) {
+        let d = s.arm.rate() - s.comparison.rate();
+        higher += usize::from(d > 0.0);
+        lower += usize::from(d < 0.0);
+        up_sig += usize::from(d > 0.0 && *a <= protocol.alpha);
+        down_sig += usize::from(d < 0.0 && *a <= protocol.alpha);
+    }
+    let level = 1.0 - protocol.alpha;
+    let mut returns_up = 0;
+    let mut returns_down = 0;
+    for c in &cells {
+        let b: Vec<f64> = c.standard.iter().map(|p| p.attacked).collect();
+        let real: Vec<f64> = c.real.iter().map(|p| p.attacked).collect();
+        if let Some(w) = welch(&b, &real, level) {
+            returns_up += usize::from(w.low > 0.0);
+            returns_down += usize::from(w.high < 0.0);
+        }
+    }
+    let per_cell: Vec<String> = cells
+        .iter()
+        .zip(&strata)
+        .map(|(c, s)| {
+            format!(
+                "{} N = {} {} -> {}",
+                strategy_label(&c.algo),
+                c.n,
+                count(s.comparison),
+                count(s.arm)
+            )
+        })
+        .collect();
+    let pooled = pooled_test(&strata, claim, protocol);
+    Ok(vec![Sentence::judged(
+        claim,
+        setting,
+        &pooled.judgement,
+        format!(
+            "Fig. 1 (c) at {setting} [`{}`]: the paper finds adversarial training improving every \
+             strategy over (b). Solve rates, standard -> REAL training (independent seeds): {}. \
+             Pooled over the {} cells, {}. REAL is higher in {higher} cells and lower in {lower} \
+             (Fisher per cell, significant after Holm: {up_sig} higher, {down_sig} lower); the \
+             attacked return (secondary, Welch's 95% interval) is clearly higher in {returns_up} \
+             cells and clearly lower in {returns_down}",
+            claim.id,
+            per_cell.join("; "),
+            cells.len(),
+            pooled.text
+        ),
+    )])
+}
+
+/// `fig1c-real-lmcdqn`: REAL against standard training of the headline strategy per N.
+fn fig1c_real_lmcdqn(fig1: &Fig1, setting: &str, protocol: &Protocol) -> Result<Vec<Sentence>> {
+    let claim = protocol.claim(
+        "fig1c-real-lmcdqn",
+        "solve_rate",
+        "fisher",
+        Rule::AllMembers,
+    )?;
+    let headline = protocol.seeds.headline_algo.as_str();
+    let cells: Vec<&Cell> = fig1
+        .cells
+        .iter()
+        .filter(|c| c.algo == headline && !c.real.is_empty())
+        .collect();
+    if cells.is_empty() {
+        return Ok(vec![]);
+    }
+    let strata: Vec<Stratum> = cells
+        .iter()
+        .map(|c| c.real_against_standard(protocol))
+        .collect();
+    let members: Vec<MemberTest> = strata
+        .iter()
+        .map(|&s| MemberTest {
+            p_value: fisher_exact(s),
+            effect: s.arm.rate() - s.comparison.rate(),
+        })
+        .collect();
+    let (verdict, adjusted) = verdict::all_members(&members, claim.direction, protocol);
+    let level = 1.0 - protocol.alpha;
+    let level_m = holm_level(protocol, members.len());
+    let shown: Vec<String> = cells
+        .iter()
+        .zip(&strata)
+        .zip(&adjusted)
+        .map(|((c, s), a)| {
+            let d = newcombe_difference(*s, level);
+            format!(
+                "N = {}: standard {} -> REAL {}, {} (p = {}, Holm p = {})",
+                c.n,
+                count(s.comparison),
+                count(s.arm),
+                d.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
+                p(fisher_exact(*s)),
+                p(*a)
+            )
+        })
+        .collect();
+    let detect: Vec<String> = cells
+        .iter()
+        .zip(&strata)
+        .map(|(c, s)| {
+            format!(
+                "{} at N = {}",
+                could_detect_gain(
+                    (s.arm.trials, s.comparison.trials),
+                    s.comparison.rate(),
+                    level_m,
+                    protocol,
+                    claim.direction
+                ),
+                c.n
+            )
+        })
+        .collect();
+    Ok(vec![Sentence::judged(
+        claim,
+        setting,
+        &Judgement {
+            verdict,
+            could_detect: Some(format!(
+                "at the Holm level it could detect {}",
+                detect.join(", ")
+            )),
+        },
+        format!(
+            "Fig. 1 (c) at {setting} [`{}`]: the paper finds REAL with {} consistently robust. Solve \
+             rate, REAL against standard training (Fisher, Holm over the N): {}",
+            claim.id,
+            strategy_label(headline),
+            shown.join("; ")
+        ),
+    )])
+}
+
+/// Each seed's last greedy evaluation (`evals.csv`) in a sweep combination folder.
+fn last_evaluations(combination: &Path) -> Result<Vec<f64>> {
+    let mut out = Vec::new();
+    for dir in dirs_with(combination, EVALS) {
+        if !dir.join(SUMMARY).is_file() {
+            continue;
+        }
+        let path = dir.join(EVALS);
+        let text = std::fs::read_to_string(&path)?;
+        let mut lines = text.lines();
+        let header = split_csv_line(lines.next().unwrap_or_default());
+        let column = header.iter().position(|h| h == "mean_return");
+        if let (Some(k), Some(last)) = (column, lines.last()) {
+            if let Ok(v) = split_csv_line(last)[k].parse() {
+                out.push(v);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The delay claims: with delay against without, standard against standard and REAL
+/// against REAL, by the solve rate of each run's last evaluation.
+fn delay_sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Result<Vec<Sentence>> {
+    let sweeps = results.join("sweeps");
+    let mut out = Vec::new();
+    let solved = |returns: &[f64]| {
+        Count::of(
+            returns
+                .iter()
+                .map(|&r| r >= protocol.nchain.optimum - protocol.nchain.solved_tolerance),
+        )
+    };
+    let n = delay_n.to_string();
+    for (id, delayed, undelayed, what) in [
+        (
+            "delay-real-no-harm",
+            "delay-real-lmcdqn",
+            "fig1c-lmcdqn",
+            "REAL",
+        ),
+        (
+            "delay-standard-no-harm",
+            "delay-lmcdqn",
+            "fig1b-lmcdqn",
+            "standard training",
+        ),
+    ] {
+        let claim = protocol.claim(id, "solve_rate", "newcombe", Rule::NoHarm)?;
+        let without = solved(&last_evaluations(&combination_dir(
+            &sweeps.join(undelayed),
+            CHAIN_LENGTH,
+            &n,
+        ))?);
+        let mut lambdas: Vec<(f64, String)> = std::fs::read_dir(sweeps.join(delayed).join(RUNS))
+            .map(|entries| {
+                entries
+                    .flatten()
+                    .filter_map(|e| {
+                        let name = e.file_name().to_string_lossy().to_string();
+                        let value = name.strip_prefix(&format!("{DELAY_LAMBDA}="))?.to_string();
+                        Some((value.parse().ok()?, value))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        lambdas.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let arms: Vec<(String, Count)> = lambdas
+            .iter()
+            .map(|(_, v)| {
+                Ok((
+                    v.clone(),
+                    solved(&last_evaluations(&combination_dir(
+                        &sweeps.join(delayed),
+                        DELAY_LAMBDA,
+                        v,
+                    ))?),
+                ))
+            })
+            .collect::<Result<Vec<_>>>()?
+            .into_iter()
+            .filter(|(_, c)| c.trials > 0)
+            .collect();
+        if arms.is_empty() || without.trials == 0 {
+            if id == "delay-real-no-harm" {
+                out.push(Sentence::plain(
+                    "Delayed feedback: not run in this results folder yet (`cargo xtask reproduce-figures --only delay`).".into(),
+                ));
+            }
+            continue;
+        }
+        let margin = protocol.delay.solve_rate_margin;
+        let strict = 1.0 - protocol.alpha / arms.len() as f64;
+        let mut lows = Vec::new();
+        let mut strict_highs = Vec::new();
+        let mut shown = Vec::new();
+        let mut half_widths = Vec::new();
+        for (lambda, delayed) in &arms {
+            let stratum = Stratum::new(*delayed, without);
+            let (Some(d), Some(s)) = (
+                newcombe_difference(stratum, 1.0 - protocol.alpha),
+                newcombe_difference(stratum, strict),
+            ) else {
+                continue;
+            };
+            lows.push(d.low);
+            strict_highs.push(s.high);
+            half_widths.push((d.high - d.low) / 2.0);
+            shown.push(format!(
+                "lambda {lambda}: {} ({})",
+                count(*delayed),
+                signed(d.value, d.low, d.high)
+            ));
+        }
+        let verdict = verdict::no_harm(&lows, &strict_highs, margin);
+        let width = half_widths.iter().copied().fold(0.0, f64::max);
+        out.push(Sentence::judged(
+            claim,
+            &format!("N = {delay_n}"),
+            &Judgement {
+                verdict,
+                could_detect: Some(format!(
+                    "its 95% intervals reach up to +-{width:.2} from the estimate, so it could show no harm beyond {margin} only if the delayed runs solved about as often or more"
+                )),
+            },
+            format!(
+                "Delayed feedback [`{}`]: the paper finds that training with episodic delays handles \
+                 them. {what} of Adam LMCDQN at N = {delay_n} under Poisson delays of mean lambda \
+                 episodes against {what} without delay (`sweeps/{undelayed}`, {}), by the solve \
+                 rate of each run's last greedy evaluation, with - without (Newcombe's 95% \
+                 interval): {}. No harm means every interval above -{margin}",
+                claim.id,
+                count(without),
+                shown.join("; ")
+            ),
+        ));
+    }
+    Ok(out)
+}
+
+/// The Fig. 3 controllers of `tables/fig3-seeds.csv`: `(algo, training, test)` -> each
+/// seed's `(seed, metrics)`, metrics by column name.
+struct Fig3Seeds(
+    Vec<(
+        (String, String, String),
+        u64,
+        std::collections::BTreeMap<String, f64>,
+    )>,
+);
+
+impl Fig3Seeds {
+    fn read(path: &Path) -> Result<Self> {
+        let Ok(text) = std::fs::read_to_string(path) else {
+            return Ok(Self(Vec::new()));
+        };
+        let mut lines = text.lines().map(split_csv_line);
+        let Some(header) = lines.next() else {
+            return Ok(Self(Vec::new()));
+        };
+        let col = |name: &str| header.iter().position(|h| h == name);
+        let (Some(algo), Some(training), Some(test), Some(seed)) = (
+            col("stimulation"),
+            col("training"),
+            col("test"),
+            col("seed"),
+        ) else {
+            anyhow::bail!(
+                "{} lacks stimulation, training, test or seed",
+                path.display()
+            );
+        };
+        let mut rows = Vec::new();
+        for row in lines {
+            let metrics = header
+                .iter()
+                .zip(&row)
+                .filter_map(|(h, v)| Some((h.clone(), v.parse::<f64>().ok()?)))
+                .collect();
+            let Ok(s) = row[seed].parse() else { continue };
+            rows.push((
+                (row[algo].clone(), row[training].clone(), row[test].clone()),
+                s,
+                metrics,
+            ));
+        }
+        Ok(Self(rows))
+    }
+
+    /// `(seed, value)` of `metric` of the controller `(algo, training)` under `test`.
+    fn values(&self, algo: &str, training: &str, test: &str, metric: &str) -> Vec<(u64, f64)> {
+        self.0
+            .iter()
+            .filter(|(k, _, _)| k.0 == algo && k.1 == training && k.2 == test)
+            .filter_map(|(_, seed, m)| Some((*seed, *m.get(metric)?)))
+            .collect()
+    }
+
+    fn plain(&self, algo: &str, training: &str, test: &str, metric: &str) -> Vec<f64> {
+        self.values(algo, training, test, metric)
+            .into_iter()
+            .map(|(_, v)| v)
+            .collect()
+    }
+
+    /// The controllers' strategies, in order of appearance.
+    fn algos(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for (k, _, _) in &self.0 {
+            if !out.contains(&k.0) {
+                out.push(k.0.clone());
+            }
+        }
+        out
+    }
+}
+
+/// The values of the seeds that both `a` and `b` have, in seed order.
+fn paired_by_seed(a: &[(u64, f64)], b: &[(u64, f64)]) -> (Vec<f64>, Vec<f64>) {
+    a.iter()
+        .filter_map(|(seed, x)| Some((*x, b.iter().find(|(s, _)| s == seed)?.1)))
+        .unzip()
+}
+
+/// `0.123 [0.100, 0.150]`: a mean over seeds with its t interval.
+fn show_t(t: Option<TEstimate>, digits: usize) -> String {
+    t.map_or("-".into(), |t| {
+        format!(
+            "{:.digits$} [{:.digits$}, {:.digits$}]",
+            t.value, t.low, t.high
+        )
+    })
+}
+
+/// The Fig. 3 sentences, from `tables/fig3-seeds.csv` (per training seed) and
+/// `tables/fig3.csv` (the baselines over their test networks).
+fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> {
+    let seeds = Fig3Seeds::read(&results.join("tables/fig3-seeds.csv"))?;
+    if seeds.0.is_empty() {
+        return Ok(vec![]);
+    }
+    let level = 1.0 - protocol.alpha;
+    let effective_ei = protocol.dbs.effective_ei;
+    let effective = |algo: &str, training: &str, test: &str| {
+        Count::of(
+            seeds
+                .plain(algo, training, test, "ei")
+                .iter()
+                .map(|&e| e < effective_ei),
+        )
+    };
+    let controller = |algo: &str, training: &str, test: &str| {
+        let metric = |m: &str| t_interval(&seeds.plain(algo, training, test, m), level);
+        format!(
+            "{} {} effective, EI {} at {} Hz, P_beta {}",
+            strategy_label(algo),
+            count(effective(algo, training, test)),
+            show_t(metric("ei"), 3),
+            show_t(metric("hz"), 0),
+            show_t(metric("beta"), 2),
+        )
+    };
+    let headline = protocol.seeds.headline_algo.as_str();
+    let algos = seeds.algos();
+    let mut out = Vec::new();
+
+    // fig3-lmcdqn-lowest.
+    let claim = protocol.claim(
+        "fig3-lmcdqn-lowest",
+        "effective_share",
+        "fisher",
+        Rule::AllMembers,
+    )?;
+    let own = effective(headline, "standard", UNATTACKED);
+    let runner = algos.iter().filter(|a| *a != headline).max_by(|a, b| {
+        effective(a, "standard", UNATTACKED)
+            .rate()
+            .total_cmp(&effective(b, "standard", UNATTACKED).rate())
+    });
+    if let (Some(runner), true) = (runner, own.trials > 0) {
+        let other = effective(runner, "standard", UNATTACKED);
+        let stratum = Stratum::new(own, other);
+        let member = MemberTest {
+            p_value: fisher_exact(stratum),
+            effect: own.rate() - other.rate(),
+        };
+        let (verdict, _) = verdict::all_members(&[member], claim.direction, protocol);
+        let lowest_other = algos
+            .iter()
+            .filter(|a| *a != headline)
+            .filter_map(|a| {
+                t_interval(&seeds.plain(a, "standard", UNATTACKED, "ei"), level)
+                    .map(|t| (a, t.value))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let ei_gap = lowest_other.and_then(|(a, _)| {
+            welch(
+                &seeds.plain(a, "standard", UNATTACKED, "ei"),
+                &seeds.plain(headline, "standard", UNATTACKED, "ei"),
+                level,
+            )
+            .map(|w| {
+                format!(
+                    "mean EI {} - {} {} (Welch, p = {})",
+                    strategy_label(headline),
+                    strategy_label(a),
+                    signed(w.value, w.low, w.high),
+                    p(w.p_value)
+                )
+            })
+        });
+        let listed: Vec<String> = algos
+            .iter()
+            .map(|a| controller(a, "standard", UNATTACKED))
+            .collect();
+        let baselines = baseline_text(results)?;
+        let d = newcombe_difference(stratum, level);
+        out.push(Sentence::judged(
+            claim,
+            "",
+            &Judgement {
+                verdict,
+                could_detect: Some(format!(
+                    "it could detect {}",
+                    could_detect_gain(
+                        (own.trials, other.trials),
+                        other.rate(),
+                        protocol.alpha,
+                        protocol,
+                        claim.direction
+                    )
+                )),
+            },
+            format!(
+                "Fig. 3 (a, b) [`{}`]: the paper finds {} reaching the lowest P_beta and EI. \
+                 Controllers trained and tested without adversary, per training seed its mean over \
+                 its test networks; effective means mean EI < {effective_ei}; means with t 95% \
+                 intervals over seeds: {}{baselines}. Share of effective controllers against the \
+                 runner-up {}: {} (Fisher p = {}); secondary, {}",
+                claim.id,
+                strategy_label(headline),
+                listed.join("; "),
+                strategy_label(runner),
+                d.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
+                p(member.p_value),
+                ei_gap.unwrap_or_else(|| "-".into())
+            ),
+        ));
+    }
+
+    // fig3-attack-raises: every controller, attacked against unattacked, paired by seed.
+    let claim = protocol.claim("fig3-attack-raises", "ei", "paired_t", Rule::AllMembers)?;
+    let mut members = Vec::new();
+    let mut shown = Vec::new();
+    let mut estimates = Vec::new();
+    for algo in &algos {
+        for training in ["standard", "real"] {
+            let (before, after) = paired_by_seed(
+                &seeds.values(algo, training, UNATTACKED, "ei"),
+                &seeds.values(algo, training, TRAINED, "ei"),
+            );
+            let Some(t) = paired_t(&before, &after, level) else {
+                continue;
+            };
+            let (b0, b1) = paired_by_seed(
+                &seeds.values(algo, training, UNATTACKED, "beta"),
+                &seeds.values(algo, training, TRAINED, "beta"),
+            );
+            let beta = paired_t(&b0, &b1, level);
+            members.push(MemberTest {
+                p_value: t.p_value,
+                effect: t.value,
+            });
+            estimates.push(t);
+            shown.push(format!(
+                "{} {training} EI {} (p = {}), P_beta {}",
+                strategy_label(algo),
+                signed(t.value, t.low, t.high),
+                p(t.p_value),
+                beta.map_or("-".into(), |b| signed(b.value, b.low, b.high))
+            ));
+        }
+    }
+    if !members.is_empty() {
+        let (verdict, adjusted) = verdict::all_members(&members, claim.direction, protocol);
+        let significant = adjusted.iter().filter(|&&a| a <= protocol.alpha).count();
+        let level_m = holm_level(protocol, members.len());
+        let mde = estimates
+            .iter()
+            .map(|t| t.minimum_detectable(level_m, protocol.power))
+            .fold(0.0, f64::max);
+        out.push(Sentence::judged(
+            claim,
+            "",
+            &Judgement {
+                verdict,
+                could_detect: Some(format!("at the Holm level it could detect a mean EI rise of about >= {mde:.3} in every controller")),
+            },
+            format!(
+                "Fig. 3 (c, d) [`{}`]: the paper finds the attack (p = 0.1) raising P_beta and EI for \
+                 every variant. Per controller, attacked - unattacked on the same test networks, \
+                 paired by seed (paired t 95%): {}; significant after Holm over the {} controllers in \
+                 {significant}",
+                claim.id,
+                shown.join("; "),
+                members.len()
+            ),
+        ));
+    }
+
+    // fig3-real-ei: REAL with the headline strategy keeps EI around 0.1 under attack.
+    let claim = protocol.claim("fig3-real-ei", "ei", "t", Rule::IntervalUpper)?;
+    if let Some(t) = t_interval(&seeds.plain(headline, "real", TRAINED, "ei"), level) {
+        let bound = protocol.dbs.ei_around_upper;
+        let verdict = verdict::interval_upper(t.low, t.high, bound);
+        let listed: Vec<String> = algos
+            .iter()
+            .map(|a| controller(a, "real", TRAINED))
+            .collect();
+        out.push(Sentence::judged(
+            claim,
+            "",
+            &Judgement {
+                verdict,
+                could_detect: Some(format!(
+                    "its 95% interval is +-{:.3} wide, so it could decide only a mean EI further than that from {bound}",
+                    (t.high - t.low) / 2.0
+                )),
+            },
+            format!(
+                "Fig. 3 (c, d) [`{}`]: the paper finds REAL with {} keeping EI around 0.1 under \
+                 attack. REAL controllers under an adversary trained against them (p = 0.1): {}. \
+                 \"Around 0.1\" read as at most {bound}: {}'s mean EI {}",
+                claim.id,
+                strategy_label(headline),
+                listed.join("; "),
+                strategy_label(headline),
+                show_t(Some(t), 3)
+            ),
+        ));
+    }
+
+    // fig3-real-robust: REAL against standard training under attack, by effective share.
+    let claim = protocol.claim(
+        "fig3-real-robust",
+        "effective_share",
+        "fisher",
+        Rule::Pooled,
+    )?;
+    let strata: Vec<(String, Stratum)> = algos
+        .iter()
+        .map(|a| {
+            (
+                a.clone(),
+                Stratum::new(
+                    effective(a, "real", TRAINED),
+                    effective(a, "standard", TRAINED),
+                ),
+            )
+        })
+        .filter(|(_, s)| s.arm.trials > 0 && s.comparison.trials > 0)
+        .collect();
+    if !strata.is_empty() {
+        let only: Vec<Stratum> = strata.iter().map(|(_, s)| *s).collect();
+        let pooled = pooled_test(&only, claim, protocol);
+        let shown: Vec<String> = strata
+            .iter()
+            .map(|(a, s)| {
+                let w = welch(
+                    &seeds.plain(a, "standard", TRAINED, "ei"),
+                    &seeds.plain(a, "real", TRAINED, "ei"),
+                    level,
+                );
+                format!(
+                    "{} effective {} -> {} (Fisher p = {}; mean EI REAL - standard {})",
+                    strategy_label(a),
+                    count(s.comparison),
+                    count(s.arm),
+                    p(fisher_exact(*s)),
+                    w.map_or("-".into(), |w| signed(w.value, w.low, w.high))
+                )
+            })
+            .collect();
+        out.push(Sentence::judged(
+            claim,
+            "",
+            &pooled.judgement,
+            format!(
+                "Robustness of the DBS controllers [`{}`]: REAL should make more controllers \
+                 effective under attack. Standard -> REAL training, both under an adversary trained \
+                 against them: {}; pooled over the strategies, {} (of effective shares)",
+                claim.id,
+                shown.join("; "),
+                pooled.text
+            ),
+        ));
+    }
+    Ok(out)
+}
+
+/// ` (untreated PD EI 0.399 at 0 Hz, open loop 130 Hz EI 0.001 at 130 Hz, on the same
+/// seeds' test networks)`, or nothing without baselines.
+fn baseline_text(results: &Path) -> Result<String> {
+    let Some(table) = crate::tables::SweepTable::read(&results.join("tables/fig3.csv"))? else {
+        return Ok(String::new());
+    };
+    let mut parts = Vec::new();
+    for (name, label) in [("untreated", "untreated PD"), ("130", "open loop 130 Hz")] {
+        let Some(row) = table
+            .rows
+            .iter()
+            .find(|r| r.first().map(String::as_str) == Some(name))
+        else {
+            continue;
+        };
+        if let (Some(ei), Some(hz)) = (table.number(row, "ei_mean")?, table.number(row, "hz_mean")?)
+        {
+            parts.push(format!("{label} EI {ei:.3} at {hz:.0} Hz"));
+        }
+    }
+    Ok(match parts.is_empty() {
+        true => String::new(),
+        false => format!(" ({}, on the same seeds' test networks)", parts.join(", ")),
+    })
 }
 
 /// What the tables of a results folder are, for its README.
 pub const TABLES: &str = "\
-- `tables/fig1-seeds.csv`: per strategy, N and seed, (a) the final standard protagonist's \
-greedy test without adversary, (b) its test under a PR-MDP adversary (p = 0.01) trained \
-against it until its damage stopped growing, (c) the same for a protagonist trained with REAL, \
-and the exact values of N-Chain's oracle (the protagonist alone, against the exact best \
-response, against the trained attacker; the robust optimum). From `sweeps/fig1b-<algo>` \
+- `tables/fig1-seeds.csv`: one row per trained protagonist: strategy, N, `training` (standard \
+or real, each on seeds of its own), seed, its greedy test return without attack \
+(`unattacked`) and under a PR-MDP adversary (p = 0.01) trained against it until its damage \
+stopped growing (`attacked`), the exact values of N-Chain's oracle (the protagonist alone, \
+against the exact best response, against the trained attacker; the robust optimum) and \
+`solved` (its greedy policy optimal). Standard training's rows are Fig. 1 (a) (`unattacked`) \
+and (b) (`attacked`), REAL's are (c). From `sweeps/fig1b-<algo>` \
 (`configs/nchain/real-<algo>.toml --set robust.adversarial_training=false`) and \
 `sweeps/fig1c-<algo>` (`configs/nchain/real-<algo>.toml`).
-- `tables/fig1.csv`: per strategy and N, the means and standard errors over seeds of (a), (b), \
-(c) and of `c_train` (REAL training's own final return), the share of seeds whose (a) solves \
-the chain, the paired difference (b) - (a) and the unpaired (c) - (b) with 95% bootstrap \
-intervals, P(c > b), the exact values' means and the smallest share of the best response's \
-damage a trained attacker did. `tables/fig1-p0.1.csv` and `tables/fig1-p0.1-seeds.csv` are the \
-same at p = 0.1 (`--only fig1-p0.1`, sweeps `fig1b-p0.1-<algo>`, `fig1c-p0.1-<algo>`), where run.
+- `tables/fig1.csv`: per strategy and N, each arm's seeds, solves, solve rate and Wilson 95% \
+interval; REAL minus standard solve rate with Newcombe's 95% interval, Fisher's p, its Holm \
+adjustment over the cells and the smallest gain Fisher's test could detect at 80% power at \
+the level of Holm's first step; the mean returns (a), (b), (c) with standard errors; the \
+attack's effect (b) - (a) with the paired t 95% interval and the sign test (drops, rises, p); \
+(c) - (b) with Welch's 95% interval; the exact values' means and the smallest share of the best \
+response's damage a trained attacker did. The last row, `pooled`, takes every cell as a \
+stratum: the Mantel-Haenszel difference with its 95% interval, the exact stratified p, the \
+CMH statistic and p, the pooled test's minimum detectable gain, and the interquartile mean of \
+the attacked returns of each arm over every cell (each cell's first k seeds, k the fewest any \
+cell has, so that every cell counts the same) with rliable's stratified-bootstrap 95% \
+interval. `tables/fig1-p0.1.csv` and `tables/fig1-p0.1-seeds.csv` are the same at p = 0.1 \
+(`--only fig1-p0.1`, sweeps `fig1b-p0.1-<algo>`, `fig1c-p0.1-<algo>`), where run.
 - `tables/dbs-c.csv`: the DBS controllers trained without adversary at each C \
 (`configs/dbs/real-<algo>.toml --set robust.adversarial_training=false --grid \
 env.stimulation_cost=...`, `sweeps/dbs-c-<algo>`, several training seeds per C): the final \
@@ -102,14 +1198,14 @@ return, and after switch-on of the Fig. 3 time lines (4000 ms untreated, then th
 for 6000 ms, 10 test networks per seed) the EI, frequency (Hz), normalised P_beta and reward, \
 unattacked (`none_*`) and under an adversary trained against the controller (`trained_*`, \
 p = 0.1). Each seed's value is its mean over its test networks; `_mean`, `_se`, `_ci95_low`, \
-`_ci95_high` are the mean, standard error and 95% bootstrap interval over seeds, and \
+`_ci95_high` are the mean, standard error and Student's t 95% interval over seeds, and \
 `_seed_<k>` each seed's value.
 - `tables/fig3.csv`: per strategy, at its chosen C (the lowest mean frequency among the C whose \
-mean EI over seeds stays below 0.1, else the lowest EI), the standard and the REAL controller \
-(`sweeps/fig3-<algo>`), unattacked and attacked, with the same columns over seeds; and the \
-baselines (untreated PD, healthy, open loop 130 Hz), which are not trained (`n_seeds` 0): \
-recorded on the test networks of every seed of the first chosen run, their statistics are \
-over those networks.
+mean EI over seeds stays below the protocol's effective EI, else the lowest EI), the standard \
+and the REAL controller (`sweeps/fig3-<algo>`), unattacked and attacked, with the same columns \
+over seeds; and the baselines (untreated PD, healthy, open loop 130 Hz), which are not trained \
+(`n_seeds` 0): recorded on the test networks of every seed of the first chosen run, their \
+statistics are over those networks.
 - `tables/fig3-seeds.csv`: the controllers of `tables/fig3.csv`, one row per training seed.
 - `tables/dbs-landscape.csv`: per reading of P_beta (`beta_source`, `beta_normalisation`) and \
 stimulation (healthy, untreated, constant 15-180 Hz and 130 Hz), P_beta and EI after switch-on \
@@ -117,715 +1213,98 @@ of the Fig. 3 time lines, mean and standard error over the test networks \
 (`real dbs-landscape`, `sweeps/dbs-landscape`). `tables/dbs-landscape-optima.csv`: per reading \
 and C in 0-0.3, the reward-optimal action frequency, its P_beta, EI and reward. \
 `tables/dbs-landscape-readings.csv`: per reading, whether it separates healthy from PD, \
-orders 130 Hz < 45 Hz < untreated (paired 95% intervals over the networks), moves the optimum \
+orders 130 Hz < 45 Hz < untreated (paired t 95% intervals over the networks), moves the optimum \
 with C in [0.09, 0.17], and makes an EI < 0.1 policy optimal there.
-- `sweeps/*/table.csv`: every sweep's own table (status, mean, standard error, 95% bootstrap \
+- `sweeps/*/table.csv`: every sweep's own table (status, mean, standard error, Student's t 95% \
 interval, IQM, throughput, attack and time-line columns, each seed's value).
 ";
-
-/// A table of `key -> column -> value` from a CSV with a header, keyed by the first
-/// `key_columns` fields joined with `/`.
-fn read_keyed(path: &Path, key_columns: usize) -> Result<BTreeMap<String, BTreeMap<String, f64>>> {
-    let mut out = BTreeMap::new();
-    let Some(table) = SweepTable::read(path)? else {
-        return Ok(out);
-    };
-    for row in &table.rows {
-        let key = row[..key_columns.min(row.len())].join("/");
-        let values = table
-            .header
-            .iter()
-            .zip(row)
-            .filter_map(|(h, v)| v.parse::<f64>().ok().map(|v| (h.clone(), v)))
-            .collect();
-        out.insert(key, values);
-    }
-    Ok(out)
-}
-
-/// The seeds' final returns (`seed_<k>` columns) of a sweep table row.
-fn seed_values(table: &SweepTable, row: &[String]) -> Vec<f64> {
-    table
-        .header
-        .iter()
-        .zip(row)
-        .filter(|(h, _)| h.starts_with("seed_"))
-        .filter_map(|(_, v)| v.parse().ok())
-        .collect()
-}
-
-/// Per value of column `key_column`, the seeds' final returns of each completed row of a
-/// sweep table (empty if it does not exist).
-fn per_seed_returns(path: &Path, key_column: usize) -> Result<BTreeMap<String, Vec<f64>>> {
-    let mut out = BTreeMap::new();
-    let Some(table) = SweepTable::read(path)? else {
-        return Ok(out);
-    };
-    let status = table.col(columns::STATUS);
-    for row in &table.rows {
-        if status.is_some_and(|s| row[s] != "ok") {
-            continue;
-        }
-        out.insert(row[key_column].clone(), seed_values(&table, row));
-    }
-    Ok(out)
-}
-
-/// The verdict on a claim of no harm from the intervals of `after - before`: it holds when
-/// every interval excludes a drop larger than [`DELAY_MARGIN`], fails when one lies wholly
-/// below zero, and is undecided when an interval reaches past the margin without excluding
-/// zero.
-fn no_harm(differences: &[Difference]) -> &'static str {
-    if differences.is_empty() {
-        "not testable here"
-    } else if differences.iter().any(|d| d.clearly_negative()) {
-        "not reproduced"
-    } else if differences.iter().all(within_margin) {
-        "reproduced"
-    } else {
-        "not decided by these seeds"
-    }
-}
-
-/// Whether the interval excludes a drop larger than [`DELAY_MARGIN`].
-fn within_margin(d: &Difference) -> bool {
-    d.ci95.0 >= -DELAY_MARGIN
-}
-
-/// The largest drop of N-Chain's final return (best 10) that still counts as handling the
-/// delays: a tenth of the best return.
-const DELAY_MARGIN: f64 = 1.0;
-
-/// `share` as a whole percentage; a share that rounds to zero reads 0%, not -0% (a trained
-/// attacker doing no damage comes out as a rounding error of either sign).
-fn percent(share: f64) -> String {
-    // Adding +0 turns -0 into +0.
-    format!("{:.0}%", (100.0 * share).round() + 0.0)
-}
-
-fn verdict(held: usize, of: usize) -> &'static str {
-    match (held, of) {
-        (_, 0) => "not testable here",
-        (h, o) if h == o => "reproduced",
-        (0, _) => "not reproduced",
-        _ => "partly reproduced",
-    }
-}
-
-/// The rows of one cell of `tables/fig1-seeds.csv`, one per seed: column -> value.
-type SeedRows = Vec<BTreeMap<String, f64>>;
-
-/// The rows of a long per-seed table (`tables/fig1-seeds.csv`, `tables/fig3-seeds.csv`),
-/// grouped by their first `key_columns` fields.
-fn seed_rows(path: &Path, key_columns: usize) -> Result<BTreeMap<Vec<String>, SeedRows>> {
-    let mut out: BTreeMap<Vec<String>, SeedRows> = BTreeMap::new();
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(out);
-    };
-    let mut lines = text.lines().map(split_csv_line);
-    let Some(header) = lines.next() else {
-        return Ok(out);
-    };
-    for row in lines {
-        if row.len() < key_columns {
-            continue;
-        }
-        let values = header
-            .iter()
-            .zip(&row)
-            .filter_map(|(h, v)| v.parse::<f64>().ok().map(|v| (h.clone(), v)))
-            .collect();
-        out.entry(row[..key_columns].to_vec())
-            .or_default()
-            .push(values);
-    }
-    Ok(out)
-}
-
-/// Per `(algo, n)`, the seeds' rows of `tables/fig1-seeds.csv`.
-fn fig1_seeds(path: &Path) -> Result<BTreeMap<(String, usize), SeedRows>> {
-    Ok(seed_rows(path, 2)?
-        .into_iter()
-        .filter_map(|(key, rows)| Some(((key[0].clone(), key[1].parse().ok()?), rows)))
-        .collect())
-}
-
-/// The Fig. 1 sentences from the per-seed table of the experiment `prefix`
-/// ([`crate::reproduce::FIG1_SETTINGS`]), each after `label` (the setting, if not the
-/// paper's).
-fn fig1_sentences(results: &Path, prefix: &str, label: &str) -> Result<Vec<String>> {
-    let mut out = Vec::new();
-    let cells = fig1_seeds(&results.join(format!("tables/{prefix}-seeds.csv")))?;
-    let mut algos: Vec<String> = cells.keys().map(|(a, _)| a.clone()).collect();
-    algos.dedup();
-    let mut ns: Vec<usize> = cells.keys().map(|&(_, n)| n).collect();
-    ns.sort_unstable();
-    ns.dedup();
-    let (Some(&first), Some(&last)) = (ns.first(), ns.last()) else {
-        return Ok(out);
-    };
-    // The seeds of one cell that have `column` (all of them, or the rule is not applied).
-    let column = |algo: &str, n: usize, name: &str| -> Vec<f64> {
-        let rows = cells
-            .get(&(algo.to_string(), n))
-            .map_or(&[][..], Vec::as_slice);
-        let values: Vec<f64> = rows.iter().filter_map(|r| r.get(name).copied()).collect();
-        if values.len() == rows.len() {
-            values
-        } else {
-            Vec::new()
-        }
-    };
-    let mean = |v: &[f64]| (!v.is_empty()).then(|| real_results::stats::mean(v));
-    let fmt = |m: Option<f64>| m.map_or("-".into(), |m| format!("{m:.2}"));
-
-    // (a): Bootstrapped and PHE drop as N grows; Adam LMCDQN holds and leads at the largest N.
-    let drops = ["bootstrapped", "phe"]
-        .iter()
-        .filter(|a| {
-            let (x, y) = (column(a, first, "a"), column(a, last, "a"));
-            matches!(unpaired_change(&x, &y), Some((Change::Lower, _, _)))
-        })
-        .count();
-    let lmc_last = mean(&column("lmcdqn", last, "a"));
-    let lmc_leads = lmc_last.is_some_and(|l| {
-        algos
-            .iter()
-            .filter(|a| *a != "lmcdqn")
-            .all(|a| mean(&column(a, last, "a")).is_none_or(|o| l >= o))
-    });
-    let solved = |algo: &str, n: usize| {
-        let exact = column(algo, n, "b_exact_unattacked");
-        match exact.len() {
-            0 => "-".to_string(),
-            k => format!(
-                "{}/{k}",
-                exact.iter().filter(|&&v| v >= SOLVED_RETURN).count()
-            ),
-        }
-    };
-    let list: Vec<String> = algos
-        .iter()
-        .map(|a| {
-            let per_n: Vec<String> = ns
-                .iter()
-                .map(|&n| {
-                    format!(
-                        "{} ({} solved)",
-                        fmt(mean(&column(a, n, "a"))),
-                        solved(a, n)
-                    )
-                })
-                .collect();
-            format!("{} {}", strategy_label(a), per_n.join(" -> "))
-        })
-        .collect();
-    let ns_text: Vec<String> = ns.iter().map(usize::to_string).collect();
-    out.push(format!(
-        "Fig. 1 (a), standard training, the final protagonist's greedy test without adversary: \
-         the paper finds Bootstrapped DQN and PHE competitive at N = 25 but dropping as N grows, \
-         with Adam LMCDQN holding up. Here (mean over seeds and seeds that solve the chain, \
-         N = {}): {}. By the unpaired rule (95% bootstrap interval of the difference of means \
-         excluding zero), Bootstrapped DQN and PHE drop from N = {first} to N = {last} in \
-         {drops} of 2; Adam LMCDQN {} at N = {last} (by mean): {}.",
-        ns_text.join(", "),
-        list.join("; "),
-        if lmc_leads { "leads" } else { "does not lead" },
-        verdict(drops + usize::from(lmc_leads), 3)
-    ));
-
-    // The attacker behind (b) and (c), against the exact best response.
-    let mut ratios = Vec::new();
-    for (setting, prefix) in [("b", "b_exact"), ("c", "c_exact")] {
-        for (algo, n) in cells.keys() {
-            let u = column(algo, *n, &format!("{prefix}_unattacked"));
-            let best = column(algo, *n, &format!("{prefix}_best_response"));
-            let trained = column(algo, *n, &format!("{prefix}_trained_attacker"));
-            for ((&u, &b), &t) in u.iter().zip(&best).zip(&trained) {
-                if let Some(ratio) = real_results::stats::damage_ratio(u, b, t) {
-                    ratios.push((setting, ratio));
-                }
-            }
-        }
-    }
-    if !ratios.is_empty() {
-        let below = ratios.iter().filter(|(_, r)| *r < 0.95).count();
-        let min = ratios.iter().map(|(_, r)| *r).fold(f64::INFINITY, f64::min);
-        out.push(format!(
-            "The attacker of (b) and (c), trained until its damage stopped growing, evaluated \
-             exactly by dynamic programming on the chain: over {} protagonists whose exact best \
-             response does damage, it does at least 95% of that damage for {}, and at least \
-             {} for every one.",
-            ratios.len(),
-            ratios.len() - below,
-            percent(min)
-        ));
-    }
-
-    // Per (strategy, N) cell: how a rule judges `to` against `from`; and at how many N Adam
-    // LMCDQN has the best mean `to`.
-    let lmc_best = |to: &str| {
-        ns.iter()
-            .filter(|&&n| {
-                algos
-                    .iter()
-                    .filter_map(|a| mean(&column(a, n, to)).map(|m| (a, m)))
-                    .max_by(|x, y| x.1.total_cmp(&y.1))
-                    .is_some_and(|(a, _)| a == "lmcdqn")
-            })
-            .count()
-    };
-    // (b): every method drops from (a) to (b); Adam LMCDQN outperforms the others.
-    let (mut cells_b, mut dropped, mut shown) = (0, 0, Vec::new());
-    for &n in &ns {
-        for a in &algos {
-            if let Some((change, d)) = paired_change(&column(a, n, "a"), &column(a, n, "b")) {
-                cells_b += 1;
-                dropped += usize::from(change == Change::Lower);
-                shown.push(format!("{} N = {n}: {}", strategy_label(a), show(&d)));
-            }
-        }
-    }
-    let lmc_b = lmc_best("b");
-    out.push(format!(
-        "Fig. 1 (b), standard training tested under attack: the paper finds every method's \
-         return dropping from (a) and Adam LMCDQN ahead of the others. Here, by the paired rule \
-         (the same protagonists: mean per-seed (b) - (a) with a 95% bootstrap interval over \
-         seeds, a drop when the interval lies below zero), the return drops in {dropped} of \
-         {cells_b} (strategy, N) cells ({}), and Adam LMCDQN has the best mean (b) at {lmc_b} \
-         of {} N: {}.",
-        shown.join("; "),
-        ns.len(),
-        verdict(
-            usize::from(cells_b > 0 && dropped == cells_b) + usize::from(lmc_b == ns.len()),
-            2
-        )
-    ));
-    // (c): adversarial training improves every strategy; REAL Adam LMCDQN is the most robust.
-    let (mut cells_c, mut improved, mut worse, mut shown) = (0, 0, 0, Vec::new());
-    for &n in &ns {
-        for a in &algos {
-            if let Some((change, d, p)) = unpaired_change(&column(a, n, "b"), &column(a, n, "c")) {
-                cells_c += 1;
-                improved += usize::from(change == Change::Higher);
-                worse += usize::from(change == Change::Lower);
-                shown.push(format!(
-                    "{} N = {n}: {}, P(c > b) = {p:.2}",
-                    strategy_label(a),
-                    show(&d)
-                ));
-            }
-        }
-    }
-    let lmc_c = lmc_best("c");
-    out.push(format!(
-        "Fig. 1 (c), REAL training tested under attack: the paper finds adversarial training \
-         improving every strategy over (b), and REAL with Adam LMCDQN the most robust. Here, by \
-         the unpaired rule (different training: the difference of means (c) - (b) with a 95% \
-         bootstrap interval, and the probability of improvement), (c) is above (b) in \
-         {improved} of {cells_c} cells and below it in {worse} ({}), and Adam LMCDQN has the \
-         best mean (c) at {lmc_c} of {} N: {}.",
-        shown.join("; "),
-        ns.len(),
-        verdict(
-            usize::from(cells_c > 0 && improved == cells_c) + usize::from(lmc_c == ns.len()),
-            2
-        )
-    ));
-    Ok(out.into_iter().map(|s| format!("{label}{s}")).collect())
-}
-
-/// The sentences of a results folder; `delay_n` is the chain length of its delay experiment.
-pub fn sentences(results: &Path, delay_n: usize) -> Result<Vec<String>> {
-    let mut out = fig1_sentences(results, "fig1", "")?;
-    out.extend(fig1_sentences(
-        results,
-        "fig1-p0.1",
-        "At the stronger p = 0.1 (`--only fig1-p0.1`, tables/fig1-p0.1.csv): ",
-    )?);
-    out.extend(fig3_sentences(results)?);
-    for (_, folder, _, description) in crate::reproduce::FIG3_READINGS {
-        let reading = fig3_sentences(&results.join(folder))?;
-        if reading.is_empty() {
-            out.push(format!(
-                "Fig. 3 with {description}: not run in this results folder yet (`cargo xtask \
-                 reproduce-figures --only {folder}`)."
-            ));
-        }
-        out.extend(reading.into_iter().map(|s| {
-            format!(
-                "Sensitivity analysis of an unstated choice, not a tuning toward the paper: with \
-                 {description} (`--only {folder}`, {folder}/README.md): {s}"
-            )
-        }));
-    }
-    out.extend(crate::landscape::sentences(results)?);
-
-    let sweeps = results.join("sweeps");
-    let delay = |name: &str| per_seed_returns(&sweep_table(&sweeps, name), 0);
-    let (standard, real) = (delay("delay-lmcdqn")?, delay("delay-real-lmcdqn")?);
-    if standard.is_empty() && real.is_empty() {
-        out.push(
-            "Delayed feedback: not run in this results folder yet (`cargo xtask \
-             reproduce-figures --only delay`)."
-                .to_string(),
-        );
-    } else {
-        // The same strategy without delay: standard training's final return at that N.
-        let fig1b = SweepTable::read(&sweep_table(&sweeps, "fig1b-lmcdqn"))?;
-        let no_delay: Vec<f64> = fig1b
-            .as_ref()
-            .and_then(|t| {
-                let row = t.row(CHAIN_LENGTH, &delay_n.to_string())?;
-                Some(seed_values(t, row))
-            })
-            .unwrap_or_default();
-        let judge = |runs: &BTreeMap<String, Vec<f64>>| {
-            let mut differences = Vec::new();
-            let mut shown = Vec::new();
-            let mut by_lambda: Vec<(&String, &Vec<f64>)> = runs.iter().collect();
-            by_lambda.sort_by(|x, y| {
-                let key = |s: &str| s.parse::<f64>().unwrap_or(f64::INFINITY);
-                key(x.0).total_cmp(&key(y.0))
-            });
-            for (lambda, returns) in by_lambda {
-                if let Some((_, d, p)) = unpaired_change(&no_delay, returns) {
-                    shown.push(format!("lambda {lambda}: {}, P = {p:.2}", show(&d)));
-                    differences.push(d);
-                }
-            }
-            (differences, shown)
-        };
-        let (standard_d, standard_shown) = judge(&standard);
-        let (real_d, real_shown) = judge(&real);
-        let counts = |d: &[Difference]| {
-            let lower = d.iter().filter(|d| d.clearly_negative()).count();
-            let within = d.iter().filter(|d| within_margin(d)).count();
-            (lower, within, d.len())
-        };
-        let (real_lower, real_within, delays) = counts(&real_d);
-        let (standard_lower, standard_within, standard_delays) = counts(&standard_d);
-        out.push(format!(
-            "Delayed feedback: the paper finds that training with varying episodic delays handles \
-             them. Here, Adam LMCDQN's final return under Poisson delays (mean lambda episodes) \
-             against the same strategy without delay (N = {delay_n}, `sweeps/fig1b-lmcdqn`), by \
-             the unpaired rule (difference of means with a 95% bootstrap interval, and the \
-             probability that the delayed run does better): standard training {}; REAL {}. Read \
-             as a claim of no harm, with a margin of {DELAY_MARGIN} (a tenth of the chain's \
-             best return): REAL's interval lies wholly below zero at {real_lower} of {delays} \
-             delays and excludes a drop beyond the margin at {real_within} (standard training: \
-             {standard_lower} and {standard_within} of {standard_delays}): {}.",
-            if standard_shown.is_empty() {
-                "-".to_string()
-            } else {
-                standard_shown.join("; ")
-            },
-            if real_shown.is_empty() {
-                "-".to_string()
-            } else {
-                real_shown.join("; ")
-            },
-            no_harm(&real_d)
-        ));
-    }
-    Ok(out)
-}
-
-/// The Fig. 3 controllers of `tables/fig3-seeds.csv`: per (strategy, training, test), each
-/// seed's value of a metric (its mean over its test networks).
-struct Fig3Seeds(BTreeMap<Vec<String>, SeedRows>);
-
-impl Fig3Seeds {
-    /// `(seed, value)` of `metric` of the controller `(algo, training)` under `test`.
-    fn values(&self, algo: &str, training: &str, test: &str, metric: &str) -> Vec<(u64, f64)> {
-        let key: Vec<String> = [algo, training, test].map(String::from).to_vec();
-        let rows = self.0.get(&key).map_or(&[][..], Vec::as_slice);
-        rows.iter()
-            .filter_map(|r| Some((*r.get("seed")? as u64, *r.get(metric)?)))
-            .collect()
-    }
-}
-
-/// The values of `values`, without their seeds.
-fn plain(values: &[(u64, f64)]) -> Vec<f64> {
-    values.iter().map(|(_, v)| *v).collect()
-}
-
-/// The values of the seeds that both `a` and `b` have, in seed order: the pairs of the
-/// paired rule.
-fn paired_by_seed(a: &[(u64, f64)], b: &[(u64, f64)]) -> (Vec<f64>, Vec<f64>) {
-    a.iter()
-        .filter_map(|(seed, x)| Some((*x, b.iter().find(|(s, _)| s == seed)?.1)))
-        .unzip()
-}
-
-/// `0.123 [0.100, 0.150]`: a mean over seeds and its 95% bootstrap interval.
-fn show_ci(values: &[f64], digits: usize) -> String {
-    real_results::stats::mean_ci(values).map_or("-".into(), |(m, lo, hi)| {
-        format!("{m:.digits$} [{lo:.digits$}, {hi:.digits$}]")
-    })
-}
-
-/// The Fig. 3 sentences, from `tables/fig3-seeds.csv` (the controllers, per training seed)
-/// and `tables/fig3.csv` (the baselines' means over their test networks).
-fn fig3_sentences(results: &Path) -> Result<Vec<String>> {
-    let seeds = Fig3Seeds(
-        seed_rows(&results.join("tables/fig3-seeds.csv"), 4)?
-            .into_iter()
-            // Key: (stimulation, training, test), without the cost.
-            .map(|(k, rows)| (vec![k[0].clone(), k[1].clone(), k[3].clone()], rows))
-            .collect(),
-    );
-    let mut out = Vec::new();
-    if seeds.0.is_empty() {
-        return Ok(out);
-    }
-    let baselines = read_keyed(&results.join("tables/fig3.csv"), 4)?;
-    let baseline = |name: &str| {
-        baselines
-            .get(&format!("{name}/none//none"))
-            .and_then(|row| Some((*row.get("ei_mean")?, *row.get("hz_mean")?)))
-            .map_or("-".into(), |(ei, hz)| format!("EI {ei:.3} at {hz:.0} Hz"))
-    };
-    let controller = |algo: &str, training: &str, test: &str| {
-        let metric = |m: &str| plain(&seeds.values(algo, training, test, m));
-        let ei = metric("ei");
-        format!(
-            "{} EI {} at {} Hz, P_beta {} ({} seeds)",
-            strategy_label(algo),
-            show_ci(&ei, 3),
-            show_ci(&metric("hz"), 0),
-            show_ci(&metric("beta"), 2),
-            ei.len()
-        )
-    };
-    let others = ["dqn", "bootstrapped"];
-
-    // (a, b): Adam LMCDQN reaches the lowest P_beta and EI.
-    let (mut lower, mut compared, mut shown) = (0, 0, Vec::new());
-    for metric in ["ei", "beta"] {
-        let lmc = plain(&seeds.values("lmcdqn", "standard", UNATTACKED, metric));
-        for other in others {
-            let other_values = plain(&seeds.values(other, "standard", UNATTACKED, metric));
-            if let Some((change, d, p)) = unpaired_change(&lmc, &other_values) {
-                compared += 1;
-                lower += usize::from(change == Change::Higher);
-                shown.push(format!(
-                    "{metric} {} - Adam LMCDQN: {}, P = {p:.2}",
-                    strategy_label(other),
-                    show(&d)
-                ));
-            }
-        }
-    }
-    let listed: Vec<String> = ["lmcdqn", "dqn", "bootstrapped"]
-        .iter()
-        .map(|a| controller(a, "standard", UNATTACKED))
-        .collect();
-    out.push(format!(
-        "Fig. 3 (a, b), controllers trained and tested without adversary: the paper finds Adam \
-         LMCDQN reaching the lowest P_beta and EI. Here (per training seed, the controller's \
-         mean over its test networks; the mean over seeds with a 95% bootstrap interval over \
-         seeds): {} (untreated PD {}, open loop 130 Hz {}, on the same seeds' test networks). By \
-         the unpaired rule (strategies trained apart: the difference of means with a 95% \
-         bootstrap interval, and P(the other is higher)), Adam LMCDQN is lower in {lower} of \
-         {compared} comparisons ({}): {}.",
-        listed.join("; "),
-        baseline("untreated"),
-        baseline("130"),
-        shown.join("; "),
-        verdict(lower, compared)
-    ));
-
-    // (c, d): REAL with Adam LMCDQN keeps EI around 0.1 under attack.
-    let real_ei = plain(&seeds.values("lmcdqn", "real", TRAINED, "ei"));
-    let around = real_results::stats::mean_ci(&real_ei).map(|(_, lo, hi)| {
-        if (0.05..=0.15).contains(&lo) && (0.05..=0.15).contains(&hi) {
-            "reproduced"
-        } else if hi < 0.05 || lo > 0.15 {
-            "not reproduced"
-        } else {
-            "not decided by these seeds"
-        }
-    });
-    let listed: Vec<String> = ["lmcdqn", "dqn", "bootstrapped"]
-        .iter()
-        .map(|a| controller(a, "real", TRAINED))
-        .collect();
-    out.push(format!(
-        "Fig. 3 (c, d), REAL controllers under an adversary trained against them (p = 0.1): \
-         the paper finds REAL with Adam LMCDQN keeping EI around 0.1. Here: {}. \"Around \
-         0.1\" read as 0.05-0.15, by the 95% interval over seeds (within it: reproduced; \
-         wholly outside: not reproduced): {}.",
-        listed.join("; "),
-        around.unwrap_or("not testable here")
-    ));
-
-    // REAL against standard training, both under their trained attackers.
-    let (mut improved, mut compared, mut shown) = (0, 0, Vec::new());
-    for algo in ["lmcdqn", "dqn", "bootstrapped"] {
-        let ei = |training: &str, test: &str| seeds.values(algo, training, test, "ei");
-        let standard_attacked = ei("standard", TRAINED);
-        let (unattacked, attacked) =
-            paired_by_seed(&ei("standard", UNATTACKED), &standard_attacked);
-        let attack = paired_change(&unattacked, &attacked).map_or("-".into(), |(_, d)| show(&d));
-        if let Some((change, d, p)) =
-            unpaired_change(&plain(&standard_attacked), &plain(&ei("real", TRAINED)))
-        {
-            compared += 1;
-            improved += usize::from(change == Change::Lower);
-            shown.push(format!(
-                "{}: the attack moves the standard controller's EI by {attack}; REAL - \
-                 standard under attack {}, P(REAL higher) = {p:.2}",
-                strategy_label(algo),
-                show(&d)
-            ));
-        }
-    }
-    out.push(format!(
-        "Robustness of the DBS controllers: REAL should lower the EI under attack. Per \
-         strategy, the attack's effect on the standard controller by the paired rule (the same \
-         controllers, attacked - unattacked, paired by seed) and REAL against standard \
-         training under attack by the unpaired rule: {}. REAL lowers the attacked EI in \
-         {improved} of {compared} strategies: {}.",
-        if shown.is_empty() {
-            "-".to_string()
-        } else {
-            shown.join("; ")
-        },
-        verdict(improved, compared)
-    ));
-    Ok(out)
-}
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Ten seeds whose returns spread widely, as N-Chain's solve-or-fail seeds do.
-    const SPREAD: [f64; 10] = [0.1, 10.0, 9.9, 0.2, 10.0, 9.8, 0.1, 10.0, 9.7, 9.9];
-
-    fn shifted(by: f64) -> Vec<f64> {
-        SPREAD.iter().map(|v| v + by).collect()
-    }
-
+    /// Every claim of the protocol is judged here, under its own id: a claim added to the
+    /// protocol without code, or judged under another name, fails.
     #[test]
-    fn percentages_round_and_never_read_minus_zero() {
-        assert_eq!(percent(-3.6e-15), "0%");
-        assert_eq!(percent(0.954), "95%");
-        assert_eq!(percent(-0.2), "-20%");
-    }
-
-    #[test]
-    fn no_harm_needs_every_interval_inside_the_margin() {
-        let d = |lo: f64, hi: f64| Difference {
-            mean: (lo + hi) / 2.0,
-            ci95: (lo, hi),
-        };
-        assert_eq!(no_harm(&[d(-0.8, 2.8), d(-0.4, 3.0)]), "reproduced");
-        // Wide intervals that neither exclude zero nor a large drop decide nothing.
-        assert_eq!(
-            no_harm(&[d(-0.8, 2.8), d(-2.9, 2.9)]),
-            "not decided by these seeds"
-        );
-        // One clear drop fails the claim, however the others look.
-        assert_eq!(no_harm(&[d(-0.8, 2.8), d(-0.9, -0.1)]), "not reproduced");
-        assert_eq!(no_harm(&[]), "not testable here");
-    }
-
-    #[test]
-    fn the_paired_rule_sees_a_clear_drop_a_clear_gain_and_a_tie() {
-        // Every seed loses 0.3 (+- 0.05): small against the spread between seeds, clear per seed.
-        let attacked: Vec<f64> = SPREAD
-            .iter()
-            .enumerate()
-            .map(|(i, v)| v - 0.3 + 0.05 * (i % 3) as f64 - 0.05)
-            .collect();
-        let (change, d) = paired_change(&SPREAD, &attacked).unwrap();
-        assert_eq!(change, Change::Lower, "{d:?}");
-        assert!((d.mean + 0.3).abs() < 0.02);
-        let (change, _) = paired_change(&attacked, &SPREAD).unwrap();
-        assert_eq!(change, Change::Higher);
-        // Half the seeds up, half down by the same amount: no change.
-        let mixed: Vec<f64> = SPREAD
-            .iter()
-            .enumerate()
-            .map(|(i, v)| if i % 2 == 0 { v + 0.3 } else { v - 0.3 })
-            .collect();
-        assert_eq!(paired_change(&SPREAD, &mixed).unwrap().0, Change::None);
-        assert!(
-            paired_change(&SPREAD, &mixed[1..]).is_none(),
-            "seeds must pair up"
-        );
-    }
-
-    #[test]
-    fn the_unpaired_rule_sees_a_clear_drop_a_clear_gain_and_a_tie() {
-        // The same 0.3 shift that the paired rule sees is lost in the seeds' spread ...
-        assert_eq!(
-            unpaired_change(&SPREAD, &shifted(-0.3)).unwrap().0,
-            Change::None
-        );
-        // ... a shift beyond it is not.
-        let all_solved = [10.0, 9.9, 10.0, 9.8, 10.0, 9.9, 10.0, 10.0, 9.7, 9.9];
-        let (change, d, p) = unpaired_change(&SPREAD, &all_solved).unwrap();
-        assert_eq!(change, Change::Higher, "{d:?}");
-        assert!(p > 0.6, "P(improvement) {p}");
-        let (change, _, p) = unpaired_change(&all_solved, &SPREAD).unwrap();
-        assert_eq!(change, Change::Lower);
-        assert!(p < 0.4);
-        let (change, d, p) = unpaired_change(&SPREAD, &SPREAD).unwrap();
-        assert_eq!((change, d.mean, p), (Change::None, 0.0, 0.5));
-    }
-
-    /// A results folder with only `tables/fig1-seeds.csv`: one strategy, two N; at N = 25 the
-    /// attack drops every seed's return by about 0.4 and REAL adds nothing; at N = 50 the
-    /// attack does nothing and REAL solves every seed.
-    fn fig1_folder() -> tempfile::TempDir {
-        let tmp = tempfile::tempdir().unwrap();
-        let mut csv = format!("{}\n", crate::tables::FIG1_SEEDS_HEADER);
-        for (seed, &a) in SPREAD.iter().enumerate() {
-            let seed = seed + 1;
-            let drop = 0.4 + 0.01 * (seed % 4) as f64;
-            let exact = format!("{a},{},{}", a - 0.5, a - 0.5);
-            csv += &format!(
-                "lmcdqn,25,{seed},{a},{},{},{exact},{exact},9.6\n",
-                a - drop,
-                a - drop
-            );
-            csv += &format!("lmcdqn,50,{seed},{a},{a},10,{exact},{exact},9.6\n");
+    fn every_protocol_claim_is_judged() {
+        let protocol = Protocol::load(&crate::repo()).unwrap();
+        let source = include_str!("claims.rs");
+        let code = source.split("#[cfg(test)]").next().unwrap();
+        for claim in &protocol.claims {
+            let by_name = code.contains(&format!("\"{}\"", claim.id));
+            assert!(by_name, "claim {} is not judged", claim.id);
         }
-        std::fs::create_dir_all(tmp.path().join("tables")).unwrap();
-        std::fs::write(tmp.path().join("tables/fig1-seeds.csv"), csv).unwrap();
-        tmp
     }
 
+    /// The numbers in the code of `source` outside comments, strings and its tests.
+    fn code_numbers(source: &str) -> Vec<String> {
+        let code = source.split("#[cfg(test)]").next().unwrap();
+        let (mut out, mut chars) = (Vec::new(), code.chars().peekable());
+        let mut previous = ' ';
+        while let Some(c) = chars.next() {
+            match c {
+                '/' if chars.peek() == Some(&'/') => {
+                    while chars.next().is_some_and(|c| c != '\n') {}
+                }
+                '"' => {
+                    while let Some(c) = chars.next() {
+                        match c {
+                            '\\' => {
+                                chars.next();
+                            }
+                            '"' => break,
+                            _ => {}
+                        }
+                    }
+                }
+                '0'..='9' if !previous.is_alphanumeric() && previous != '_' => {
+                    let mut number = c.to_string();
+                    while let Some(&d) = chars.peek() {
+                        let exponent_sign = (d == '-' || d == '+') && number.ends_with('e');
+                        // A point belongs to the number only before a digit (`0..n` is a range).
+                        let point =
+                            d == '.' && chars.clone().nth(1).is_some_and(|c| c.is_ascii_digit());
+                        if d.is_ascii_digit() || point || d == 'e' || exponent_sign {
+                            number.push(d);
+                            chars.next();
+                        } else {
+                            break;
+                        }
+                    }
+                    if number.contains('.') || number.contains('e') {
+                        out.push(number);
+                    }
+                }
+                _ => {}
+            }
+            previous = c;
+        }
+        out
+    }
+
+    /// The judging code holds no threshold of its own: every level, margin and threshold of a
+    /// verdict comes from the protocol. The only numbers allowed are arithmetic (0, 1, 2,
+    /// percent) and when a p-value is printed in scientific notation.
     #[test]
-    fn fig1_sentences_apply_each_rule_cell_by_cell() {
-        let tmp = fig1_folder();
-        let s = fig1_sentences(tmp.path(), "fig1", "").unwrap();
-        assert_eq!(s.len(), 4, "{s:#?}");
-        assert!(
-            s[0].contains("6.97 (3/10 solved) -> 6.97 (3/10 solved)"),
-            "{}",
-            s[0]
-        );
-        assert!(
-            s[1].contains("over 40 protagonists") && s[1].contains("for 40"),
-            "{}",
-            s[1]
-        );
-        assert!(s[2].contains("drops in 1 of 2"), "{}", s[2]);
-        assert!(s[2].ends_with("partly reproduced."), "{}", s[2]);
-        assert!(
-            s[3].contains("above (b) in 1 of 2 cells and below it in 0"),
-            "{}",
-            s[3]
-        );
-        assert!(
-            s[3].contains("N = 50: +3.03 [+0.16, +5.97], P(c > b) = 0.85"),
-            "{}",
-            s[3]
-        );
+    fn verdicts_take_every_threshold_from_the_protocol() {
+        let allowed = ["0.0", "1.0", "2.0", "100.0", "1e-3"];
+        for (name, source) in [
+            ("claims.rs", include_str!("claims.rs")),
+            ("verdict.rs", include_str!("verdict.rs")),
+            ("fig1.rs", include_str!("fig1.rs")),
+        ] {
+            let found: Vec<String> = code_numbers(source)
+                .into_iter()
+                .filter(|n| !allowed.contains(&n.as_str()))
+                .collect();
+            assert!(
+                found.is_empty(),
+                "{name} judges with numbers of its own: {found:?}"
+            );
+        }
+        // The scan sees a threshold written into code.
+        let planted =
+            "fn rule(x: f64) -> bool { x < 0.05 } // 0.1 in a comment\nconst S: &str = \"0.2\";";
+        assert_eq!(code_numbers(planted), ["0.05"]);
     }
 }

@@ -17,6 +17,8 @@ use anyhow::{Context, Result, bail};
 use real_results::layout::{CHECKPOINT, SEEDS, TABLE, columns};
 use real_results::stats::SeedStats;
 
+use crate::protocol::Protocol;
+
 use crate::tables::{
     ADVERSARIAL_TRAINING, STIMULATION_COST, SweepTable, TRAINED, UNATTACKED, baseline_stem,
     combination_dir, dbs_run_name, dirs_with, final_return, seed_dir, seed_summaries,
@@ -35,9 +37,6 @@ pub const METRICS: [(&str, &str); 4] = [
 
 /// The time-line tests of a DBS run's controller: unattacked and under the trained attacker.
 pub const TESTS: [&str; 2] = [UNATTACKED, TRAINED];
-
-/// The EI threshold of the paper's choice of C (Gao et al. 2020).
-const EI_THRESHOLD: f64 = 0.1;
 
 /// The baselines of Fig. 3: `real eval --timeline --stimulation <name>` on a chosen run.
 pub const BASELINES: [(&str, &str); 3] = [
@@ -209,9 +208,10 @@ pub fn candidates(tuned: &[Tuned]) -> Vec<(String, f64, f64)> {
 }
 
 /// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency
-/// among the C that keep EI below 0.1; if none does, the lowest EI.
-pub fn choose_cost(candidates: &[(String, f64, f64)]) -> Option<&str> {
-    let below: Vec<_> = candidates.iter().filter(|c| c.1 < EI_THRESHOLD).collect();
+/// among the C that keep EI below `effective_ei` (the protocol's, after Gao et al. 2020); if
+/// none does, the lowest EI.
+pub fn choose_cost(candidates: &[(String, f64, f64)], effective_ei: f64) -> Option<&str> {
+    let below: Vec<_> = candidates.iter().filter(|c| c.1 < effective_ei).collect();
     let chosen = match below.is_empty() {
         false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
         true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
@@ -230,9 +230,9 @@ pub fn real_sweep(sweeps: &Path, algo: &str) -> PathBuf {
 }
 
 /// `algo`'s chosen C from its C-tuning sweep, if it has a completed C.
-pub fn chosen_cost(sweeps: &Path, algo: &str) -> Result<Option<String>> {
+pub fn chosen_cost(sweeps: &Path, algo: &str, protocol: &Protocol) -> Result<Option<String>> {
     let tuned = tuned(&tuning_sweep(sweeps, algo))?;
-    Ok(choose_cost(&candidates(&tuned)).map(str::to_string))
+    Ok(choose_cost(&candidates(&tuned), protocol.dbs.effective_ei).map(str::to_string))
 }
 
 /// Per strategy, the DBS runs Fig. 3 shows: the seed folders of the standard runs at the
@@ -287,14 +287,16 @@ type Controllers = [(&'static str, Vec<SeedTests>); 2];
 /// `<results>/sweeps`, recording the baselines on the first chosen run if they are missing;
 /// returns the chosen runs. Without any C-tuning run it writes nothing (so tables committed
 /// from another machine's runs stay).
-pub fn fig3_table(results: &Path, algos: &[String]) -> Result<Vec<DbsChoice>> {
+pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Result<Vec<DbsChoice>> {
     let sweeps = results.join("sweeps");
     let mut tuning_rows: Vec<(String, Tuned)> = Vec::new();
     let mut chosen: Vec<(DbsChoice, Controllers)> = Vec::new();
     for algo in algos {
         let sweep = tuning_sweep(&sweeps, algo);
         let tuned = tuned(&sweep)?;
-        if let Some(cost) = choose_cost(&candidates(&tuned)).map(str::to_string) {
+        if let Some(cost) =
+            choose_cost(&candidates(&tuned), protocol.dbs.effective_ei).map(str::to_string)
+        {
             println!("{algo}: chosen C = {cost}");
             let standard = tuned
                 .iter()
@@ -487,14 +489,14 @@ mod tests {
             c("0.13", 0.08, 90.0),
             c("0.17", 0.2, 40.0),
         ];
-        assert_eq!(choose_cost(&some_below), Some("0.13"));
+        assert_eq!(choose_cost(&some_below, 0.1), Some("0.13"));
         let none_below = [
             c("0.09", 0.15, 120.0),
             c("0.13", 0.3, 90.0),
             c("0.17", 0.4, 40.0),
         ];
-        assert_eq!(choose_cost(&none_below), Some("0.09"));
-        assert_eq!(choose_cost(&[]), None);
+        assert_eq!(choose_cost(&none_below, 0.1), Some("0.09"));
+        assert_eq!(choose_cost(&[], 0.1), None);
     }
 
     #[test]
@@ -528,7 +530,7 @@ mod tests {
         assert!((c[0].1 - 0.06).abs() < 1e-12 && (c[0].2 - 120.0).abs() < 1e-12);
         assert!((c[1].1 - 0.12).abs() < 1e-12 && (c[1].2 - 50.0).abs() < 1e-12);
         assert!((c[2].1 - 0.5).abs() < 1e-12 && (c[2].2 - 25.0).abs() < 1e-12);
-        assert_eq!(choose_cost(&c), Some("0.09"));
+        assert_eq!(choose_cost(&c, 0.1), Some("0.09"));
     }
 
     #[test]
@@ -539,13 +541,16 @@ mod tests {
             "none_ei_mean,none_ei_se,none_ei_ci95_low,none_ei_ci95_high,\
              none_ei_seed_1,none_ei_seed_2,none_ei_seed_3"
         );
-        // Seeds 1 and 3: mean 0.2, se = sd / sqrt(2) = 0.1; two values give resample means
-        // 0.1, 0.2, 0.3 (p = 1/4, 1/2, 1/4), so the interval is [0.1, 0.3].
+        // Seeds 1 and 3: mean 0.2, se = sd / sqrt(2) = 0.1; Student's t with one degree of
+        // freedom, 0.2 -+ 12.706 x 0.1.
         let cells = over_seeds(&[(1, 0.1), (3, 0.3)], &seeds);
         let parsed: Vec<Option<f64>> = cells.split(',').map(|c| c.parse().ok()).collect();
         let close = |i: usize, v: f64| (parsed[i].unwrap() - v).abs() < 1e-12;
         assert!(
-            close(0, 0.2) && close(1, 0.1) && close(2, 0.1) && close(3, 0.3),
+            close(0, 0.2)
+                && close(1, 0.1)
+                && close(2, 0.2 - 1.2706204736174698)
+                && close(3, 0.2 + 1.2706204736174698),
             "{cells}"
         );
         assert_eq!(parsed[4..], [Some(0.1), None, Some(0.3)]);
@@ -559,7 +564,12 @@ mod tests {
         std::fs::create_dir_all(table.parent().unwrap()).unwrap();
         std::fs::write(&table, "committed\n").unwrap();
         let algos = ["dqn".to_string()];
-        assert!(fig3_table(tmp.path(), &algos).unwrap().is_empty());
+        let protocol = Protocol::load(&crate::repo()).unwrap();
+        assert!(
+            fig3_table(tmp.path(), &algos, &protocol)
+                .unwrap()
+                .is_empty()
+        );
         assert_eq!(std::fs::read_to_string(&table).unwrap(), "committed\n");
         assert!(!tmp.path().join("tables/dbs-c.csv").exists());
     }

@@ -1,6 +1,7 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
 mod claims;
+mod fig1;
 mod fig3;
 mod figures;
 mod landscape;
@@ -10,6 +11,7 @@ mod protocol;
 mod reproduce;
 mod speed;
 mod tables;
+mod verdict;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -90,8 +92,9 @@ fn main() -> Result<()> {
         Task::Speed(args) => speed::speed(&args),
         Task::Fig1Table { algos } => {
             let results = repo().join("results");
+            let protocol = protocol::Protocol::load(&repo())?;
             for (prefix, _, _) in reproduce::FIG1_SETTINGS {
-                tables::fig1_table(&results, prefix, &algos, &FIG1_NS)?;
+                fig1_tables(&results, prefix, &algos, &FIG1_NS, &protocol)?;
             }
             Ok(())
         }
@@ -102,7 +105,10 @@ fn main() -> Result<()> {
             only,
             executor,
         } => reproduce::reproduce(profile, jobs, only, &executor),
-        Task::Fig3Table { algos } => fig3::fig3_table(&repo().join("results"), &algos).map(drop),
+        Task::Fig3Table { algos } => {
+            let protocol = protocol::Protocol::load(&repo())?;
+            fig3::fig3_table(&repo().join("results"), &algos, &protocol).map(drop)
+        }
     }
 }
 
@@ -113,14 +119,36 @@ const FIG1_NS: [usize; 3] = [25, 50, 75];
 /// Switch-on time of the Fig. 3 time lines, ms (`[timeline] off_ms` default).
 const SWITCH_ON_MS: f64 = 4000.0;
 
+/// Writes `tables/<prefix>-seeds.csv` and `tables/<prefix>.csv` from the sweeps of the Fig. 1
+/// experiment `prefix` ([`reproduce::FIG1_SETTINGS`]); none when none of its runs exist, so
+/// tables committed from another machine's runs stay.
+fn fig1_tables(
+    results: &Path,
+    prefix: &str,
+    algos: &[String],
+    ns: &[usize],
+    protocol: &protocol::Protocol,
+) -> Result<()> {
+    let fig1 = fig1::Fig1::from_sweeps(&results.join("sweeps"), prefix, algos, ns)?;
+    if fig1.is_empty() {
+        println!(
+            "no {prefix} runs under {}: its tables stay as they are",
+            results.display()
+        );
+        return Ok(());
+    }
+    fig1.write(&results.join("tables"), prefix, protocol)
+}
+
 /// The tables, then every figure whose runs exist; returns the PNGs written.
 pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let (fig1_algos, fig3_algos) = (owned(&FIG1_ALGOS), owned(&FIG3_ALGOS));
+    let protocol = protocol::Protocol::load(&repo())?;
     for (prefix, _, _) in reproduce::FIG1_SETTINGS {
-        tables::fig1_table(results, prefix, &fig1_algos, ns)?;
+        fig1_tables(results, prefix, &fig1_algos, ns, &protocol)?;
     }
-    let choices = fig3::fig3_table(results, &fig3_algos)?;
+    let choices = fig3::fig3_table(results, &fig3_algos, &protocol)?;
     let sweeps = results.join("sweeps");
     let mut figures = plots::fig1(&sweeps, &fig1_algos, ns)?;
     // The baselines were recorded in the first chosen run's checkpoint folder.

@@ -437,9 +437,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_interval_of_a_line_point_is_the_bootstrap_interval_of_its_samples() {
-        // Two samples: every resample mean is 1, 1.5 or 2 with probabilities 1/4, 1/2, 1/4,
-        // so the 2.5% and 97.5% quantiles of 10 000 resample means are 1 and 2.
+    fn the_interval_of_a_line_point_is_the_t_interval_of_its_samples() {
+        // Two samples: mean 1.5, se 0.5, Student's t with one degree of freedom (12.706).
         let mut points = BTreeMap::new();
         points.insert(OrderedX(20.0), vec![1.0, 2.0]);
         points.insert(OrderedX(10.0), vec![3.0]);
@@ -447,8 +446,11 @@ mod tests {
         let line = line_of("x", &points);
         assert_eq!(line.x, [10.0, 20.0]);
         assert_eq!(line.mean, [3.0, 1.5]);
-        assert_eq!(line.low, [3.0, 1.0]);
-        assert_eq!(line.high, [3.0, 2.0]);
+        let half = 0.5 * 12.706204736174698;
+        assert_eq!(line.low[0], 3.0);
+        assert!(
+            (line.low[1] - (1.5 - half)).abs() < 1e-9 && (line.high[1] - (1.5 + half)).abs() < 1e-9
+        );
         assert_eq!(mean_ci(&[]), None);
     }
 }

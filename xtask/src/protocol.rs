@@ -2,7 +2,7 @@
 //! every claim is judged by, read from the TOML block at the end of that file. Nothing in
 //! xtask judges a claim with a number that does not come from here.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use serde::Deserialize;
@@ -177,29 +177,39 @@ impl Protocol {
         Ok(())
     }
 
-    /// The claim `id`, checked to have the statistic and test the code computes for it.
-    pub fn claim(&self, id: &str, statistic: &str, test: &str) -> Result<&Claim> {
+    /// The claim `id`, checked to have the statistic, test and rule the code applies to it.
+    pub fn claim(&self, id: &str, statistic: &str, test: &str, rule: Rule) -> Result<&Claim> {
         let claim = self
             .claims
             .iter()
             .find(|c| c.id == id)
             .with_context(|| format!("{PROTOCOL} has no claim {id:?}"))?;
-        if claim.statistic != statistic || claim.test != test {
+        if claim.statistic != statistic || claim.test != test || claim.rule != rule {
             bail!(
-                "{PROTOCOL}: claim {id:?} asks for statistic {:?} by test {:?}; xtask computes \
-                 {statistic:?} by {test:?}",
+                "{PROTOCOL}: claim {id:?} asks for statistic {:?} by test {:?} under the rule \
+                 {:?}; xtask computes {statistic:?} by {test:?} under {rule:?}",
                 claim.statistic,
-                claim.test
+                claim.test,
+                claim.rule
             );
         }
         Ok(claim)
     }
 }
 
-/// The commit that last changed the protocol and its date (`git log`), if git knows it.
+/// The commit that last changed the protocol and its time in UTC (`2026-12-21T13:29:10Z`,
+/// the ledger's format, so the two compare as strings), if git knows it.
 pub fn last_change(root: &Path) -> Option<(String, String)> {
     let out = std::process::Command::new("git")
-        .args(["log", "-1", "--format=%h %cI", "--", PROTOCOL])
+        .args([
+            "log",
+            "-1",
+            "--format=%h %cd",
+            "--date=format-local:%Y-%m-%dT%H:%M:%SZ",
+            "--",
+            PROTOCOL,
+        ])
+        .env("TZ", "UTC")
         .current_dir(root)
         .output()
         .ok()
@@ -207,11 +217,6 @@ pub fn last_change(root: &Path) -> Option<(String, String)> {
     let text = String::from_utf8_lossy(&out.stdout);
     let (commit, date) = text.trim().split_once(' ')?;
     Some((commit.to_string(), date.to_string()))
-}
-
-/// Where the protocol lives under `root`.
-pub fn path(root: &Path) -> PathBuf {
-    root.join(PROTOCOL)
 }
 
 #[cfg(test)]
@@ -232,7 +237,7 @@ mod tests {
 
     #[test]
     fn a_bad_protocol_is_an_error_naming_the_problem() {
-        let text = std::fs::read_to_string(path(&crate::repo())).unwrap();
+        let text = std::fs::read_to_string(crate::repo().join(PROTOCOL)).unwrap();
         let err = |from: &str, to: &str| {
             assert!(text.contains(from), "{from}");
             format!(
@@ -245,8 +250,18 @@ mod tests {
         assert!(err("real_first = 1001", "real_first = 5").contains("overlap"));
         assert!(err("rule = \"pooled\"", "rule = \"vibes\"").contains("vibes"));
         let p = repo_protocol();
-        let e = p.claim("fig1a-drop", "return", "fisher").unwrap_err();
+        let e = p
+            .claim("fig1a-drop", "return", "fisher", Rule::Pooled)
+            .unwrap_err();
         assert!(format!("{e}").contains("fig1a-drop"));
-        assert!(p.claim("no-such-claim", "x", "y").is_err());
+        assert!(
+            p.claim("fig1a-drop", "solve_rate", "fisher", Rule::NoHarm)
+                .is_err()
+        );
+        assert!(
+            p.claim("fig1a-drop", "solve_rate", "fisher", Rule::Pooled)
+                .is_ok()
+        );
+        assert!(p.claim("no-such-claim", "x", "y", Rule::Pooled).is_err());
     }
 }

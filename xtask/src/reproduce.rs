@@ -384,8 +384,13 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
 }
 
 /// Stage 2 of `algo`: REAL on the DBS gym at its chosen C (none while no C is tuned).
-fn stage2(scale: &Scale, sweeps: &Path, algo: &str) -> Result<Option<SweepSpec>> {
-    let Some(cost) = chosen_cost(sweeps, algo)? else {
+fn stage2(
+    scale: &Scale,
+    sweeps: &Path,
+    algo: &str,
+    protocol: &Protocol,
+) -> Result<Option<SweepSpec>> {
+    let Some(cost) = chosen_cost(sweeps, algo, protocol)? else {
         return Ok(None);
     };
     let mut set: Vec<String> = scale.dbs_set.iter().map(|s| s.to_string()).collect();
@@ -426,6 +431,7 @@ fn run_sweeps(
     fig3_algos: &[&str],
     executor: &[String],
     invocation: &mut Invocation,
+    protocol: &Protocol,
 ) -> Result<bool> {
     if stage1.is_empty() {
         return Ok(true);
@@ -483,7 +489,7 @@ fn run_sweeps(
             continue;
         };
         let (algo, _) = waiting.remove(i);
-        match stage2(scale, &sweeps, algo)? {
+        match stage2(scale, &sweeps, algo, protocol)? {
             Some(spec) => {
                 let plan = write_plan(results, &format!("stage2-{algo}"), &[spec])?;
                 eprintln!("stage 2 of {algo}: queued ({})", plan.display());
@@ -569,6 +575,7 @@ pub fn reproduce(
         fig3_algos,
         &executor.sweep_args(jobs),
         &mut invocation,
+        &protocol,
     )?;
     if let Some(landscape) = landscape {
         landscape.finish()?;
@@ -577,10 +584,20 @@ pub fn reproduce(
     let entries = invocation.update(ledger::cpu_s(), true)?;
     let invocations = ledger::current(&entries);
     let claims = match reading {
-        Some((_, _, _, description)) => crate::claims::reading_sentences(&results, description)?,
-        None => crate::claims::sentences(&results, scale.delay_n)?,
+        Some((_, _, _, description)) => {
+            crate::claims::reading_sentences(&results, description, &protocol)?
+        }
+        None => crate::claims::sentences(&results, scale.delay_n, &protocol)?,
     };
-    write_readme(&results, profile, &figures, invocations, &claims)?;
+    let protocol_change = crate::protocol::last_change(&root);
+    write_readme(
+        &results,
+        profile,
+        &figures,
+        invocations,
+        &claims,
+        protocol_change.as_ref(),
+    )?;
     eprintln!(
         "reproduction took {:.0} s; figures in {}",
         invocations.last().map_or(0.0, |e| e.wall_s),
@@ -668,18 +685,32 @@ fn duration(seconds: f64) -> String {
     }
 }
 
-/// `<results>/README.md`: each figure with the tables and configs behind it, the commits,
-/// the time of the invocations behind the results (`invocations`, the ledger's current rows,
-/// the last one this invocation), and a sentence per claim of the paper (`claims`).
+/// `<results>/README.md`: for the quick profile first a warning that it is a smoke test;
+/// the commits and time of the invocations behind the results (`invocations`, the ledger's
+/// current rows, the last one this invocation); the protocol's commit (`protocol`: commit and
+/// UTC time of its last change) and whether it changed after those invocations began; a
+/// table of the verdicts; one sentence per claim of the paper (`claims`), the decided ones
+/// first; each figure with its caption; the tables.
 fn write_readme(
     results: &Path,
     profile: Profile,
     figures: &[PathBuf],
     invocations: &[Entry],
-    claims: &[String],
+    claims: &[crate::claims::Sentence],
+    protocol: Option<&(String, String)>,
 ) -> Result<()> {
+    use crate::verdict::Verdict;
     let mut out = String::new();
     let _ = writeln!(out, "# Results\n");
+    if profile == Profile::Quick {
+        let _ = writeln!(
+            out,
+            "**This is the quick profile: a smoke test of the whole pipeline at reduced scale (2 \
+             seeds per arm, N = 5 and 8, a few thousand steps per run, short DBS episodes). Its \
+             sentences only show that every rule runs; they are no evidence for or against the \
+             paper either way. The evidence is the full profile's, in `results/README.md`.**\n"
+        );
+    }
     let mut commits: Vec<&str> = Vec::new();
     for e in invocations {
         if !commits.contains(&e.commit.as_str()) {
@@ -713,9 +744,51 @@ fn write_readme(
         duration(last),
         duration(recorded_runs(&results.join("sweeps")).cpu_s),
     );
-    let _ = writeln!(out, "## The paper's claims\n");
-    for sentence in claims {
-        let _ = writeln!(out, "- {sentence}");
+    let began = invocations.first().map(|e| e.started.as_str());
+    let _ = writeln!(
+        out,
+        "{}\n",
+        match (protocol, began) {
+            (Some((commit, changed)), Some(began)) if changed.as_str() > began => format!(
+                "Every verdict follows the protocol `{}` as of commit `{commit}` ({changed}), \
+                 which **changed after the runs it judges began** (the first invocation behind \
+                 these results started at {began}); `results/NOTES.md` says what changed.",
+                crate::protocol::PROTOCOL
+            ),
+            (Some((commit, changed)), _) => format!(
+                "Every verdict follows the protocol `{}` as of commit `{commit}` ({changed}), \
+                 fixed before the runs it judges began{}.",
+                crate::protocol::PROTOCOL,
+                began.map_or(String::new(), |b| format!(" ({b})"))
+            ),
+            (None, _) => format!(
+                "Every verdict follows the protocol `{}` (its commit is unknown: no git).",
+                crate::protocol::PROTOCOL
+            ),
+        }
+    );
+    let _ = writeln!(
+        out,
+        "## Verdicts\n\n| claim | setting | verdict |\n|---|---|---|"
+    );
+    for s in claims {
+        if let (Some((id, setting)), Some(v)) = (&s.claim, s.verdict) {
+            let _ = writeln!(out, "| `{id}` | {setting} | {} |", v.word());
+        }
+    }
+    let _ = writeln!(out, "\n## The paper's claims\n");
+    let decided = |s: &&crate::claims::Sentence| {
+        matches!(s.verdict, Some(Verdict::Reproduced | Verdict::Contradicted))
+    };
+    let undecided = |s: &&crate::claims::Sentence| s.verdict == Some(Verdict::NotDecided);
+    let described = |s: &&crate::claims::Sentence| s.verdict.is_none();
+    for s in claims
+        .iter()
+        .filter(decided)
+        .chain(claims.iter().filter(undecided))
+        .chain(claims.iter().filter(described))
+    {
+        let _ = writeln!(out, "- {}", s.text);
     }
     let _ = writeln!(out, "\n## Figures\n");
     for path in figures {
@@ -908,7 +981,17 @@ mod tests {
                     );
                     let dir = seed_dir(&sweep, CHAIN_LENGTH, "25", &run, seed);
                     write(&dir.join(EVALS), &evals);
-                    write(&dir.join(SUMMARY), &summary(&run, seed, seed as f64, &[]));
+                    // Standard training solves the chain with seed 1 only, REAL with both.
+                    let solved = seed == 1 || k == 1;
+                    let mut json: Value =
+                        serde_json::from_str(&summary(&run, seed, seed as f64, &[])).unwrap();
+                    json["exact"] = json!({
+                        "unattacked_return": if solved { 10.0 } else { 0.033 },
+                        "best_response_return": if solved { 9.35 } else { 0.032 },
+                        "trained_attacker_return": if solved { 9.36 } else { 0.032 },
+                        "robust_optimum_return": 9.35,
+                    });
+                    write(&dir.join(SUMMARY), &json.to_string());
                 }
             }
         }
@@ -992,6 +1075,18 @@ mod tests {
                 table += &format!("{lambda},ok,2,{m},0.5,{lo},{hi},{m},1000,{lo},{hi}\n");
             }
             write(&sweep_table(&sweeps, name), &table);
+            // Each delayed run's last evaluation: both seeds solve at lambda 1, one at 5.
+            for (lambda, solved) in [("1", [true, true]), ("5", [true, false])] {
+                for (seed, solved) in [1u64, 2].into_iter().zip(solved) {
+                    let dir = seed_dir(&sweeps.join(name), DELAY_LAMBDA, lambda, "delay", seed);
+                    let last = if solved { 10.0 } else { 0.03 };
+                    write(
+                        &dir.join(EVALS),
+                        &format!("env_step,grad_step,mean_return\n1000,1,0\n2000,2,{last}\n"),
+                    );
+                    write(&dir.join(SUMMARY), &summary("delay", seed, last, &[]));
+                }
+            }
         }
     }
 
@@ -1043,8 +1138,12 @@ mod tests {
         let real = row("lmcdqn,real,0.09,trained");
         assert_eq!(value(real, "n_seeds"), Some(2.0));
         assert!(close(value(real, "ei_mean"), 0.1) && close(value(real, "ei_se"), 0.01));
-        assert!(close(value(real, "ei_ci95_low"), 0.09));
-        assert!(close(value(real, "ei_ci95_high"), 0.11));
+        // Student's t with one degree of freedom: 0.1 -+ 12.706 x 0.01.
+        assert!(close(value(real, "ei_ci95_low"), 0.1 - 0.12706204736174698));
+        assert!(close(
+            value(real, "ei_ci95_high"),
+            0.1 + 0.12706204736174698
+        ));
         assert!(close(value(real, "ei_seed_1"), 0.09) && close(value(real, "ei_seed_2"), 0.11));
         let standard = row("dqn,standard,0.09,none");
         assert!(close(value(standard, "ei_mean"), 0.055), "{standard:?}");
@@ -1065,38 +1164,92 @@ mod tests {
             tuning.header
         );
 
-        // A sentence per claim.
-        let claims = crate::claims::sentences(tmp.path(), 25).unwrap();
-        assert_eq!(claims.len(), 9, "{claims:#?}");
+        // The Fig. 1 table: per cell the solve counts and tests, then the pooled row.
+        let fig1 = SweepTable::read(&tmp.path().join("tables/fig1.csv"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(fig1.rows.len(), FIG1_ALGOS.len() + 1);
+        let first = &fig1.rows[0];
+        let number = |row: &[String], c: &str| fig1.number(row, c).unwrap();
+        assert_eq!(number(first, "standard_solved"), Some(1.0));
+        assert_eq!(number(first, "real_solved"), Some(2.0));
+        assert_eq!(number(first, "p_value"), Some(1.0));
+        let pooled = fig1.rows.last().unwrap();
+        assert_eq!(pooled[0], crate::fig1::POOLED);
+        assert_eq!(number(pooled, "standard_solved"), Some(5.0));
+        assert_eq!(number(pooled, "real_solved"), Some(10.0));
+        // Exact: each stratum's REAL solves are 1 or 2 with probability 1/2, so 10 of 10 has
+        // 1/32, and as probable only 5: p = 2/32. The asymptotic CMH test says 0.025.
         assert!(
-            claims[6].starts_with("Fig. 3 with P_beta read from the GPi neurons' membrane")
-                && claims[6].contains("--only fig3-potential"),
+            (number(pooled, "p_value").unwrap() - 0.0625).abs() < 1e-12,
+            "{pooled:?}"
+        );
+        assert!((number(pooled, "cmh_p").unwrap() - 0.025347318676365246).abs() < 1e-12);
+
+        // A sentence per claim, each ending in one of the three words.
+        let protocol = crate::protocol::Protocol::load(&repo()).unwrap();
+        let claims = crate::claims::sentences(tmp.path(), 25, &protocol).unwrap();
+        let by_id = |id: &str| {
+            claims
+                .iter()
+                .find(|s| s.claim.as_ref().is_some_and(|c| c.0 == id))
+                .unwrap_or_else(|| panic!("no sentence for {id}: {claims:#?}"))
+        };
+        for s in claims.iter().filter(|s| s.verdict.is_some()) {
+            let word = s.verdict.unwrap().word();
+            assert!(s.text.contains(&format!(": {word}")), "{}", s.text);
+        }
+        // Five strategies, each 1/2 -> 2/2: the exact pooled test does not decide.
+        let improves = by_id("fig1c-real-improves");
+        assert_eq!(
+            improves.verdict,
+            Some(crate::verdict::Verdict::NotDecided),
             "{}",
-            claims[6]
+            improves.text
         );
         assert!(
-            claims[7].starts_with("DBS reward landscape: not run"),
+            improves.text.contains("exact stratified p = 0.062"),
             "{}",
-            claims[7]
+            improves.text
+        );
+        let lmc = by_id("fig1c-real-lmcdqn");
+        assert!(
+            lmc.text.contains("N = 25: standard 1/2 -> REAL 2/2"),
+            "{}",
+            lmc.text
         );
         assert!(
-            claims[3].contains("Adam LMCDQN EI 0.055 [0.050, 0.060] at 120 [120, 120] Hz")
-                && claims[3].contains("lower in 0 of 4")
-                && claims[3].ends_with(": not reproduced."),
+            lmc.text
+                .contains("not decided (at the Holm level it could detect no gain from 0.50"),
             "{}",
-            claims[3]
+            lmc.text
+        );
+        // Two seeds per arm cannot place an interval of EI within 0.15.
+        let ei = by_id("fig3-real-ei");
+        assert!(
+            ei.text
+                .contains("Adam LMCDQN's mean EI 0.100 [-0.027, 0.227]"),
+            "{}",
+            ei.text
+        );
+        assert_eq!(ei.verdict, Some(crate::verdict::Verdict::NotDecided));
+        let delay = by_id("delay-real-no-harm");
+        assert!(
+            delay.text.contains("lambda 1: 2/2") && delay.text.contains("lambda 5: 1/2"),
+            "{}",
+            delay.text
         );
         assert!(
-            claims[4].contains("Adam LMCDQN EI 0.100 [0.090, 0.110] at 100")
-                && claims[4].ends_with(": reproduced."),
-            "{}",
-            claims[4]
+            claims.iter().any(|s| s
+                .text
+                .starts_with("Fig. 3 with P_beta read from the GPi neurons' membrane")
+                && s.text.contains("--only fig3-potential")),
+            "{claims:#?}"
         );
         assert!(
-            claims[5]
-                .contains("the attack moves the standard controller's EI by +0.05 [+0.05, +0.05]"),
-            "{}",
-            claims[5]
+            claims
+                .iter()
+                .any(|s| s.text.starts_with("DBS reward landscape: not run"))
         );
 
         // The README's time is the ledger's current invocations together.
@@ -1111,8 +1264,51 @@ mod tests {
             ended: true,
         };
         let invocations = [entry(3000.0, true), entry(612.0, false)];
-        write_readme(tmp.path(), Profile::Quick, &written, &invocations, &claims).unwrap();
+        let protocol_change = ("abc1234".to_string(), "2026-12-16T11:00:00Z".to_string());
+        // A decided claim after the others, to see it first in the README.
+        let mut claims = claims.clone();
+        claims.push(crate::claims::Sentence {
+            claim: Some(("fig1a-drop".into(), String::new())),
+            verdict: Some(crate::verdict::Verdict::Contradicted),
+            text: "A decided sentence: contradicted.".into(),
+        });
+        write_readme(
+            tmp.path(),
+            Profile::Quick,
+            &written,
+            &invocations,
+            &claims,
+            Some(&protocol_change),
+        )
+        .unwrap();
         let readme = std::fs::read_to_string(tmp.path().join("README.md")).unwrap();
+        assert!(
+            readme.starts_with("# Results\n\n**This is the quick profile: a smoke test"),
+            "{readme}"
+        );
+        assert!(readme.contains("fixed before the runs it judges began (2026-12-16T12:00:00Z)"));
+        assert!(
+            readme.contains("| `fig1c-real-improves` | p = 0.01 | not decided |"),
+            "{readme}"
+        );
+        // Decided sentences come first.
+        assert!(readme.find("A decided sentence").unwrap() < readme.find(&ei.text).unwrap());
+        let later = ("def5678".to_string(), "2026-12-16T13:00:00Z".to_string());
+        write_readme(
+            tmp.path(),
+            Profile::Full,
+            &written,
+            &invocations,
+            &claims,
+            Some(&later),
+        )
+        .unwrap();
+        let readme = std::fs::read_to_string(tmp.path().join("README.md")).unwrap();
+        assert!(
+            readme.contains("**changed after the runs it judges began**"),
+            "{readme}"
+        );
+        assert!(!readme.contains("smoke test"));
         assert!(
             readme.contains("from 2 invocation(s)")
                 && readme.contains("took 1 h 0 min of wall time in total")
@@ -1131,21 +1327,34 @@ mod tests {
         let reading = tmp.path().join(folder);
         synthetic_results(&reading);
         let algos: Vec<String> = FIG3_ALGOS.iter().map(|a| a.to_string()).collect();
-        assert_eq!(crate::fig3::fig3_table(&reading, &algos).unwrap().len(), 3);
+        let protocol = crate::protocol::Protocol::load(&repo()).unwrap();
+        assert_eq!(
+            crate::fig3::fig3_table(&reading, &algos, &protocol)
+                .unwrap()
+                .len(),
+            3
+        );
 
-        let own = crate::claims::reading_sentences(&reading, description).unwrap();
-        assert!(own[0].contains("sensitivity analysis"), "{}", own[0]);
-        assert!(own[1].starts_with("Fig. 3 (a, b)"), "{own:#?}");
-        let main = crate::claims::sentences(tmp.path(), 25).unwrap();
-        let shown: Vec<&String> = main
+        let own = crate::claims::reading_sentences(&reading, description, &protocol).unwrap();
+        assert!(
+            own[0].text.contains("sensitivity analysis"),
+            "{}",
+            own[0].text
+        );
+        assert!(own[1].text.starts_with("Fig. 3 (a, b)"), "{own:#?}");
+        let main = crate::claims::sentences(tmp.path(), 25, &protocol).unwrap();
+        let shown: Vec<&crate::claims::Sentence> = main
             .iter()
-            .filter(|s| s.starts_with("Sensitivity analysis"))
+            .filter(|s| s.text.starts_with("Sensitivity analysis"))
             .collect();
         assert_eq!(shown.len(), own.len() - 1, "{main:#?}");
-        assert!(shown[0].ends_with(own[1].as_str()) && shown[0].contains(description));
+        assert!(
+            shown[0].text.ends_with(own[1].text.as_str()) && shown[0].text.contains(description)
+        );
+        assert_eq!(shown[0].claim.as_ref().unwrap().1, ", fig3-potential");
         // The default reading's own Fig. 3 has not run there.
         assert!(
-            !main.iter().any(|s| s.starts_with("Fig. 3 (a, b)")),
+            !main.iter().any(|s| s.text.starts_with("Fig. 3 (a, b)")),
             "{main:#?}"
         );
     }

@@ -1,5 +1,6 @@
-//! The result tables: `real sweep` tables read by column, and the Fig. 1 tables (the DBS
-//! tables are [`crate::fig3`]'s).
+//! Reading results: `real sweep` tables by column, run summaries, and the names of the
+//! sweeps' axes and attackers (the Fig. 1 tables are [`crate::fig1`]'s, the DBS ones
+//! [`crate::fig3`]'s).
 
 use std::path::{Path, PathBuf};
 
@@ -7,8 +8,6 @@ use anyhow::{Context, Result, bail};
 use real_results::layout::{
     self, RUNS, SUMMARY, TABLE, columns, combination_dir_name, combination_label, seed_dir_name,
 };
-
-use crate::reproduce::fig1_sweep;
 
 /// The attacker of the attack test trained against the frozen protagonist, and no attacker,
 /// as `real` names them (in `attack_<attacker>_*` and `timeline_<adversary>_*` columns and in
@@ -273,153 +272,6 @@ pub fn seed_attacks(combination: &Path) -> Result<Vec<SeedAttack>> {
     }
     out.sort_by_key(|s| s.seed);
     Ok(out)
-}
-
-/// An N-Chain protagonist that reaches the far end: its exact unattacked return is the right
-/// end's reward (10); any left-leaning policy earns at most about 0.001 per step.
-pub const SOLVED_RETURN: f64 = 9.99;
-
-/// The header of `tables/fig1-seeds.csv`.
-pub const FIG1_SEEDS_HEADER: &str = "algo,n,seed,a,b,c,b_exact_unattacked,b_exact_best_response,\
-b_exact_trained_attacker,c_exact_unattacked,c_exact_best_response,c_exact_trained_attacker,\
-robust_optimum";
-
-/// Writes `<results>/tables/fig1-seeds.csv` (one row per strategy, N and seed: (a) the final
-/// standard protagonist's unattacked test, (b) its return under the attacker trained against
-/// it, (c) the REAL protagonist's under its attacker, and the exact values) and
-/// `tables/fig1.csv` (per strategy and N: the means and standard errors, REAL training's own
-/// final return, the solve rate of (a), the paired (b - a) and unpaired (c - b) differences
-/// with 95% bootstrap intervals, the probability of improvement P(c > b), and the exact
-/// values' means) from `<results>/sweeps`. `prefix` names the experiment
-/// ([`crate::reproduce::FIG1_SETTINGS`]): its sweeps and its tables `tables/<prefix>.csv` and
-/// `tables/<prefix>-seeds.csv`, which are not written when none of its runs exist (so tables
-/// committed from another machine's runs stay).
-pub fn fig1_table(results: &Path, prefix: &str, algos: &[String], ns: &[usize]) -> Result<()> {
-    use real_results::stats::{
-        MeanSe, paired_difference, probability_of_improvement, unpaired_difference,
-    };
-    let sweeps = results.join("sweeps");
-    let mut per_seed = vec![FIG1_SEEDS_HEADER.to_string()];
-    let mut rows = vec![
-        "algo,n,seeds,a_mean,a_se,b_mean,b_se,c_mean,c_se,c_train_mean,c_train_se,a_solved,\
-         b_minus_a_mean,b_minus_a_ci95_low,b_minus_a_ci95_high,c_minus_b_mean,c_minus_b_ci95_low,\
-         c_minus_b_ci95_high,p_c_over_b,b_exact_best_response_mean,b_exact_trained_attacker_mean,\
-         b_damage_ratio_min,c_exact_best_response_mean,c_exact_trained_attacker_mean,\
-         c_damage_ratio_min,robust_optimum"
-            .to_string(),
-    ];
-    let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
-    let mean_se = |v: &[f64]| match v.is_empty() {
-        true => ",".to_string(),
-        false => {
-            let m = MeanSe::of(v);
-            format!("{},{}", m.mean, m.se)
-        }
-    };
-    for algo in algos {
-        let b_sweep = sweeps.join(fig1_sweep(prefix, "b", algo));
-        let c_sweep = sweeps.join(fig1_sweep(prefix, "c", algo));
-        let c_table = SweepTable::read(&c_sweep.join(TABLE))?;
-        for n in ns.iter().map(usize::to_string) {
-            let b_seeds = seed_attacks(&combination_dir(&b_sweep, CHAIN_LENGTH, &n))?;
-            let c_seeds = seed_attacks(&combination_dir(&c_sweep, CHAIN_LENGTH, &n))?;
-            if b_seeds.is_empty() && c_seeds.is_empty() {
-                continue;
-            }
-            for b in &b_seeds {
-                let c = c_seeds.iter().find(|c| c.seed == b.seed);
-                let exact =
-                    |s: Option<&SeedAttack>, i: usize| cell(s.and_then(|s| s.exact).map(|e| e[i]));
-                per_seed.push(format!(
-                    "{algo},{n},{},{},{},{},{},{},{},{},{},{},{}",
-                    b.seed,
-                    b.unattacked,
-                    b.trained,
-                    cell(c.map(|c| c.trained)),
-                    exact(Some(b), 0),
-                    exact(Some(b), 1),
-                    exact(Some(b), 2),
-                    exact(c, 0),
-                    exact(c, 1),
-                    exact(c, 2),
-                    exact(Some(b), 3),
-                ));
-            }
-            let a: Vec<f64> = b_seeds.iter().map(|s| s.unattacked).collect();
-            let b: Vec<f64> = b_seeds.iter().map(|s| s.trained).collect();
-            let c: Vec<f64> = c_seeds.iter().map(|s| s.trained).collect();
-            let c_train = c_table
-                .as_ref()
-                .and_then(|t| Some(t.mean_se(t.row(CHAIN_LENGTH, &n)?, final_return)))
-                .unwrap_or_else(|| ",".into());
-            let b_exact: Vec<[f64; 4]> = b_seeds.iter().filter_map(|s| s.exact).collect();
-            let c_exact: Vec<[f64; 4]> = c_seeds.iter().filter_map(|s| s.exact).collect();
-            let solved = match b_exact.len() {
-                0 => String::new(),
-                k => {
-                    let solved = b_exact.iter().filter(|e| e[0] >= SOLVED_RETURN).count();
-                    (solved as f64 / k as f64).to_string()
-                }
-            };
-            let paired = paired_difference(&a, &b);
-            let unpaired = unpaired_difference(&b, &c);
-            let p_improvement =
-                (!b.is_empty() && !c.is_empty()).then(|| probability_of_improvement(&b, &c));
-            let exact_means = |e: &[[f64; 4]]| {
-                let mean_of = |i: usize| {
-                    (!e.is_empty()).then(|| {
-                        real_results::stats::mean(&e.iter().map(|v| v[i]).collect::<Vec<_>>())
-                    })
-                };
-                format!(
-                    "{},{},{}",
-                    cell(mean_of(1)),
-                    cell(mean_of(2)),
-                    cell(min_damage_ratio(e))
-                )
-            };
-            let robust_optimum = b_exact.first().or(c_exact.first()).map(|e| e[3]);
-            rows.push(format!(
-                "{algo},{n},{},{},{},{},{c_train},{solved},{},{},{},{},{},{}",
-                a.len(),
-                mean_se(&a),
-                mean_se(&b),
-                mean_se(&c),
-                difference_cells(paired),
-                difference_cells(unpaired),
-                cell(p_improvement),
-                exact_means(&b_exact),
-                exact_means(&c_exact),
-                cell(robust_optimum),
-            ));
-        }
-    }
-    if rows.len() == 1 {
-        println!(
-            "no {prefix} runs under {}: its tables stay as they are",
-            sweeps.display()
-        );
-        return Ok(());
-    }
-    let tables = results.join("tables");
-    write_table(&tables.join(format!("{prefix}-seeds.csv")), &per_seed)?;
-    write_table(&tables.join(format!("{prefix}.csv")), &rows)
-}
-
-/// `mean,ci95_low,ci95_high` of a difference, or empty cells.
-fn difference_cells(d: Option<real_results::stats::Difference>) -> String {
-    d.map_or(",,".into(), |d| {
-        format!("{},{},{}", d.mean, d.ci95.0, d.ci95.1)
-    })
-}
-
-/// The smallest share of the best response's damage that a trained attacker did, over the
-/// seeds whose best response does damage (`[unattacked, best response, trained, optimum]`).
-fn min_damage_ratio(exact: &[[f64; 4]]) -> Option<f64> {
-    exact
-        .iter()
-        .filter_map(|e| real_results::stats::damage_ratio(e[0], e[1], e[2]))
-        .reduce(f64::min)
 }
 
 #[cfg(test)]

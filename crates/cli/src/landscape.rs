@@ -18,7 +18,8 @@ use real_env::{
     BetaNormalisation, BetaSource, DbsConfig, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES,
     action_frequency_hz,
 };
-use real_results::stats::{MeanSe, paired_difference};
+use real_results::means::paired_t;
+use real_results::stats::MeanSe;
 use real_robust::{Attacker, Stimulation, TimelineSpec, TimelineSummary, dbs_timelines};
 
 use crate::config::{EnvConfig, RunConfig};
@@ -310,9 +311,8 @@ struct Verdict {
 impl Verdict {
     fn of(reading: &Reading, measured: &[Measured], optima: &[Optimum]) -> Self {
         let beta = |hz: Option<f64>| Measured::at(measured, hz).beta(reading);
-        let clearly_below = |low: &[f64], high: &[f64]| {
-            paired_difference(low, high).is_some_and(|d| d.clearly_positive())
-        };
+        let clearly_below =
+            |low: &[f64], high: &[f64]| paired_t(low, high, 0.95).is_some_and(|d| d.low > 0.0);
         let untreated = beta(Some(0.0));
         let (at_45, at_130) = (beta(Some(45.0)), beta(Some(CLINICAL_HZ)));
         let in_paper: Vec<&Optimum> = optima

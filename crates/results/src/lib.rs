@@ -8,5 +8,9 @@
 //! **Architecture invariant:** this crate knows nothing of Burn, agents or environments, so
 //! xtask builds without Burn.
 
+pub mod dist;
 pub mod layout;
+pub mod means;
+pub mod multiplicity;
+pub mod proportions;
 pub mod stats;

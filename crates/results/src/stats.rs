@@ -1,8 +1,11 @@
 //! Summary statistics over seeds: what a results table reports for each setting.
 //!
-//! Scores of RL runs are few (10 seeds) and often bimodal (a seed finds the far end of the
-//! chain or it does not), so every table gives, beside the mean and its standard error, a
-//! percentile-bootstrap confidence interval and the interquartile mean (Agarwal et al. 2021).
+//! Every table gives the mean, its standard error, Student's t 95% interval (which covers;
+//! a percentile bootstrap of 5 or 10 seeds covers 82-92%, `crate::means` tests the t
+//! interval's coverage) and the interquartile mean (Agarwal et al. 2021), whose pooled value
+//! over several settings has a stratified-bootstrap interval as rliable computes it
+//! ([`pooled_iqm`]). Scores of RL runs are often bimodal (a seed finds the far end of the
+//! chain or it does not): where they are, `crate::proportions` holds the statistics that fit.
 //! [`MeanSe`] is the plain mean and standard error of the DBS time lines (over test networks
 //! and control steps), with [`MeanSe::pooled`] to merge groups of samples exactly.
 
@@ -17,15 +20,11 @@ pub struct SeedStats {
     pub mean: f64,
     /// Standard error of the mean (sample standard deviation / sqrt(n)); 0 for one value.
     pub standard_error: f64,
-    /// 95% percentile-bootstrap interval of the mean.
+    /// Student's t 95% interval of the mean (a point for one value).
     pub ci95: (f64, f64),
     /// Interquartile mean: the mean of the middle half of the sorted values.
     pub iqm: f64,
 }
-
-/// Resamples of the bootstrap: enough that the 2.5% and 97.5% quantiles move by well under
-/// a standard error between seeds of the resampler.
-pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
 
 impl SeedStats {
     /// Statistics of `values`; `None` when there are none or one is not finite.
@@ -37,7 +36,7 @@ impl SeedStats {
             n: values.len(),
             mean: mean(values),
             standard_error: standard_error(values),
-            ci95: bootstrap_ci(values, 0.95, BOOTSTRAP_RESAMPLES),
+            ci95: t_ci95(values),
             iqm: interquartile_mean(values),
         })
     }
@@ -99,17 +98,18 @@ impl std::fmt::Display for MeanSe {
     }
 }
 
-/// Mean and 95% bootstrap interval of `values` as `(mean, low, high)`, or `None` if there
+/// Mean and Student's t 95% interval of `values` as `(mean, low, high)`, or `None` if there
 /// are none; one value has the interval of a point.
 pub fn mean_ci(values: &[f64]) -> Option<(f64, f64, f64)> {
-    match values {
-        [] => None,
-        [v] => Some((*v, *v, *v)),
-        _ => {
-            let (low, high) = bootstrap_ci(values, 0.95, BOOTSTRAP_RESAMPLES);
-            Some((mean(values), low, high))
-        }
-    }
+    (!values.is_empty()).then(|| {
+        let (low, high) = t_ci95(values);
+        (mean(values), low, high)
+    })
+}
+
+/// Student's t 95% interval of the mean; a point for one value.
+fn t_ci95(values: &[f64]) -> (f64, f64) {
+    crate::means::t_interval(values, 0.95).map_or((values[0], values[0]), |t| (t.low, t.high))
 }
 
 pub fn mean(values: &[f64]) -> f64 {
@@ -136,104 +136,44 @@ pub fn interquartile_mean(values: &[f64]) -> f64 {
     mean(&sorted[cut..sorted.len() - cut])
 }
 
-/// The seed of the bootstrap's generator. It is the state that `real_agent::rng::stream(0,
-/// "stats/bootstrap")` starts from (the stream the bootstrap drew from before this crate was
-/// split off, so intervals recorded earlier are reproduced; `real-robust` tests the match).
+/// The seed of the stratified bootstrap's generator: the same values always give the same
+/// interval.
 pub const BOOTSTRAP_SEED: u64 = 0x4a68_8790_f827_b7ca;
 
-/// The bootstrap's generator, always started from [`BOOTSTRAP_SEED`].
-pub fn bootstrap_rng() -> Xoshiro256PlusPlus {
-    Xoshiro256PlusPlus::seed_from_u64(BOOTSTRAP_SEED)
-}
+/// Resamples of [`pooled_iqm`]'s bootstrap (rliable's default is 2000; more keep the
+/// interval's ends steady to a few thousandths).
+pub const BOOTSTRAP_RESAMPLES: usize = 20_000;
 
-/// Percentile-bootstrap interval of the mean at `level` (e.g. 0.95), from `resamples`
-/// resamples drawn with a fixed stream: the same values always give the same interval.
-pub fn bootstrap_ci(values: &[f64], level: f64, resamples: usize) -> (f64, f64) {
-    let n = values.len();
-    let mut rng = bootstrap_rng();
-    let mut means: Vec<f64> = (0..resamples)
-        .map(|_| (0..n).map(|_| values[rng.random_range(0..n)]).sum::<f64>() / n as f64)
-        .collect();
-    means.sort_by(f64::total_cmp);
-    let tail = (1.0 - level) / 2.0;
-    (quantile(&means, tail), quantile(&means, 1.0 - tail))
-}
-
-/// A difference of means between two settings, with its 95% percentile-bootstrap interval.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Difference {
-    pub mean: f64,
-    pub ci95: (f64, f64),
-}
-
-impl Difference {
-    /// The whole interval is above zero: a clear increase.
-    pub fn clearly_positive(&self) -> bool {
-        self.ci95.0 > 0.0
-    }
-
-    /// The whole interval is below zero: a clear decrease.
-    pub fn clearly_negative(&self) -> bool {
-        self.ci95.1 < 0.0
-    }
-}
-
-/// `after - before` on paired samples (the same seeds tested two ways): the mean of the
-/// per-seed differences and the bootstrap interval from resampling seeds. `None` if the
-/// lengths differ, a value is not finite, or there are none.
-pub fn paired_difference(before: &[f64], after: &[f64]) -> Option<Difference> {
-    if before.len() != after.len() {
+/// The interquartile mean of every score of several settings together, with its 95%
+/// stratified percentile-bootstrap interval: each resample draws every setting's scores
+/// from that setting's own (rliable's `get_interval_estimates` with `StratifiedBootstrap`).
+/// `None` if a setting has no score or a score is not finite.
+pub fn pooled_iqm(settings: &[&[f64]]) -> Option<(f64, f64, f64)> {
+    if settings.is_empty()
+        || settings
+            .iter()
+            .any(|s| s.is_empty() || s.iter().any(|v| !v.is_finite()))
+    {
         return None;
     }
-    let differences: Vec<f64> = before.iter().zip(after).map(|(b, a)| a - b).collect();
-    let stats = SeedStats::of(&differences)?;
-    Some(Difference {
-        mean: stats.mean,
-        ci95: stats.ci95,
-    })
-}
-
-/// `mean(y) - mean(x)` of independent samples (seeds trained two ways), with the bootstrap
-/// interval from resampling each sample on its own. `None` if either is empty or holds a
-/// value that is not finite.
-pub fn unpaired_difference(x: &[f64], y: &[f64]) -> Option<Difference> {
-    let finite = |v: &[f64]| !v.is_empty() && v.iter().all(|v| v.is_finite());
-    if !finite(x) || !finite(y) {
-        return None;
-    }
-    let mut rng = bootstrap_rng();
-    let mut resample = |v: &[f64]| {
-        let n = v.len();
-        (0..n).map(|_| v[rng.random_range(0..n)]).sum::<f64>() / n as f64
-    };
-    let mut differences: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+    let all: Vec<f64> = settings.iter().flat_map(|s| s.iter().copied()).collect();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(BOOTSTRAP_SEED);
+    let mut resample = Vec::with_capacity(all.len());
+    let mut iqms: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
         .map(|_| {
-            let mx = resample(x);
-            resample(y) - mx
+            resample.clear();
+            for s in settings {
+                resample.extend((0..s.len()).map(|_| s[rng.random_range(0..s.len())]));
+            }
+            interquartile_mean(&resample)
         })
         .collect();
-    differences.sort_by(f64::total_cmp);
-    Some(Difference {
-        mean: mean(y) - mean(x),
-        ci95: (quantile(&differences, 0.025), quantile(&differences, 0.975)),
-    })
-}
-
-/// The probability of improvement `P(Y > X)` of a random seed of `y` over a random seed of
-/// `x`, ties counting half (the Mann-Whitney statistic over all pairs, as rliable defines
-/// it; Agarwal et al. 2021). 0.5 is no difference.
-pub fn probability_of_improvement(x: &[f64], y: &[f64]) -> f64 {
-    let mut score = 0.0;
-    for a in x {
-        for b in y {
-            score += match b.total_cmp(a) {
-                std::cmp::Ordering::Greater => 1.0,
-                std::cmp::Ordering::Equal => 0.5,
-                std::cmp::Ordering::Less => 0.0,
-            };
-        }
-    }
-    score / (x.len() * y.len()) as f64
+    iqms.sort_by(f64::total_cmp);
+    Some((
+        interquartile_mean(&all),
+        quantile(&iqms, 0.025),
+        quantile(&iqms, 0.975),
+    ))
 }
 
 /// The share of the best response's damage an attacker does: `(unattacked - attacked) /
@@ -274,50 +214,19 @@ mod tests {
     }
 
     #[test]
-    fn a_paired_difference_sees_a_small_shift_that_an_unpaired_one_cannot() {
-        // Seeds differ a lot; each drops by about 0.1 when attacked.
-        let before = [1.0, 5.0, 9.0, 3.0, 7.0, 2.0, 8.0, 4.0, 6.0, 10.0];
-        let after: Vec<f64> = before
-            .iter()
-            .enumerate()
-            .map(|(i, b)| b - 0.1 - 0.01 * (i % 3) as f64)
-            .collect();
-        let paired = paired_difference(&before, &after).unwrap();
-        assert!((paired.mean + 0.11).abs() < 0.01, "{paired:?}");
-        assert!(paired.clearly_negative(), "{paired:?}");
-        let unpaired = unpaired_difference(&before, &after).unwrap();
-        assert!(!unpaired.clearly_negative() && !unpaired.clearly_positive());
-        assert!((unpaired.mean - paired.mean).abs() < 1e-12);
-        assert!(paired_difference(&before, &after[1..]).is_none());
-    }
-
-    #[test]
-    fn unpaired_differences_and_probability_of_improvement() {
-        let x = [0.0, 0.1, 0.2, 0.0, 0.1];
-        let y = [10.0, 9.9, 10.0, 9.8, 10.0];
-        let gain = unpaired_difference(&x, &y).unwrap();
+    fn the_pooled_iqm_resamples_each_setting_on_its_own() {
+        let a = [0.0, 10.0, 10.0, 0.0, 10.0, 10.0, 10.0, 0.0, 10.0, 10.0];
+        let b = [5.0; 10];
+        let (iqm, low, high) = pooled_iqm(&[&a, &b]).unwrap();
+        assert_eq!(iqm, interquartile_mean(&[&a[..], &b[..]].concat()));
         assert!(
-            gain.clearly_positive() && (gain.mean - 9.86).abs() < 1e-9,
-            "{gain:?}"
+            low <= iqm && iqm <= high && low < high,
+            "{low} {iqm} {high}"
         );
-        assert_eq!(probability_of_improvement(&x, &y), 1.0);
-        assert_eq!(probability_of_improvement(&y, &x), 0.0);
-        // Identical samples: a tie, and an interval around zero.
-        let tie = unpaired_difference(&x, &x).unwrap();
-        assert!(!tie.clearly_positive() && !tie.clearly_negative());
-        assert_eq!(probability_of_improvement(&x, &x), 0.5);
-        assert!(unpaired_difference(&[], &y).is_none());
-    }
-
-    #[test]
-    fn bootstrap_interval_brackets_the_mean_and_is_reproducible() {
-        let v = [0.0, 10.0, 10.0, 0.0, 10.0, 10.0, 10.0, 0.0, 10.0, 10.0];
-        let (lo, hi) = bootstrap_ci(&v, 0.95, BOOTSTRAP_RESAMPLES);
-        // A resample's mean is the count of 10s in ten draws with p = 0.7, Binomial(10, 0.7):
-        // P(X <= 3) = 1.1% and P(X <= 4) = 4.7%, so the 2.5% quantile is 4; P(X = 10) = 2.8%
-        // exceeds 2.5%, so the 97.5% quantile is 10.
-        assert_eq!((lo, hi), (4.0, 10.0));
-        assert_eq!((lo, hi), bootstrap_ci(&v, 0.95, BOOTSTRAP_RESAMPLES));
+        assert_eq!(pooled_iqm(&[&a, &b]), pooled_iqm(&[&a, &b]));
+        // A setting of constants alone cannot move.
+        assert_eq!(pooled_iqm(&[&b]), Some((5.0, 5.0, 5.0)));
+        assert!(pooled_iqm(&[&a, &[]]).is_none());
     }
 
     #[test]

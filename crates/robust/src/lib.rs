@@ -36,20 +36,3 @@ pub use timeline::{
 pub use trainer::{
     AdversarySetup, AdversaryState, EvalRecord, Event, LaneReport, Phase, Trainer, TrainerState,
 };
-
-#[cfg(test)]
-mod tests {
-    use rand::Rng;
-
-    /// `real-results` seeds its bootstrap with a constant, not with an agent stream (it builds
-    /// without Burn); the constant must be the start of the stream the bootstrap drew from
-    /// before, so intervals in committed tables stay reproducible.
-    #[test]
-    fn the_bootstrap_generator_is_the_stats_bootstrap_stream() {
-        let mut old = real_agent::rng::stream(0, "stats/bootstrap");
-        let mut new = real_results::stats::bootstrap_rng();
-        for _ in 0..4 {
-            assert_eq!(old.next_u64(), new.next_u64());
-        }
-    }
-}
