@@ -92,7 +92,7 @@ fn could_detect_pooled(strata: &[Stratum], protocol: &Protocol, direction: Direc
     let word = if higher { "gain" } else { "drop" };
     match pooled_minimum_detectable(strata, protocol.alpha, protocol.power, higher) {
         Some(d) => format!(
-            "the pooled test could detect a common {word} of >= {d:.2} in the solve rate at {:.0}% power",
+            "the pooled test could detect a common {word} of >= {d:.2} in the rate at {:.0}% power",
             100.0 * protocol.power
         ),
         None => format!("the pooled test could detect no common {word} from these rates"),
@@ -228,7 +228,7 @@ fn fig1a_drop(fig1: &Fig1, protocol: &Protocol) -> Result<Vec<Sentence>> {
         .collect();
     let (_, adjusted) = verdict::all_members(&members, claim.direction, protocol);
     let alone = adjusted.iter().filter(|&&a| a <= protocol.alpha).count();
-    let pooled = pooled_test(&strata, claim, protocol);
+    let pooled = pooled_test(&strata, claim, protocol, "solve rates");
     let ns_text: Vec<String> = ns.iter().map(usize::to_string).collect();
     Ok(vec![Sentence::judged(
         claim,
@@ -257,7 +257,7 @@ struct Pooled {
 
 /// The exact stratified test over `strata` under `claim`'s pooled rule, with the
 /// Mantel-Haenszel difference, its interval and the CMH statistic.
-fn pooled_test(strata: &[Stratum], claim: &Claim, protocol: &Protocol) -> Pooled {
+fn pooled_test(strata: &[Stratum], claim: &Claim, protocol: &Protocol, of: &str) -> Pooled {
     let level = 1.0 - protocol.alpha;
     let exact = exact_stratified(strata);
     let mh = mantel_haenszel_difference(strata, level);
@@ -274,7 +274,7 @@ fn pooled_test(strata: &[Stratum], claim: &Claim, protocol: &Protocol) -> Pooled
         format!(", CMH chi2 = {s:.2} (p = {})", p(q))
     });
     let text = format!(
-        "the Mantel-Haenszel difference of solve rates {} (95%), exact stratified p = {}{cmh}",
+        "the Mantel-Haenszel difference of {of} {} (95%), exact stratified p = {}{cmh}",
         mh.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
         p(exact)
     );
@@ -349,7 +349,7 @@ fn fig1b_attack_drop(fig1: &Fig1, setting: &str, protocol: &Protocol) -> Result<
             "with {fewest} untied protagonists the sign test at the Holm level could detect drops in >= {:.0}% of them",
             100.0 * share
         ),
-        None => format!("{fewest} untied protagonists are too few for the Holm level"),
+        None => format!("{fewest} untied protagonist(s) are too few for the Holm level"),
     };
     Ok(vec![Sentence::judged(
         claim,
@@ -537,7 +537,7 @@ fn fig1c_real_improves(fig1: &Fig1, setting: &str, protocol: &Protocol) -> Resul
             )
         })
         .collect();
-    let pooled = pooled_test(&strata, claim, protocol);
+    let pooled = pooled_test(&strata, claim, protocol, "solve rates");
     Ok(vec![Sentence::judged(
         claim,
         setting,
@@ -764,16 +764,18 @@ fn delay_sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Resul
             &Judgement {
                 verdict,
                 could_detect: Some(format!(
-                    "its 95% intervals reach up to +-{width:.2} from the estimate, so it could show no harm beyond {margin} only if the delayed runs solved about as often or more"
+                    "with these seeds an interval reaches up to {width:.2} below its estimate, so no harm beyond {margin} could be shown unless the delayed runs' solve rate were at least {:+.2} against the undelayed",
+                    width - margin
                 )),
             },
             format!(
                 "Delayed feedback [`{}`]: the paper finds that training with episodic delays handles \
                  them. {what} of Adam LMCDQN at N = {delay_n} under Poisson delays of mean lambda \
-                 episodes against {what} without delay (`sweeps/{undelayed}`, {}), by the solve \
+                 episodes against {} without delay (`sweeps/{undelayed}`, {}), by the solve \
                  rate of each run's last greedy evaluation, with - without (Newcombe's 95% \
                  interval): {}. No harm means every interval above -{margin}",
                 claim.id,
+                other,
                 count(without),
                 shown.join("; ")
             ),
@@ -1105,7 +1107,7 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
         .collect();
     if !strata.is_empty() {
         let only: Vec<Stratum> = strata.iter().map(|(_, s)| *s).collect();
-        let pooled = pooled_test(&only, claim, protocol);
+        let pooled = pooled_test(&only, claim, protocol, "effective shares");
         let shown: Vec<String> = strata
             .iter()
             .map(|(a, s)| {
@@ -1131,7 +1133,7 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
             format!(
                 "Robustness of the DBS controllers [`{}`]: REAL should make more controllers \
                  effective under attack. Standard -> REAL training, both under an adversary trained \
-                 against them: {}; pooled over the strategies, {} (of effective shares)",
+                 against them: {}; pooled over the strategies, {}",
                 claim.id,
                 shown.join("; "),
                 pooled.text
