@@ -3,7 +3,7 @@
 //! (`tables/fig3.csv`, and one row per seed in `tables/fig3-seeds.csv`).
 //!
 //! A seed's value of a metric is its controller's mean over its test networks (the time-line
-//! report in its summary.json); a controller's mean, standard error and 95% bootstrap
+//! report in its summary.json); a controller's mean, standard error and Student's t 95%
 //! interval are over those per-seed values, so they measure how training varies, not only the
 //! networks it is tested on. The baselines (untreated, healthy, open loop) are not trained and
 //! are deterministic per test network: they are recorded once, on the test networks of every

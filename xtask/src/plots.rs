@@ -1,7 +1,7 @@
 //! The paper's figures from the run folders: what each figure shows, read from the sweeps'
 //! tables, `evals.csv` files and time-line CSVs, as [`Panel`]s for [`crate::figures`].
 //!
-//! Every interval is a 95% percentile-bootstrap confidence interval of the mean
+//! Every interval is Student's t 95% confidence interval of the mean
 //! ([`mean_ci`]): over seeds for returns, learning curves and the DBS controllers' time lines
 //! (each seed's mean over its test networks), over test networks for the DBS baselines.
 
@@ -384,9 +384,10 @@ pub fn delay(
 pub fn caption(stem: &str) -> &'static str {
     match stem {
         "fig1a" => {
-            "Fig. 1 (a): final return (mean of the last evaluations) of standard training vs chain \
-            length, mean over seeds with 95% bootstrap intervals, and the learning curves (greedy test \
-            return vs env steps) per N. Runs: `sweeps/fig1b-<algo>`, configs \
+            "Fig. 1 (a): the final standard protagonist's greedy test return without adversary vs \
+            chain length, mean over seeds with Student's t 95% intervals (the claims judge the solve \
+            rate, `tables/fig1.csv`), and the learning curves (greedy test return vs env steps, mean \
+            and t 95% band over seeds) per N. Runs: `sweeps/fig1b-<algo>`, configs \
             `configs/nchain/real-<algo>.toml --set robust.adversarial_training=false`."
         }
         "fig1b" => {
@@ -401,7 +402,7 @@ pub fn caption(stem: &str) -> &'static str {
             "Fig. 3 (a): normalised GPi beta power over time; 4000 ms untreated, then the \
             stimulation switched on (dashed line). Controllers trained and tested without adversary at \
             their chosen C: the mean over training seeds of each seed's mean over its test networks, \
-            with a 95% bootstrap band over seeds. Baselines (untrained) on the test networks of every \
+            with a Student's t 95% band over seeds. Baselines (untrained) on the test networks of every \
             seed of the first chosen run: mean and 95% band over those networks."
         }
         "fig3b" => {
