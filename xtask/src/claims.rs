@@ -676,17 +676,19 @@ fn delay_sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Resul
         )
     };
     let n = delay_n.to_string();
-    for (id, delayed, undelayed, what) in [
+    for (id, delayed, undelayed, what, other) in [
         (
             "delay-real-no-harm",
             "delay-real-lmcdqn",
             "fig1c-lmcdqn",
+            "REAL",
             "REAL",
         ),
         (
             "delay-standard-no-harm",
             "delay-lmcdqn",
             "fig1b-lmcdqn",
+            "Standard training",
             "standard training",
         ),
     ] {
