@@ -896,15 +896,38 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
                 .map(|&e| e < effective_ei),
         )
     };
+    // A controller converged when its regret is within the protocol's share of the best
+    // constant policy's reward (unknown without the landscape).
+    let converged = |algo: &str, training: &str, test: &str| {
+        let regrets = seeds.values(algo, training, test, "regret");
+        let best = seeds.values(algo, training, test, "best_constant_reward");
+        let share = protocol.dbs.converged_share;
+        Count::of(
+            regrets
+                .iter()
+                .zip(&best)
+                .map(|(r, b)| r.1 <= share * b.1.abs()),
+        )
+    };
     let controller = |algo: &str, training: &str, test: &str| {
         let metric = |m: &str| t_interval(&seeds.plain(algo, training, test, m), level);
+        let within = converged(algo, training, test);
         format!(
-            "{} {} effective, EI {} at {} Hz, P_beta {}",
+            "{} {} effective, EI {} at {} Hz, P_beta {}, reward {} per step{}",
             strategy_label(algo),
             count(effective(algo, training, test)),
             show_t(metric("ei"), 3),
             show_t(metric("hz"), 0),
             show_t(metric("beta"), 2),
+            show_t(metric("reward"), 3),
+            match within.trials {
+                0 => String::new(),
+                _ => format!(
+                    ", {} within {:.0}% of the best constant stimulation's reward",
+                    count(within),
+                    100.0 * protocol.dbs.converged_share
+                ),
+            }
         )
     };
     let headline = protocol.seeds.headline_algo.as_str();

@@ -14,9 +14,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
-use real_results::layout::{CHECKPOINT, SEEDS, TABLE, columns};
+use real_results::layout::{CHECKPOINT, CONFIG, SEEDS, TABLE, columns};
 use real_results::stats::SeedStats;
 
+use crate::landscape::Reference;
 use crate::protocol::Protocol;
 
 use crate::tables::{
@@ -35,6 +36,9 @@ pub const METRICS: [(&str, &str); 4] = [
     (columns::REWARD, "reward"),
 ];
 
+/// The index of the reward in [`METRICS`].
+const REWARD: usize = 3;
+
 /// The time-line tests of a DBS run's controller: unattacked and under the trained attacker.
 pub const TESTS: [&str; 2] = [UNATTACKED, TRAINED];
 
@@ -45,9 +49,73 @@ pub const BASELINES: [(&str, &str); 3] = [
     ("130", "open loop 130 Hz"),
 ];
 
-/// The header of `tables/fig3-seeds.csv`.
-pub const FIG3_SEEDS_HEADER: &str =
-    "stimulation,training,stimulation_cost,test,seed,timelines,ei,hz,beta,reward";
+/// The header of `tables/fig3-seeds.csv`: each seed's means of [`METRICS`], then its reward
+/// against the landscape's ([`crate::landscape::Reference`]): the best constant policy's at
+/// the same C and reading and the regret (that reward minus the seed's), open-loop 130 Hz's
+/// and the regret against it.
+pub const FIG3_SEEDS_HEADER: &str = "stimulation,training,stimulation_cost,test,seed,timelines,\
+ei,hz,beta,reward,best_constant_hz,best_constant_reward,regret,open_loop_reward,regret_130";
+
+/// The per-seed quantities against the landscape, after [`METRICS`] in the tables.
+const REGRETS: [&str; 2] = ["regret", "regret_130"];
+
+/// What the landscape says a controller at cost `cost` could earn: the best constant
+/// frequency and its reward, and open-loop 130 Hz's reward.
+#[derive(Debug, Clone, Copy, Default)]
+struct Yardstick {
+    best: Option<(f64, f64)>,
+    open_loop: Option<f64>,
+}
+
+impl Yardstick {
+    fn of(reference: Option<&Reference>, reading: Option<&(String, String)>, cost: &str) -> Self {
+        let (Some(reference), Some(reading), Ok(cost)) = (reference, reading, cost.parse::<f64>())
+        else {
+            return Self::default();
+        };
+        Self {
+            best: reference.best(reading, cost),
+            open_loop: reference.open_loop(reading, cost),
+        }
+    }
+
+    /// `(seed, regret)` against the best constant policy (`which` 0) or open loop (1) of
+    /// each seed's reward in `rewards`.
+    fn regrets(&self, rewards: &[(u64, f64)], which: usize) -> Vec<(u64, f64)> {
+        let against = match which {
+            0 => self.best.map(|b| b.1),
+            _ => self.open_loop,
+        };
+        match against {
+            Some(r) => rewards.iter().map(|&(seed, v)| (seed, r - v)).collect(),
+            None => Vec::new(),
+        }
+    }
+}
+
+/// The reading of P_beta (`env.beta_source`, `env.beta_normalisation`) the runs under a
+/// sweep combination folder were trained with, from their config.toml.
+fn reading_of(combination: &Path) -> Result<Option<(String, String)>> {
+    for dir in dirs_with(combination, CONFIG) {
+        let path = dir.join(CONFIG);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let config: toml::Value =
+            toml::from_str(&text).with_context(|| format!("{} is not TOML", path.display()))?;
+        let field = |k: &str| {
+            config["env"]
+                .get(k)
+                .and_then(|v| v.as_str())
+                .map(String::from)
+        };
+        if let (Some(source), Some(normalisation)) =
+            (field("beta_source"), field("beta_normalisation"))
+        {
+            return Ok(Some((source, normalisation)));
+        }
+    }
+    Ok(None)
+}
 
 /// One test of one seed's controller: how many test networks, and each metric's mean over
 /// them ([`METRICS`] order; an EI is `None` where no window had an SMC pulse).
@@ -165,6 +233,8 @@ pub struct Tuned {
     pub cost: String,
     pub final_return: String,
     pub seeds: Vec<SeedTests>,
+    /// The reading of P_beta its runs were trained with.
+    pub reading: Option<(String, String)>,
 }
 
 /// The completed C values of the C-tuning sweep in `sweep` (none if it has no table yet).
@@ -182,8 +252,10 @@ pub fn tuned(sweep: &Path) -> Result<Vec<Tuned>> {
     let mut out = Vec::new();
     for row in table.rows.iter().filter(|r| r[status] == "ok") {
         let cost = row[k].clone();
+        let combination = combination_dir(sweep, STIMULATION_COST, &cost);
         out.push(Tuned {
-            seeds: seed_tests(&combination_dir(sweep, STIMULATION_COST, &cost))?,
+            seeds: seed_tests(&combination)?,
+            reading: reading_of(&combination)?,
             final_return: table.mean_se(row, final_return),
             cost,
         });
@@ -324,20 +396,40 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
         );
         return Ok(Vec::new());
     }
+    let reference = Reference::find(results)?;
     let seeds = all_seeds(tuning_rows.iter().map(|(_, t)| t.seeds.as_slice()));
-    let mut header =
-        format!("algo,{STIMULATION_COST_COLUMN},n_seeds,final_return_mean,final_return_se");
+    let mut header = format!(
+        "algo,{STIMULATION_COST_COLUMN},n_seeds,final_return_mean,final_return_se,\
+         best_constant_hz,best_constant_reward,open_loop_reward"
+    );
     for test in TESTS {
-        for (metric, _) in METRICS {
-            header += &format!(",{}", block_header(&format!("{test}_{metric}"), &seeds));
+        for name in METRICS.map(|(m, _)| m).iter().chain(&REGRETS) {
+            header += &format!(",{}", block_header(&format!("{test}_{name}"), &seeds));
         }
     }
+    let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
     let mut tuning = vec![header];
     for (algo, t) in &tuning_rows {
-        let mut line = format!("{algo},{},{},{}", t.cost, t.seeds.len(), t.final_return);
+        let yardstick = Yardstick::of(reference.as_ref(), t.reading.as_ref(), &t.cost);
+        let mut line = format!(
+            "{algo},{},{},{},{},{},{}",
+            t.cost,
+            t.seeds.len(),
+            t.final_return,
+            cell(yardstick.best.map(|b| b.0)),
+            cell(yardstick.best.map(|b| b.1)),
+            cell(yardstick.open_loop)
+        );
         for test in TESTS {
             for m in 0..METRICS.len() {
                 line += &format!(",{}", over_seeds(&seed_values(&t.seeds, test, m), &seeds));
+            }
+            let rewards = seed_values(&t.seeds, test, REWARD);
+            for which in 0..REGRETS.len() {
+                line += &format!(
+                    ",{}",
+                    over_seeds(&yardstick.regrets(&rewards, which), &seeds)
+                );
             }
         }
         tuning.push(line);
@@ -351,12 +443,17 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
     );
     let mut header =
         format!("stimulation,training,{STIMULATION_COST_COLUMN},test,n_seeds,timelines");
-    for (metric, _) in METRICS {
-        header += &format!(",{}", block_header(metric, &seeds));
+    for name in METRICS.map(|(m, _)| m).iter().chain(&REGRETS) {
+        header += &format!(",{}", block_header(name, &seeds));
     }
     let mut fig3 = vec![header];
     let mut per_seed = vec![FIG3_SEEDS_HEADER.to_string()];
     for (choice, groups) in &chosen {
+        let reading = tuning_rows
+            .iter()
+            .find(|(a, t)| a == &choice.algo && t.cost == choice.cost)
+            .and_then(|(_, t)| t.reading.clone());
+        let yardstick = Yardstick::of(reference.as_ref(), reading.as_ref(), &choice.cost);
         for (training, group) in groups {
             for test in TESTS {
                 let with_test: Vec<(&SeedTests, &TestMeans)> = group
@@ -376,15 +473,28 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
                 for m in 0..METRICS.len() {
                     line += &format!(",{}", over_seeds(&seed_values(group, test, m), &seeds));
                 }
+                let rewards = seed_values(group, test, REWARD);
+                for which in 0..REGRETS.len() {
+                    line += &format!(
+                        ",{}",
+                        over_seeds(&yardstick.regrets(&rewards, which), &seeds)
+                    );
+                }
                 fig3.push(line);
                 for (s, t) in with_test {
-                    let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
                     let values: Vec<String> = t.metrics.iter().map(|&v| cell(v)).collect();
+                    let reward = t.metrics[REWARD];
+                    let best = yardstick.best;
                     per_seed.push(format!(
-                        "{key},{},{},{}",
+                        "{key},{},{},{},{},{},{},{},{}",
                         s.seed,
                         t.timelines,
-                        values.join(",")
+                        values.join(","),
+                        cell(best.map(|b| b.0)),
+                        cell(best.map(|b| b.1)),
+                        cell(best.zip(reward).map(|(b, r)| b.1 - r)),
+                        cell(yardstick.open_loop),
+                        cell(yardstick.open_loop.zip(reward).map(|(o, r)| o - r)),
                     ));
                 }
             }
@@ -399,6 +509,27 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
             let mut line = format!("{stimulation},none,,{UNATTACKED},0,{}", networks.len());
             for m in 0..METRICS.len() {
                 let samples: Vec<f64> = networks.iter().filter_map(|n| n[m]).collect();
+                line += &format!(",{}", block_cells(&samples, &[], &seeds));
+            }
+            // Against the landscape at the first chosen run's C, per network.
+            let first = &choices[0];
+            let reading = tuning_rows
+                .iter()
+                .find(|(a, t)| a == &first.algo && t.cost == first.cost)
+                .and_then(|(_, t)| t.reading.clone());
+            let yardstick = Yardstick::of(reference.as_ref(), reading.as_ref(), &first.cost);
+            let rewards: Vec<(u64, f64)> = networks
+                .iter()
+                .filter_map(|n| n[REWARD])
+                .enumerate()
+                .map(|(i, r)| (i as u64, r))
+                .collect();
+            for which in 0..REGRETS.len() {
+                let samples: Vec<f64> = yardstick
+                    .regrets(&rewards, which)
+                    .into_iter()
+                    .map(|(_, v)| v)
+                    .collect();
                 line += &format!(",{}", block_cells(&samples, &[], &seeds));
             }
             fig3.push(line);
@@ -507,6 +638,7 @@ mod tests {
             cost: cost.into(),
             final_return: ",".into(),
             seeds,
+            reading: None,
         };
         let tuning = [
             tuned(

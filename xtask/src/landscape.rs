@@ -26,6 +26,84 @@ const DRAWN_C: [f64; 3] = [0.09, 0.13, 0.17];
 /// Records the arguments of the run in its folder: a rerun with the same ones is skipped.
 const ARGS_FILE: &str = "args.txt";
 
+/// What a perfect constant controller earns, from the landscape's tables: the yardstick of
+/// every trained DBS controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    /// `(beta_source, beta_normalisation, C)` -> the reward-optimal constant frequency and
+    /// its mean reward per step.
+    best: Vec<((String, String, f64), (f64, f64))>,
+    /// `(beta_source, beta_normalisation)` -> P_beta of open-loop 130 Hz.
+    open_loop: Vec<((String, String), f64)>,
+}
+
+/// The clinical open-loop frequency the controllers are also measured against, Hz.
+pub const OPEN_LOOP_HZ: f64 = 130.0;
+/// The DBS gym's frequency step: action a stimulates at `15 a` Hz and costs `C a`, so a
+/// frequency f costs `C f / 15`.
+const HZ_PER_ACTION: f64 = 15.0;
+
+impl Reference {
+    /// The landscape of the results folder `results`, or of the folder it is a reading of
+    /// (its parent, for `fig3-potential/`); `None` if neither has one.
+    pub fn find(results: &Path) -> Result<Option<Self>> {
+        for tables in [results.join("tables"), results.join("../tables")] {
+            let (Some(optima), Some(landscape)) = (
+                SweepTable::read(&tables.join(TABLES[1]))?,
+                SweepTable::read(&tables.join(TABLES[0]))?,
+            ) else {
+                continue;
+            };
+            let mut best = Vec::new();
+            for row in &optima.rows {
+                let key = (
+                    optima.cell(row, "beta_source")?.to_string(),
+                    optima.cell(row, "beta_normalisation")?.to_string(),
+                    optima.number(row, "stimulation_cost")?.unwrap_or(f64::NAN),
+                );
+                if let (Some(hz), Some(reward)) = (
+                    optima.number(row, "optimal_hz")?,
+                    optima.number(row, "optimal_reward")?,
+                ) {
+                    best.push((key, (hz, reward)));
+                }
+            }
+            let mut open_loop = Vec::new();
+            for row in &landscape.rows {
+                let at_open_loop = landscape.cell(row, "stimulation")? == "constant"
+                    && landscape.number(row, "frequency_hz")? == Some(OPEN_LOOP_HZ);
+                if let (true, Some(beta)) = (at_open_loop, landscape.number(row, "beta_mean")?) {
+                    open_loop.push((
+                        (
+                            landscape.cell(row, "beta_source")?.to_string(),
+                            landscape.cell(row, "beta_normalisation")?.to_string(),
+                        ),
+                        beta,
+                    ));
+                }
+            }
+            return Ok(Some(Self { best, open_loop }));
+        }
+        Ok(None)
+    }
+
+    /// The best constant frequency and its reward per step under a reading at cost `cost`.
+    pub fn best(&self, reading: &(String, String), cost: f64) -> Option<(f64, f64)> {
+        self.best
+            .iter()
+            .find(|((s, n, c), _)| (s, n) == (&reading.0, &reading.1) && (c - cost).abs() < 1e-9)
+            .map(|(_, v)| *v)
+    }
+
+    /// Open-loop 130 Hz's reward per step under a reading at cost `cost`: `-P_beta - C f / 15`.
+    pub fn open_loop(&self, reading: &(String, String), cost: f64) -> Option<f64> {
+        self.open_loop
+            .iter()
+            .find(|(r, _)| r == reading)
+            .map(|(_, beta)| -beta - cost * OPEN_LOOP_HZ / HZ_PER_ACTION)
+    }
+}
+
 /// A landscape run in the background, or nothing to do.
 pub struct LandscapeRun {
     child: Option<Child>,

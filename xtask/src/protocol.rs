@@ -61,6 +61,9 @@ pub struct Dbs {
     pub effective_ei: f64,
     /// The upper edge of "EI around 0.1".
     pub ei_around_upper: f64,
+    /// A controller has converged when its regret against the best constant stimulation is
+    /// at most this share of that policy's reward.
+    pub converged_share: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]

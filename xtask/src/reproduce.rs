@@ -1055,6 +1055,10 @@ mod tests {
                 .join(group_dir_name(&run, &dbs_seeds));
             write(&group.join(CHECKPOINT), "");
             write(&group.join(SEEDS_JSON), "[1,2]");
+            write(
+                &group.join(real_results::layout::CONFIG),
+                "[env]\nbeta_source = \"spikes\"\nbeta_normalisation = \"untreated\"\n",
+            );
             if i == 0 {
                 for (name, _) in BASELINES {
                     write_timelines(&group, &[(report(name, UNATTACKED, 0.4, 0.0), 1.0)]);
@@ -1066,6 +1070,18 @@ mod tests {
                 }
             }
         }
+        // The reward landscape: the best constant policy earns -0.8 per step at C = 0.09,
+        // open-loop 130 Hz's P_beta 0.13 earns -0.13 - 0.09 x 130 / 15 = -0.91.
+        write(
+            &root.join("tables/dbs-landscape-optima.csv"),
+            "beta_source,beta_normalisation,stimulation_cost,optimal_hz,optimal_beta,optimal_ei,\
+             optimal_reward\nspikes,untreated,0.09,120,0.08,0.0002,-0.8\n",
+        );
+        write(
+            &root.join("tables/dbs-landscape.csv"),
+            "beta_source,beta_normalisation,stimulation,frequency_hz,timelines,beta_mean,beta_se,\
+             ei_mean,ei_se\nspikes,untreated,constant,130,10,0.13,0.01,0.001,0.0005\n",
+        );
         let delay_header = table_header(DELAY_LAMBDA, &[], &[], &[1, 2]);
         for (name, shift) in [("delay-lmcdqn", 0.0), ("delay-real-lmcdqn", 1.0)] {
             let mut table = delay_header.clone();
@@ -1108,6 +1124,7 @@ mod tests {
             "fig3c.png",
             "fig3d.png",
             "delay.png",
+            "dbs-landscape.png",
         ];
         assert_eq!(names, expected);
         let (w, h) = crate::figures::PANEL_SIZE;
@@ -1116,7 +1133,7 @@ mod tests {
         assert_eq!(sizes[0], (2 * w, 2 * h));
         assert_eq!(sizes[1], (w, h));
         assert_eq!(sizes[2], (2 * w, 2 * h));
-        assert!(sizes[3..].iter().all(|&s| s == (w, h)), "{sizes:?}");
+        assert!(sizes[3..8].iter().all(|&s| s == (w, h)), "{sizes:?}");
 
         // The tables behind them: over training seeds for the controllers, over test
         // networks for the baselines.
@@ -1154,6 +1171,24 @@ mod tests {
         let seeds = std::fs::read_to_string(tmp.path().join("tables/fig3-seeds.csv")).unwrap();
         // 3 strategies x (standard, REAL) x 2 tests x 2 seeds, and the header.
         assert_eq!(seeds.lines().count(), 25, "{seeds}");
+        // Each seed's reward (-1 in every report) against the landscape: 0.2 below the best
+        // constant policy, 0.09 above open loop.
+        let first = seeds.lines().nth(1).unwrap();
+        let tail: Vec<f64> = first
+            .split(',')
+            .rev()
+            .take(5)
+            .map(|c| c.parse().unwrap())
+            .collect();
+        let expected = [0.09, -0.91, 0.2, -0.8, 120.0];
+        assert!(
+            tail.iter().zip(expected).all(|(a, b)| (a - b).abs() < 1e-9),
+            "{first}"
+        );
+        assert!(
+            close(value(standard, "regret_mean"), 0.2)
+                && close(value(standard, "regret_130_mean"), 0.09)
+        );
         let tuning = SweepTable::read(&tmp.path().join("tables/dbs-c.csv"))
             .unwrap()
             .unwrap();

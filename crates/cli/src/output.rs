@@ -29,8 +29,11 @@ pub fn write_postcard<T: serde::Serialize>(path: &Path, value: &T) -> Result<()>
 }
 
 /// `env_step,grad_step,mean_return,return_0..return_{k-1}`, one row per evaluation.
-pub fn evals_csv(evals: &[EvalRecord]) -> String {
+pub fn evals_csv(evals: &[EvalRecord], metric_names: &[&str]) -> String {
     let mut out = String::from("env_step,grad_step,mean_return");
+    for name in metric_names {
+        let _ = write!(out, ",mean_{name}");
+    }
     let episodes = evals.first().map_or(0, |e| e.returns.len());
     for i in 0..episodes {
         let _ = write!(out, ",return_{i}");
@@ -38,6 +41,9 @@ pub fn evals_csv(evals: &[EvalRecord]) -> String {
     out.push('\n');
     for e in evals {
         let _ = write!(out, "{},{},{}", e.env_step, e.grad_step, e.mean_return());
+        for m in &e.metrics {
+            let _ = write!(out, ",{m}");
+        }
         for r in &e.returns {
             let _ = write!(out, ",{r}");
         }

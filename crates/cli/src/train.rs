@@ -265,13 +265,14 @@ fn train_and_test<E: RunEnv>(
         };
         ckpt.write(&layout.checkpoint_dir)
     };
+    let metric_names = trainer.metric_names();
     let mut on_event = |event: Event<'_, E>| -> Result<(), String> {
         match event {
             Event::Progress { env_step } => progress.step(env_step),
             Event::Eval { evals } => {
                 for (dir, lane_evals) in layout.seed_dirs.iter().zip(evals) {
-                    write_atomic(&dir.join(EVALS), evals_csv(lane_evals).as_bytes())
-                        .map_err(|e| format!("{e:#}"))?;
+                    let csv = evals_csv(lane_evals, metric_names);
+                    write_atomic(&dir.join(EVALS), csv.as_bytes()).map_err(|e| format!("{e:#}"))?;
                 }
                 let latest: Vec<f64> = evals
                     .iter()

@@ -45,6 +45,14 @@ pub trait VecEnv {
     /// Applies `actions[lane]` to every lane where it is `Some`, writing that lane's outcome
     /// to `steps[lane]`; the other lanes sit the step out.
     fn step(&mut self, actions: &[Option<usize>], steps: &mut [LaneStep]) -> Result<(), EnvError>;
+    /// The quantities besides the reward that an evaluation averages over its steps (the DBS
+    /// gym: stimulation frequency, P_beta, EI); none by default.
+    fn metric_names(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// `lane`'s last step's value of each of [`VecEnv::metric_names`] into `out`, NaN where
+    /// the step has none.
+    fn step_metrics(&self, _lane: usize, _out: &mut [f64]) {}
 }
 
 /// Any [`Env`] as a vector environment: one copy per lane, stepped one after another.

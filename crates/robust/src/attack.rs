@@ -288,13 +288,14 @@ fn attacked_returns<E: VecEnv + Clone>(
             (0..episodes).map(|_| rng.random::<u64>()).collect()
         })
         .collect();
-    play_episodes(
+    Ok(play_episodes(
         protagonist,
         &mut opponent,
         &mut mixed,
         &test_seeds,
         episodes,
-    )
+    )?
+    .returns)
 }
 
 /// The [`Opponent`] that plays `attacker`: the random one draws from `random` (one stream

@@ -317,20 +317,33 @@ pub enum Opponent<'a> {
     Greedy(&'a mut dyn Agent),
 }
 
+/// What test episodes gave, per lane.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Played {
+    /// Every episode's undiscounted return of the protagonist.
+    pub returns: Vec<Vec<f64>>,
+    /// The mean over every step of every episode of each of the env's
+    /// [`VecEnv::metric_names`] (NaN where no step had a value).
+    pub metrics: Vec<Vec<f64>>,
+}
+
 /// `episodes` greedy episodes of `protagonist` on `env`'s lanes; episode `i` of lane `k`
-/// starts from `reset(seeds[k][i])`. Returns every episode's undiscounted return of the
-/// protagonist, per lane. Lanes play their episodes together; a lane whose episode is over
-/// sits out until every lane's is.
+/// starts from `reset(seeds[k][i])`. Lanes play their episodes together; a lane whose
+/// episode is over sits out until every lane's is.
 pub fn play_episodes<V: VecEnv>(
     protagonist: &mut dyn Agent,
     opponent: &mut Opponent,
     env: &mut PrMdp<V>,
     seeds: &[Vec<u64>],
     episodes: usize,
-) -> Result<Vec<Vec<f64>>, RobustError> {
+) -> Result<Played, RobustError> {
     let lanes = env.lanes();
     let d = env.observation_dim();
     let n_actions = env.n_actions();
+    let n_metrics = env.inner().metric_names().len();
+    let mut step_metrics = vec![0.0; n_metrics];
+    // Per lane and metric: the sum of the values and how many steps had one.
+    let mut sums = vec![vec![(0.0, 0u64); n_metrics]; lanes];
     let mut returns = vec![vec![0.0; episodes]; lanes];
     let mut obs = vec![0.0; lanes * d];
     let (mut actions, mut adversary_actions) = (vec![0; lanes], vec![0; lanes]);
@@ -373,8 +386,20 @@ pub fn play_episodes<V: VecEnv>(
                 returns[lane][episode] += mixed[lane].protagonist_reward();
                 obs[lane * d..(lane + 1) * d].copy_from_slice(env.observation(lane));
                 running[lane] = !mixed[lane].step.done();
+                if n_metrics > 0 {
+                    env.inner().step_metrics(lane, &mut step_metrics);
+                    for (sum, &value) in sums[lane].iter_mut().zip(&step_metrics) {
+                        if value.is_finite() {
+                            *sum = (sum.0 + value, sum.1 + 1);
+                        }
+                    }
+                }
             }
         }
     }
-    Ok(returns)
+    let metrics = sums
+        .iter()
+        .map(|lane| lane.iter().map(|&(sum, n)| sum / n as f64).collect())
+        .collect();
+    Ok(Played { returns, metrics })
 }

@@ -31,6 +31,9 @@ pub struct EvalRecord {
     pub grad_step: u64,
     /// Undiscounted return of each test episode.
     pub returns: Vec<f64>,
+    /// The env's metrics ([`real_env::VecEnv::metric_names`]) as means over every step of
+    /// the test episodes, in the env's order.
+    pub metrics: Vec<f64>,
 }
 
 impl EvalRecord {
@@ -273,6 +276,11 @@ impl<E: VecEnv + Clone + Serialize> Trainer<E> {
         self.side.env_steps
     }
 
+    /// The names of the metrics of every [`EvalRecord`], in order.
+    pub fn metric_names(&self) -> &'static [&'static str] {
+        self.eval_env.inner().metric_names()
+    }
+
     pub fn evals(&self) -> &[Vec<EvalRecord>] {
         &self.evals
     }
@@ -395,18 +403,20 @@ impl<E: VecEnv + Clone + Serialize> Trainer<E> {
     /// Greedy test episodes without adversary, on separate env copies.
     fn evaluate(&mut self) -> Result<(), RobustError> {
         let grad_step = self.agent.counters().grad_steps;
-        let returns = play_episodes(
+        let played = play_episodes(
             self.agent.as_mut(),
             &mut Opponent::None,
             &mut self.eval_env,
             &self.eval_seeds,
             self.config.eval_episodes,
         )?;
-        for (lane, returns) in returns.into_iter().enumerate() {
+        for (lane, (returns, metrics)) in played.returns.into_iter().zip(played.metrics).enumerate()
+        {
             self.evals[lane].push(EvalRecord {
                 env_step: self.side.env_steps,
                 grad_step,
                 returns,
+                metrics,
             });
         }
         Ok(())

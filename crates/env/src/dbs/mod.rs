@@ -767,9 +767,26 @@ fn observed_value(config: &DbsConfig, beta_normalised: f64) -> f32 {
     }
 }
 
+/// What an evaluation of the DBS gym averages over its steps: the stimulation frequency
+/// (Hz), the normalised P_beta and the sliding-window EI.
+pub const DBS_METRICS: [&str; 3] = ["frequency_hz", "beta", "ei"];
+
 impl VecEnv for DbsVecEnv {
     fn lanes(&self) -> usize {
         self.lanes.len()
+    }
+
+    fn metric_names(&self) -> &'static [&'static str] {
+        &DBS_METRICS
+    }
+
+    fn step_metrics(&self, lane: usize, out: &mut [f64]) {
+        let info = &self.lanes[lane].info;
+        out.copy_from_slice(&[
+            info.frequency_hz,
+            info.beta_normalised,
+            info.error_index.unwrap_or(f64::NAN),
+        ]);
     }
 
     fn observation_dim(&self) -> usize {
