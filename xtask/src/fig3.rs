@@ -95,7 +95,7 @@ impl Yardstick {
 
 /// The reading of P_beta (`env.beta_source`, `env.beta_normalisation`) the runs under a
 /// sweep combination folder were trained with, from their config.toml.
-fn reading_of(combination: &Path) -> Result<Option<(String, String)>> {
+pub fn reading_of(combination: &Path) -> Result<Option<(String, String)>> {
     for dir in dirs_with(combination, CONFIG) {
         let path = dir.join(CONFIG);
         let text = std::fs::read_to_string(&path)

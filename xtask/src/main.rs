@@ -1,6 +1,7 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
 mod claims;
+mod dbs_study;
 mod fig1;
 mod fig3;
 mod figures;
@@ -69,6 +70,11 @@ enum Task {
         #[arg(long, default_value = "results")]
         results: PathBuf,
     },
+    /// The DBS configuration study: DQN and Adam LMCDQN at C = 0.09 over 5 seeds under
+    /// several training lengths, discounts, target syncs, learning rates, exploration,
+    /// replay sizes and histories, each controller's final reward against the best constant
+    /// stimulation; writes results/tables/dbs-study.csv and results/figures/dbs-study.png.
+    DbsStudy(dbs_study::StudyArgs),
     /// Run every experiment of the paper through the `real` binary (finished runs are
     /// skipped, interrupted ones resume), then write the tables, the figures and the results
     /// README: `full` into results/, `quick` (the same pipeline, reduced) into results/quick/.
@@ -90,6 +96,7 @@ enum Task {
 fn main() -> Result<()> {
     match Cli::parse().command {
         Task::Speed(args) => speed::speed(&args),
+        Task::DbsStudy(args) => dbs_study::study(&args),
         Task::Fig1Table { algos } => {
             let results = repo().join("results");
             let protocol = protocol::Protocol::load(&repo())?;

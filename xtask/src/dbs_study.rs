@@ -1,0 +1,387 @@
+//! `cargo xtask dbs-study`: why the DBS controllers fail to find the stimulation their
+//! reward pays for, and which configuration learns it.
+//!
+//! DQN and Adam LMCDQN at C = 0.09 over the same 5 training seeds, standard training, one
+//! sweep per (strategy, configuration): training length, discount, target sync, learning
+//! rate, exploration, replay size and the observation history, each changed from a base on
+//! its own or with the discount that the first stage favours. A controller has converged
+//! when its final test reward per step (the Fig. 3 time lines after switch-on, 10 test
+//! networks) is within the protocol's `converged_share` of the best constant stimulation's
+//! (the reward landscape at the same C and reading); the goal is 4 of 5 seeds per strategy.
+//! Writes `results/tables/dbs-study.csv` (a row per strategy and configuration) and
+//! `results/figures/dbs-study.png` (each configuration's learning curve: the greedy test
+//! reward per step over training, mean and t 95% band over seeds, the best constant
+//! stimulation's reward as a line).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+use real_results::layout::EVALS;
+use real_results::means::t_interval;
+use real_results::proportions::{Count, wilson_cc};
+
+use crate::fig3::{reading_of, seed_tests, seed_values};
+use crate::figures::{Line, Panel, Style};
+use crate::landscape::Reference;
+use crate::plots::{OrderedX, line_of, strategy_label};
+use crate::protocol::Protocol;
+use crate::tables::{
+    STIMULATION_COST, UNATTACKED, combination_dir, dirs_with, split_csv_line, write_table,
+};
+use crate::{real_binary, repo};
+
+/// The strategies of the study and the stimulation cost it is run at.
+const ALGOS: [&str; 2] = ["dqn", "lmcdqn"];
+const COST: &str = "0.09";
+const SEEDS: &str = "1..5";
+
+/// One configuration: its name, the stage it belongs to, and its overrides of
+/// `configs/dbs/<algo>.toml` (for both strategies, then per strategy).
+struct Variant {
+    name: &'static str,
+    stage: u8,
+    set: &'static [&'static str],
+    dqn: &'static [&'static str],
+    lmcdqn: &'static [&'static str],
+}
+
+/// Evaluations every 2000 env steps for 20k, every 5000 beyond.
+const LONG: [&str; 2] = ["train.eval_every=5000", "train.checkpoint_every=5000"];
+
+/// The study. Stage 1: one change at a time at the configs' 20k env steps. Stage 2: longer
+/// training, with the discount of stage 1 where it helped.
+const VARIANTS: [Variant; 12] = [
+    Variant {
+        name: "base",
+        stage: 1,
+        set: &[],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "gamma0.9",
+        stage: 1,
+        set: &["agent.gamma=0.9"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "gamma0.5",
+        stage: 1,
+        set: &["agent.gamma=0.5"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "sync1000",
+        stage: 1,
+        set: &["agent.target_sync_every=1000"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "lr3e-4",
+        stage: 1,
+        set: &["agent.lr=3e-4"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "explore",
+        stage: 1,
+        set: &[],
+        dqn: &["agent.random_steps=5000", "agent.learning_starts=5000"],
+        lmcdqn: &["agent.lmcdqn.noise_scale=1e-3", "agent.lmcdqn.a=0.1"],
+    },
+    Variant {
+        name: "replay50k",
+        stage: 1,
+        set: &["agent.replay_capacity=50000"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "history2",
+        stage: 1,
+        set: &["env.history_len=2"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "50k",
+        stage: 2,
+        set: &["train.env_steps=50000", LONG[0], LONG[1]],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "gamma0.9-50k",
+        stage: 2,
+        set: &["agent.gamma=0.9", "train.env_steps=50000", LONG[0], LONG[1]],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "gamma0.5-50k",
+        stage: 2,
+        set: &["agent.gamma=0.5", "train.env_steps=50000", LONG[0], LONG[1]],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "100k",
+        stage: 2,
+        set: &["train.env_steps=100000", LONG[0], LONG[1]],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+];
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct StudyArgs {
+    /// Runs at once (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Run only this stage's configurations (1 or 2); the table and figure show every
+    /// configuration that has runs.
+    #[arg(long)]
+    stage: Option<u8>,
+    /// Only write the table and figure from the runs that exist.
+    #[arg(long)]
+    no_run: bool,
+    /// A further override of every run (repeatable), e.g. `--set train.env_steps=200` for
+    /// a smoke test.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// The results folder (its sweeps, tables and figures; its landscape is the yardstick).
+    #[arg(long, default_value = "results")]
+    results: PathBuf,
+}
+
+fn sweep_dir(results: &Path, algo: &str, variant: &str) -> PathBuf {
+    results
+        .join("sweeps/dbs-study")
+        .join(format!("{algo}-{variant}"))
+}
+
+pub fn study(args: &StudyArgs) -> Result<()> {
+    let root = repo();
+    let results = root.join(&args.results);
+    let protocol = Protocol::load(&root)?;
+    if !args.no_run {
+        let mut plan = String::new();
+        for v in VARIANTS
+            .iter()
+            .filter(|v| args.stage.is_none_or(|s| s == v.stage))
+        {
+            for algo in ALGOS {
+                let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
+                let set: Vec<String> = v
+                    .set
+                    .iter()
+                    .copied()
+                    .chain(own.iter().copied())
+                    .chain(args.set.iter().map(String::as_str))
+                    .map(|s| format!("{s:?}"))
+                    .collect();
+                plan += &format!(
+                    "[[sweep]]\nconfig = {:?}\ngrid = [\"{STIMULATION_COST}={COST}\"]\nset = [{}]\nseeds = \"{SEEDS}\"\nout = {:?}\npriority = {}\n\n",
+                    root.join(format!("configs/dbs/{algo}.toml"))
+                        .display()
+                        .to_string(),
+                    set.join(", "),
+                    sweep_dir(&results, algo, v.name).display().to_string(),
+                    // Longer runs first, so that the queue does not end on one.
+                    if v.stage == 2 { 1 } else { 0 }
+                );
+            }
+        }
+        let path = results.join("sweeps/dbs-study/plan.toml");
+        std::fs::create_dir_all(path.parent().expect("a folder"))?;
+        std::fs::write(&path, plan).with_context(|| format!("cannot write {}", path.display()))?;
+        let jobs = args
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        let status = Command::new(real_binary(&root, &[])?)
+            .args(["sweep", "--jobs", &jobs.to_string(), "--plan"])
+            .arg(&path)
+            .current_dir(&root)
+            .status()
+            .context("cannot start `real sweep`")?;
+        if !status.success() {
+            bail!(
+                "some study runs did not complete: see the tables under {}",
+                path.parent().unwrap().display()
+            );
+        }
+    }
+    write(&results, &protocol)
+}
+
+/// The study's table and figure from the runs that exist.
+fn write(results: &Path, protocol: &Protocol) -> Result<()> {
+    let reference = Reference::find(results)?.context(
+        "the study needs the reward landscape (`cargo xtask reproduce-figures --only landscape`)",
+    )?;
+    let level = 1.0 - protocol.alpha;
+    let mut rows = vec![
+        "algo,variant,stage,overrides,seeds,converged,converged_low,converged_high,reward_mean,\
+         reward_low,reward_high,regret_mean,ei_mean,hz_mean,effective,best_constant_hz,\
+         best_constant_reward,rewards"
+            .to_string(),
+    ];
+    let mut panels = Vec::new();
+    for algo in ALGOS {
+        let mut lines = Vec::new();
+        let mut best_line = None;
+        for v in &VARIANTS {
+            let dir = combination_dir(&sweep_dir(results, algo, v.name), STIMULATION_COST, COST);
+            let seeds = seed_tests(&dir)?;
+            if seeds.is_empty() {
+                continue;
+            }
+            let reading = reading_of(&dir)?.context("a study run without its config.toml")?;
+            let best = reference
+                .best(&reading, COST.parse().expect("a number"))
+                .with_context(|| {
+                    format!("the landscape has no reading {reading:?} at C = {COST}")
+                })?;
+            let threshold = best.1 - protocol.dbs.converged_share * best.1.abs();
+            let metric = |m: usize| -> Vec<f64> {
+                seed_values(&seeds, UNATTACKED, m)
+                    .into_iter()
+                    .map(|(_, v)| v)
+                    .collect()
+            };
+            let (ei, hz, rewards) = (metric(0), metric(1), metric(3));
+            let converged = Count::of(rewards.iter().map(|&r| r >= threshold));
+            let effective = Count::of(ei.iter().map(|&e| e < protocol.dbs.effective_ei));
+            let (low, high) = wilson_cc(converged, level);
+            let reward = t_interval(&rewards, level);
+            let mean = |v: &[f64]| real_results::stats::mean(v);
+            let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
+            let overrides: Vec<&str> = v.set.iter().chain(own).copied().collect();
+            rows.push(format!(
+                "{algo},{},{},{},{},{},{low},{high},{},{},{},{},{},{},{},{},{},{}",
+                v.name,
+                v.stage,
+                overrides.join(" "),
+                rewards.len(),
+                converged.successes,
+                mean(&rewards),
+                reward.map_or(String::new(), |t| t.low.to_string()),
+                reward.map_or(String::new(), |t| t.high.to_string()),
+                best.1 - mean(&rewards),
+                mean(&ei),
+                mean(&hz),
+                effective.successes,
+                best.0,
+                best.1,
+                rewards
+                    .iter()
+                    .map(|r| format!("{r:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(" "),
+            ));
+            lines.push(line_of(
+                &format!("{} ({}/{})", v.name, converged.successes, converged.trials),
+                &reward_curve(&dir)?,
+            ));
+            best_line = Some(best);
+        }
+        if let Some((hz, reward)) = best_line {
+            let last = lines
+                .iter()
+                .flat_map(|l| l.x.last().copied())
+                .fold(0.0, f64::max);
+            lines.push(Line {
+                label: format!("best constant ({hz} Hz)"),
+                x: vec![0.0, last],
+                mean: vec![reward; 2],
+                low: vec![reward; 2],
+                high: vec![reward; 2],
+            });
+            panels.push(Panel {
+                title: format!(
+                    "{} at C = {COST}: learning curves (converged seeds)",
+                    strategy_label(algo)
+                ),
+                x_label: "env steps".into(),
+                y_label: "greedy test reward per step".into(),
+                style: Style::Band,
+                lines,
+                marker: None,
+                secondary: None,
+            });
+        }
+    }
+    write_table(&results.join("tables/dbs-study.csv"), &rows)?;
+    if !panels.is_empty() {
+        let path = results.join("figures/dbs-study.png");
+        crate::figures::render(&path, &panels, 1)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// The greedy test reward per step of every seed's evaluations in a combination folder: the
+/// episode's mean return over its steps (`evals.csv`, `mean_return` / the episode length of
+/// the run's config).
+fn reward_curve(combination: &Path) -> Result<BTreeMap<OrderedX, Vec<f64>>> {
+    let mut points: BTreeMap<OrderedX, Vec<f64>> = BTreeMap::new();
+    let steps = episode_steps(combination)?;
+    for run in dirs_with(combination, EVALS) {
+        let path = run.join(EVALS);
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        let mut lines = text.lines();
+        let header = split_csv_line(lines.next().unwrap_or_default());
+        let col = |name: &str| header.iter().position(|h| h == name);
+        let (Some(step), Some(ret)) = (col("env_step"), col("mean_return")) else {
+            bail!("{} has no env_step or mean_return", path.display());
+        };
+        for line in lines {
+            let fields = split_csv_line(line);
+            if let (Ok(x), Ok(y)) = (fields[step].parse::<f64>(), fields[ret].parse::<f64>()) {
+                points.entry(OrderedX(x)).or_default().push(y / steps);
+            }
+        }
+    }
+    Ok(points)
+}
+
+/// `env.steps_per_episode` of the runs in a combination folder.
+fn episode_steps(combination: &Path) -> Result<f64> {
+    for dir in dirs_with(combination, real_results::layout::CONFIG) {
+        let path = dir.join(real_results::layout::CONFIG);
+        let text = std::fs::read_to_string(&path)?;
+        let config: toml::Value =
+            toml::from_str(&text).with_context(|| format!("{} is not TOML", path.display()))?;
+        if let Some(steps) = config["env"]
+            .get("steps_per_episode")
+            .and_then(|v| v.as_integer())
+        {
+            return Ok(steps as f64);
+        }
+    }
+    bail!(
+        "no config.toml with env.steps_per_episode under {}",
+        combination.display()
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_variant_has_its_own_name_and_overrides_a_known_stage() {
+        let mut names: Vec<&str> = VARIANTS.iter().map(|v| v.name).collect();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), VARIANTS.len());
+        assert!(VARIANTS.iter().all(|v| v.stage == 1 || v.stage == 2));
+    }
+}
