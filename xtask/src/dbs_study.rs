@@ -233,10 +233,10 @@ fn write(results: &Path, protocol: &Protocol) -> Result<()> {
             .to_string(),
     ];
     let mut panels = Vec::new();
-    for algo in ALGOS {
+    for (algo, stage) in ALGOS.iter().flat_map(|a| [(*a, 1), (*a, 2)]) {
         let mut lines = Vec::new();
         let mut best_line = None;
-        for v in &VARIANTS {
+        for v in VARIANTS.iter().filter(|v| v.stage == stage) {
             let dir = combination_dir(&sweep_dir(results, algo, v.name), STIMULATION_COST, COST);
             let seeds = seed_tests(&dir)?;
             if seeds.is_empty() {
@@ -320,7 +320,7 @@ fn write(results: &Path, protocol: &Protocol) -> Result<()> {
     write_table(&results.join("tables/dbs-study.csv"), &rows)?;
     if !panels.is_empty() {
         let path = results.join("figures/dbs-study.png");
-        crate::figures::render(&path, &panels, 1)?;
+        crate::figures::render(&path, &panels, 2)?;
         println!("wrote {}", path.display());
     }
     Ok(())
