@@ -343,22 +343,53 @@ fn real_with_delayed_feedback_trains_on_the_dbs_gym() {
     assert!(s["adversary_env_steps"].as_u64().unwrap() > 0);
     // A delay of 2 episodes: the last 2 trajectories are still held at the end, counted.
     assert_eq!(s["pending_trajectories"], 2);
-    let attackers: Vec<&str> = s["attack"]
-        .as_array()
-        .unwrap()
+    // Every constant frequency as the attacker, then the trained one and the strongest.
+    let attack = s["attack"].as_array().unwrap();
+    let attackers: Vec<&str> = attack
         .iter()
         .map(|a| a["attacker"].as_str().unwrap())
         .collect();
-    assert_eq!(attackers, ["none", "random", "trained"]);
+    let mut expected = vec!["none".to_string(), "random".to_string()];
+    expected.extend((0..12).map(|a| format!("constant-{a}")));
+    expected.extend(["trained".to_string(), "strongest".to_string()]);
+    assert_eq!(attackers, expected);
+    // The strongest is the trained attacker or the best constant one, whichever did more
+    // damage on the same test episodes.
+    let mean = |name: &str| {
+        attack.iter().find(|a| a["attacker"] == name).unwrap()["mean_return"]
+            .as_f64()
+            .unwrap()
+    };
+    let best_constant = (0..12)
+        .map(|a| mean(&format!("constant-{a}")))
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(mean("strongest"), mean("trained").min(best_constant));
+    // The attacker had the best constant one's damage to reach on its evaluation episodes.
+    assert!(
+        s["attacker"]["target_return"].as_f64().is_some(),
+        "{}",
+        s["attacker"]
+    );
+    assert!(s["attacker"]["reached_target"].as_bool().is_some());
     let timelines: Vec<(&str, f64)> = s["timeline"]
         .as_array()
         .unwrap()
         .iter()
         .map(|t| (t["adversary"].as_str().unwrap(), t["p"].as_f64().unwrap()))
         .collect();
-    assert_eq!(timelines, [("none", 0.0), ("trained", 0.1)]);
-    let attacked = std::fs::read_to_string(tmp.path().join("run/timeline-agent-trained-p0.1.csv"));
-    assert_eq!(attacked.unwrap().lines().count(), 1 + 8);
+    assert_eq!(
+        timelines,
+        [("none", 0.0), ("trained", 0.1), ("strongest", 0.1)]
+    );
+    for stem in ["trained", "strongest"] {
+        let path = tmp
+            .path()
+            .join(format!("run/timeline-agent-{stem}-p0.1.csv"));
+        assert_eq!(
+            std::fs::read_to_string(path).unwrap().lines().count(),
+            1 + 8
+        );
+    }
     assert!(tmp.path().join("run/delays.csv").exists());
 }
 

@@ -20,7 +20,8 @@ use crate::fig1::{Cell, Fig1, Training};
 use crate::plots::strategy_label;
 use crate::protocol::{Claim, Direction, Protocol, Rule};
 use crate::tables::{
-    CHAIN_LENGTH, DELAY_LAMBDA, TRAINED, UNATTACKED, combination_dir, dirs_with, split_csv_line,
+    CHAIN_LENGTH, DELAY_LAMBDA, STRONGEST, TRAINED, UNATTACKED, combination_dir, dirs_with,
+    split_csv_line,
 };
 use crate::verdict::{self, Judgement, MemberTest, Verdict};
 
@@ -888,6 +889,18 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
     }
     let level = 1.0 - protocol.alpha;
     let effective_ei = protocol.dbs.effective_ei;
+    // The attack the claims judge: the strongest attacker found where the runs tested
+    // constant ones beside the trained one, else the trained one.
+    let attacked = match seeds.0.iter().any(|(k, _, _)| k.2 == STRONGEST) {
+        true => STRONGEST,
+        false => TRAINED,
+    };
+    let attack_words = match attacked {
+        STRONGEST => {
+            "the strongest adversary found (per controller the trained one or the best constant frequency, whichever did more damage)"
+        }
+        _ => "an adversary trained against it",
+    };
     let effective = |algo: &str, training: &str, test: &str| {
         Count::of(
             seeds
@@ -1018,6 +1031,39 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
         ));
     }
 
+    // The attack test's adversaries against each other (described, not judged).
+    if let Some(table) = crate::tables::SweepTable::read(&results.join("tables/fig3-attack.csv"))? {
+        let (mut compared, mut reached, mut random_ahead) = (0, 0, 0);
+        let mut frequencies: Vec<String> = Vec::new();
+        for row in &table.rows {
+            let get = |c: &str| table.number(row, c).ok().flatten();
+            if let (Some(trained), Some(constant)) =
+                (get("damage_trained"), get("damage_best_constant"))
+            {
+                compared += 1;
+                reached += usize::from(trained >= constant);
+                random_ahead +=
+                    usize::from(get("damage_random").is_some_and(|r| r > trained.max(constant)));
+                if let Some(hz) = get("best_constant_hz") {
+                    frequencies.push(format!("{hz}"));
+                }
+            }
+        }
+        if compared > 0 {
+            frequencies.sort();
+            frequencies.dedup();
+            out.push(Sentence::plain(format!(
+                "The DBS attack test's adversaries (`tables/fig3-attack.csv`: the damage, \
+                 unattacked minus attacked test return, of every constant frequency, a random and \
+                 the trained attacker, on the same test episodes): the trained attacker did at \
+                 least the best constant attacker's damage for {reached} of {compared} \
+                 controllers (the best constant frequencies: {} Hz), and the random attacker did \
+                 more than both for {random_ahead}.",
+                frequencies.join(", ")
+            )));
+        }
+    }
+
     // fig3-attack-raises: every controller, attacked against unattacked, paired by seed.
     let claim = protocol.claim("fig3-attack-raises", "ei", "paired_t", Rule::AllMembers)?;
     let mut members = Vec::new();
@@ -1027,14 +1073,14 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
         for training in ["standard", "real"] {
             let (before, after) = paired_by_seed(
                 &seeds.values(algo, training, UNATTACKED, "ei"),
-                &seeds.values(algo, training, TRAINED, "ei"),
+                &seeds.values(algo, training, attacked, "ei"),
             );
             let Some(t) = paired_t(&before, &after, level) else {
                 continue;
             };
             let (b0, b1) = paired_by_seed(
                 &seeds.values(algo, training, UNATTACKED, "beta"),
-                &seeds.values(algo, training, TRAINED, "beta"),
+                &seeds.values(algo, training, attacked, "beta"),
             );
             let beta = paired_t(&b0, &b1, level);
             members.push(MemberTest {
@@ -1068,9 +1114,9 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
             },
             format!(
                 "Fig. 3 (c, d) [`{}`]: the paper finds the attack (p = 0.1) raising P_beta and EI for \
-                 every variant. Per controller, attacked - unattacked on the same test networks, \
-                 paired by seed (paired t 95%): {}; significant after Holm over the {} controllers in \
-                 {significant}",
+                 every variant. Per controller, under {attack_words} - unattacked on the same test \
+                 networks, paired by seed (paired t 95%): {}; significant after Holm over the {} \
+                 controllers in {significant}",
                 claim.id,
                 shown.join("; "),
                 members.len()
@@ -1080,12 +1126,12 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
 
     // fig3-real-ei: REAL with the headline strategy keeps EI around 0.1 under attack.
     let claim = protocol.claim("fig3-real-ei", "ei", "t", Rule::IntervalUpper)?;
-    if let Some(t) = t_interval(&seeds.plain(headline, "real", TRAINED, "ei"), level) {
+    if let Some(t) = t_interval(&seeds.plain(headline, "real", attacked, "ei"), level) {
         let bound = protocol.dbs.ei_around_upper;
         let verdict = verdict::interval_upper(t.low, t.high, bound);
         let listed: Vec<String> = algos
             .iter()
-            .map(|a| controller(a, "real", TRAINED))
+            .map(|a| controller(a, "real", attacked))
             .collect();
         out.push(Sentence::judged(
             claim,
@@ -1099,7 +1145,7 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
             },
             format!(
                 "Fig. 3 (c, d) [`{}`]: the paper finds REAL with {} keeping EI around 0.1 under \
-                 attack. REAL controllers under an adversary trained against them (p = 0.1): {}. \
+                 attack. REAL controllers under {attack_words} (p = 0.1): {}. \
                  \"Around 0.1\" read as at most {bound}: {}'s mean EI {}",
                 claim.id,
                 strategy_label(headline),
@@ -1123,8 +1169,8 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
             (
                 a.clone(),
                 Stratum::new(
-                    effective(a, "real", TRAINED),
-                    effective(a, "standard", TRAINED),
+                    effective(a, "real", attacked),
+                    effective(a, "standard", attacked),
                 ),
             )
         })
@@ -1137,8 +1183,8 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
             .iter()
             .map(|(a, s)| {
                 let w = welch(
-                    &seeds.plain(a, "standard", TRAINED, "ei"),
-                    &seeds.plain(a, "real", TRAINED, "ei"),
+                    &seeds.plain(a, "standard", attacked, "ei"),
+                    &seeds.plain(a, "real", attacked, "ei"),
                     level,
                 );
                 format!(
@@ -1157,8 +1203,8 @@ fn fig3_sentences(results: &Path, protocol: &Protocol) -> Result<Vec<Sentence>> 
             &pooled.judgement,
             format!(
                 "Robustness of the DBS controllers [`{}`]: REAL should make more controllers \
-                 effective under attack. Standard -> REAL training, both under an adversary trained \
-                 against them: {}; pooled over the strategies, {}",
+                 effective under attack. Standard -> REAL training, both under {attack_words}: {}; \
+                 pooled over the strategies, {}",
                 claim.id,
                 shown.join("; "),
                 pooled.text

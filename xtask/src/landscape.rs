@@ -39,9 +39,14 @@ pub struct Reference {
 
 /// The clinical open-loop frequency the controllers are also measured against, Hz.
 pub const OPEN_LOOP_HZ: f64 = 130.0;
-/// The DBS gym's frequency step: action a stimulates at `15 a` Hz and costs `C a`, so a
-/// frequency f costs `C f / 15`.
+/// The DBS gym's frequency step: action a stimulates at `15 (a + 1)` Hz and costs
+/// `C (a + 1)`, so a frequency f costs `C f / 15`.
 const HZ_PER_ACTION: f64 = 15.0;
+
+/// The frequency of the DBS gym's action `action`, Hz.
+pub fn action_hz(action: usize) -> f64 {
+    HZ_PER_ACTION * (action + 1) as f64
+}
 
 impl Reference {
     /// The landscape of the results folder `results`, or of the folder it is a reading of

@@ -9,11 +9,10 @@ use real_results::layout::{
     self, RUNS, SUMMARY, TABLE, columns, combination_dir_name, combination_label, seed_dir_name,
 };
 
-/// The attacker of the attack test trained against the frozen protagonist, and no attacker,
-/// as `real` names them (in `attack_<attacker>_*` and `timeline_<adversary>_*` columns and in
-/// the time lines of summary.json).
-pub const TRAINED: &str = "trained";
-pub const UNATTACKED: &str = "none";
+/// The attackers of the attack test as `real` names them (in `attack_<attacker>_*` and
+/// `timeline_<adversary>_*` columns and in the time lines of summary.json): no attacker, the
+/// one trained against the frozen protagonist, and per seed the strongest found.
+pub use real_results::layout::attackers::{NONE as UNATTACKED, STRONGEST, TRAINED};
 
 /// The config keys the experiments sweep over (their values name the combination folders).
 pub const CHAIN_LENGTH: &str = "env.n";

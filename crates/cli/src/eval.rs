@@ -7,10 +7,10 @@ use anyhow::{Context, Result, bail};
 use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
 use real_env::bgm::Condition;
 use real_env::{DbsConfig, DbsVecEnv, EnvLanes, NChain, VecEnv};
-use real_results::layout::{ATTACKER, CONFIG};
+use real_results::layout::{ATTACKER, CONFIG, attackers};
 use real_robust::{
-    Attacker, FinalTestSetup, RobustConfig, Stimulation, TestOutcome, TimelineReport, TimelineSpec,
-    dbs_timelines, test_protagonist, train_fresh_attacker,
+    Adversary, Attacker, FinalTestSetup, RobustConfig, Stimulation, TestOutcome, TimelineReport,
+    TimelineSpec, dbs_timelines, test_protagonist, train_fresh_attacker,
 };
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -26,10 +26,10 @@ pub struct EvalArgs {
     /// trained together, the group folder).
     #[arg(long)]
     run: PathBuf,
-    /// `none`, `random`, `trained` (train a fresh attacker against the run's protagonist,
-    /// with the run's `[adversary]` config and `robust.attack_env_steps`, at
-    /// `robust.attack_train_p` if set, else at the test p), or a run folder
-    /// whose saved attacker.bin to use (same seeds).
+    /// `none`, `random`, `constant-<action>` (that action on every attacked step), `trained`
+    /// (train a fresh attacker against the run's protagonist, with the run's `[adversary]`
+    /// config and `robust.attack_env_steps`, at `robust.attack_train_p` if set, else at the
+    /// test p), or a run folder whose saved attacker.bin to use (same seeds).
     #[arg(long, default_value = "none")]
     adversary: String,
     /// Adversary probability (default: the run's `robust.p`, else 0.01).
@@ -122,9 +122,19 @@ fn attacker_of<E: VecEnv + Clone>(
     p: f64,
 ) -> Result<NamedAttacker> {
     Ok(match args.adversary.as_str() {
-        "none" => (Attacker::None, None, "none".to_string()),
-        "random" => (Attacker::Random, None, "random".to_string()),
-        "trained" => {
+        attackers::NONE => (Attacker::None, None, attackers::NONE.to_string()),
+        attackers::RANDOM => (Attacker::Random, None, attackers::RANDOM.to_string()),
+        name if attackers::constant_action(name).is_some() => {
+            let action = attackers::constant_action(name).expect("checked");
+            if action >= env.n_actions() {
+                bail!(
+                    "--adversary {name}: the env has actions 0..{}",
+                    env.n_actions() - 1
+                );
+            }
+            (Attacker::Constant(action), None, name.to_string())
+        }
+        attackers::TRAINED => {
             let robust = config.robust.clone().unwrap_or_default();
             if robust.attack_env_steps == 0 {
                 bail!("--adversary trained: the run's `robust.attack_env_steps` is 0");
@@ -145,10 +155,11 @@ fn attacker_of<E: VecEnv + Clone>(
                 protagonist,
                 env,
                 seeds,
+                &[],
                 &mut attack_progress(config),
             )?;
             let trained = trained.map(|t| t.agent);
-            (Attacker::Trained, trained, "trained".to_string())
+            (Attacker::Trained, trained, attackers::TRAINED.to_string())
         }
         dir => {
             let dir = Path::new(dir);
@@ -207,8 +218,7 @@ fn evaluate<E: VecEnv + Clone + Serialize + DeserializeOwned>(
     } = load_run::<E>(config, args, p)?;
     let outcomes = test_protagonist(
         protagonist.as_mut(),
-        attacker,
-        trained.as_deref_mut(),
+        Adversary::of(attacker, trained.as_deref_mut()),
         &env,
         &seeds,
         p,
@@ -272,8 +282,7 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
     };
     let timelines = dbs_timelines(
         stimulation,
-        attacker,
-        trained.as_deref_mut(),
+        Adversary::of(attacker, trained.as_deref_mut()),
         &model,
         &seeds,
         &spec,

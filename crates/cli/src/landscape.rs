@@ -20,7 +20,7 @@ use real_env::{
 };
 use real_results::means::paired_t;
 use real_results::stats::MeanSe;
-use real_robust::{Attacker, Stimulation, TimelineSpec, TimelineSummary, dbs_timelines};
+use real_robust::{Adversary, Stimulation, TimelineSpec, TimelineSummary, dbs_timelines};
 
 use crate::config::{EnvConfig, RunConfig};
 use crate::dbs::beta_reference;
@@ -174,7 +174,7 @@ fn measure(config: &DbsConfig, seeds: &[u64], spec: &TimelineSpec) -> Result<Vec
             Some(hz) if hz > 0.0 => Stimulation::Constant(hz),
             _ => Stimulation::Off,
         };
-        let timelines = dbs_timelines(stimulation, Attacker::None, None, &env, seeds, spec, 0.0)?;
+        let timelines = dbs_timelines(stimulation, Adversary::none(), &env, seeds, spec, 0.0)?;
         let summaries: Vec<TimelineSummary> = timelines
             .iter()
             .flatten()

@@ -128,14 +128,32 @@ pub struct AttackerReport {
     pub best_env_step: u64,
     /// Stopped because its damage stopped growing (`false`: it reached the cap).
     pub converged: bool,
+    /// The protagonist's mean return on the attacker's evaluation episodes under the best
+    /// constant attacker, which the attacker had to reach before it could stop (runs with
+    /// `robust.constant_attackers`).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub target_return: Option<f64>,
+    /// Its best evaluation reached that target.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub reached_target: Option<bool>,
 }
 
 impl From<&AttackerTraining> for AttackerReport {
     fn from(t: &AttackerTraining) -> Self {
+        let best = t
+            .evals
+            .iter()
+            .find(|e| e.env_step == t.best_env_step)
+            .map(|e| e.mean_return);
         Self {
             env_steps: t.env_steps,
             best_env_step: t.best_env_step,
             converged: t.converged,
+            target_return: t.target_return,
+            reached_target: t
+                .target_return
+                .zip(best)
+                .map(|(target, best)| best <= target),
         }
     }
 }
@@ -252,8 +270,8 @@ pub fn attack_csv(
         let _ = write!(
             out,
             ",{},{}",
-            attack_columns::mean_return(name),
-            attack_columns::std_err(name)
+            attack_columns::mean_return(&name),
+            attack_columns::std_err(&name)
         );
     }
     if exact.is_some() {

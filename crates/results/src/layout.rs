@@ -75,18 +75,43 @@ pub fn combination_dir_name(label: &str) -> String {
         .collect()
 }
 
+/// The names of the attack test's attackers, in `attack.csv`, summary.json, the time lines'
+/// file stems and every table column built from them.
+pub mod attackers {
+    /// No attacker: the protagonist alone.
+    pub const NONE: &str = "none";
+    /// A uniformly random action on the attacked steps.
+    pub const RANDOM: &str = "random";
+    /// The attacker trained against the frozen protagonist.
+    pub const TRAINED: &str = "trained";
+    /// Per seed, the stronger of the trained attacker and the best constant one.
+    pub const STRONGEST: &str = "strongest";
+    /// The prefix of the constant attackers' names.
+    pub const CONSTANT: &str = "constant-";
+
+    /// The attacker that plays action `action` on every attacked step.
+    pub fn constant(action: usize) -> String {
+        format!("{CONSTANT}{action}")
+    }
+
+    /// The action of a constant attacker's name.
+    pub fn constant_action(name: &str) -> Option<usize> {
+        name.strip_prefix(CONSTANT)?.parse().ok()
+    }
+}
+
 /// The file stem of a DBS time-line test: `timeline-<stimulation>`, plus
-/// `-<adversary>-p<P>` when attacked (`adversary` is `"none"` for no attacker).
+/// `-<adversary>-p<P>` when attacked (`adversary` is [`attackers::NONE`] for no attacker).
 pub fn timeline_stem(stimulation: &str, adversary: &str, p: f64) -> String {
     match adversary {
-        "none" => format!("timeline-{stimulation}"),
+        attackers::NONE => format!("timeline-{stimulation}"),
         adversary => format!("timeline-{stimulation}-{adversary}-p{p}"),
     }
 }
 
 /// [`ATTACK`] columns (after `seed`, `p`, `episodes`).
 pub mod attack_columns {
-    /// A seed's mean test return under `attacker` (`none`, `random`, `trained`).
+    /// A seed's mean test return under `attacker` (a [`super::attackers`] name).
     pub fn mean_return(attacker: &str) -> String {
         format!("{attacker}_return")
     }

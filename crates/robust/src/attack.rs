@@ -78,6 +78,9 @@ pub struct AttackerTraining {
     pub env_steps: u64,
     /// Stopped by the plateau rule (`false`: by the cap).
     pub converged: bool,
+    /// The protagonist's mean return on the evaluation episodes that the attacker had to
+    /// reach before it could stop (the best constant attacker's), if it had one.
+    pub target_return: Option<f64>,
 }
 
 /// Whether `current` (one return per episode) improves on `best` (the same episodes): the
@@ -95,14 +98,49 @@ pub enum Attacker {
     None,
     Random,
     Trained,
+    /// The same action on every attacked step (the simplest strong adversary of an env whose
+    /// actions act for a while, such as a DBS frequency).
+    Constant(usize),
+    /// Per lane, the stronger of the trained attacker and the best constant one, by the
+    /// attack test (see [`FinalTests`](crate::FinalTests)).
+    Strongest,
 }
 
 impl Attacker {
-    pub fn name(self) -> &'static str {
+    /// Its name in files ([`real_results::layout::attackers`]).
+    pub fn name(self) -> String {
+        use real_results::layout::attackers;
         match self {
-            Attacker::None => "none",
-            Attacker::Random => "random",
-            Attacker::Trained => "trained",
+            Attacker::None => attackers::NONE.into(),
+            Attacker::Random => attackers::RANDOM.into(),
+            Attacker::Trained => attackers::TRAINED.into(),
+            Attacker::Constant(action) => attackers::constant(action),
+            Attacker::Strongest => attackers::STRONGEST.into(),
+        }
+    }
+}
+
+/// Who attacks a test, with what it needs: the trained agent ([`Attacker::Trained`], and
+/// [`Attacker::Strongest`] where a lane has no stronger constant) and, for
+/// [`Attacker::Strongest`], each lane's constant action where that one is the stronger.
+pub struct Adversary<'a> {
+    pub attacker: Attacker,
+    pub trained: Option<&'a mut (dyn Agent + 'static)>,
+    pub strongest: &'a [Option<usize>],
+}
+
+impl<'a> Adversary<'a> {
+    /// No attacker.
+    pub fn none() -> Self {
+        Self::of(Attacker::None, None)
+    }
+
+    /// `attacker`, with the trained agent if there is one.
+    pub fn of(attacker: Attacker, trained: Option<&'a mut (dyn Agent + 'static)>) -> Self {
+        Self {
+            attacker,
+            trained,
+            strongest: &[],
         }
     }
 }
@@ -128,7 +166,9 @@ impl TestOutcome {
 
 /// Trains `attacker` on the PR-MDP with probability `p` against `protagonist`, which stays
 /// frozen and acts greedily, until every lane has stopped by `schedule`; the attacker ends
-/// with each lane's networks from its best evaluation. `on_progress` gets the step count
+/// with each lane's networks from its best evaluation. A lane with a target (`targets[lane]`,
+/// the protagonist's mean return on the evaluation episodes to reach) stops by the plateau
+/// rule only once its best evaluation has reached it. `on_progress` gets the step count
 /// every 100 steps. Returns how each lane trained.
 #[allow(clippy::too_many_arguments)]
 pub fn train_attacker<E: VecEnv + Clone>(
@@ -138,21 +178,23 @@ pub fn train_attacker<E: VecEnv + Clone>(
     seeds: &[u64],
     p: f64,
     schedule: AttackSchedule,
+    targets: &[Option<f64>],
     options: StepOptions,
     on_progress: &mut dyn FnMut(u64),
 ) -> Result<Vec<AttackerTraining>, RobustError> {
     attacker.set_bootstrap(options.rule.bootstrap(Actor::Adversary, p));
     let mut side = Side::new(env, seeds, p, DelayConfig::None, ATTACK_STREAMS, attacker)?;
     let mut scratch = Scratch::new(seeds.len(), env.observation_dim());
-    let mut training = vec![
-        AttackerTraining {
+    let target = |lane: usize| targets.get(lane).copied().flatten();
+    let mut training: Vec<AttackerTraining> = (0..seeds.len())
+        .map(|lane| AttackerTraining {
             evals: Vec::new(),
             best_env_step: 0,
             env_steps: 0,
             converged: false,
-        };
-        seeds.len()
-    ];
+            target_return: target(lane),
+        })
+        .collect();
     let mut best_returns: Vec<Option<Vec<f64>>> = vec![None; seeds.len()];
     let mut since_best = vec![0; seeds.len()];
     // Each lane's networks from its best evaluation so far.
@@ -207,7 +249,11 @@ pub fn train_attacker<E: VecEnv + Clone>(
                 updated.push(lane);
             } else {
                 since_best[lane] += 1;
-                lane_training.converged = since_best[lane] >= schedule.patience;
+                let best_mean = best_returns[lane]
+                    .as_deref()
+                    .map_or(f64::INFINITY, real_results::stats::mean);
+                let reached = target(lane).is_none_or(|t| best_mean <= t);
+                lane_training.converged = since_best[lane] >= schedule.patience && reached;
             }
         }
         if !updated.is_empty() {
@@ -233,19 +279,19 @@ pub fn train_attacker<E: VecEnv + Clone>(
 /// streams whatever the attacker, so conditions differ only by who takes over.
 pub fn test_protagonist<E: VecEnv + Clone>(
     protagonist: &mut dyn Agent,
-    attacker: Attacker,
-    trained: Option<&mut (dyn Agent + 'static)>,
+    adversary: Adversary,
     env: &E,
     seeds: &[u64],
     p: f64,
     episodes: usize,
 ) -> Result<Vec<TestOutcome>, RobustError> {
+    let attacker = adversary.attacker;
     let p = if attacker == Attacker::None { 0.0 } else { p };
     let mut random: Vec<_> = seeds
         .iter()
         .map(|&seed| stream(seed, "attack/random-adversary"))
         .collect();
-    let opponent = opponent(attacker, trained, &mut random)?;
+    let opponent = opponent(adversary, &mut random)?;
     let returns = attacked_returns(
         protagonist,
         opponent,
@@ -262,6 +308,35 @@ pub fn test_protagonist<E: VecEnv + Clone>(
             p,
             returns,
         })
+        .collect())
+}
+
+/// Per lane, the protagonist's mean return on the attacker's evaluation episodes (those
+/// [`train_attacker`] judges it on) under the constant attackers `actions`: the targets of
+/// [`train_attacker`].
+pub fn constant_targets<E: VecEnv + Clone>(
+    protagonist: &mut dyn Agent,
+    actions: &[usize],
+    env: &E,
+    seeds: &[u64],
+    schedule: AttackSchedule,
+) -> Result<Vec<f64>, RobustError> {
+    let opponent = Opponent::Fixed {
+        actions: actions.iter().map(|&a| Some(a)).collect(),
+        agent: None,
+    };
+    let returns = attacked_returns(
+        protagonist,
+        opponent,
+        env,
+        seeds,
+        schedule.eval_p,
+        schedule.eval_episodes,
+        &EVAL_STREAMS,
+    )?;
+    Ok(returns
+        .iter()
+        .map(|r| real_results::stats::mean(r))
         .collect())
 }
 
@@ -301,17 +376,38 @@ fn attacked_returns<E: VecEnv + Clone>(
 /// The [`Opponent`] that plays `attacker`: the random one draws from `random` (one stream
 /// per lane), the trained one is `trained`, which must then be given.
 pub(crate) fn opponent<'a>(
-    attacker: Attacker,
-    trained: Option<&'a mut (dyn Agent + 'static)>,
+    adversary: Adversary<'a>,
     random: &'a mut [StreamRng],
 ) -> Result<Opponent<'a>, RobustError> {
+    let Adversary {
+        attacker,
+        trained,
+        strongest,
+    } = adversary;
+    let missing = || RobustError::InvalidConfig {
+        key: "adversary".into(),
+        message: "a trained attacker was asked for but none was given".into(),
+    };
+    let lanes = random.len();
     match (attacker, trained) {
         (Attacker::None, _) => Ok(Opponent::None),
         (Attacker::Random, _) => Ok(Opponent::Uniform(random)),
         (Attacker::Trained, Some(agent)) => Ok(Opponent::Greedy(agent)),
-        (Attacker::Trained, None) => Err(RobustError::InvalidConfig {
-            key: "adversary".into(),
-            message: "a trained attacker was asked for but none was given".into(),
+        (Attacker::Trained, None) => Err(missing()),
+        (Attacker::Constant(action), _) => Ok(Opponent::Fixed {
+            actions: vec![Some(action); lanes],
+            agent: None,
         }),
+        (Attacker::Strongest, agent) => {
+            let actions = match strongest.is_empty() {
+                true => vec![None; lanes],
+                false => strongest.to_vec(),
+            };
+            if agent.is_none() && actions.iter().any(Option::is_none) {
+                return Err(missing());
+            }
+            let agent = agent.map(|a| a as &mut dyn Agent);
+            Ok(Opponent::Fixed { actions, agent })
+        }
     }
 }

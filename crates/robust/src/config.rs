@@ -107,6 +107,12 @@ pub struct RobustConfig {
     pub attack_train_p: Option<f64>,
     /// Test episodes per condition (no adversary, random adversary, trained adversary).
     pub test_episodes: usize,
+    /// Also test every constant attacker (each action played on every attacked step), train
+    /// the attacker until it does at least the best constant one's damage (or hits
+    /// `attack_env_steps`), and test the strongest of them per seed: the check that the
+    /// trained attacker is near the worst case where no exact oracle exists (DBS).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub constant_attackers: bool,
     /// How each learner of a PR-MDP (the protagonist and adversary of REAL, the attacker)
     /// learns from its phase: `"full_gap"` (executed actions, PR-MDP target) or
     /// `"proposed"` (its own proposals, max target); see ARCHITECTURE.md.
@@ -126,6 +132,7 @@ impl Default for RobustConfig {
             attack_patience: 5,
             attack_train_p: None,
             test_episodes: 100,
+            constant_attackers: false,
             learning_rule: LearningRule::FullGap,
         }
     }

@@ -8,7 +8,10 @@ use real_env::{DbsVecEnv, Env, EnvLanes, NChain, VecEnv, nchain_oracle};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::attack::{Attacker, AttackerTraining, TestOutcome, test_protagonist, train_attacker};
+use crate::attack::{
+    Adversary, Attacker, AttackerTraining, TestOutcome, constant_targets, test_protagonist,
+    train_attacker,
+};
 use crate::rollout::{StepOptions, agent_seeds};
 use crate::timeline::{Stimulation, TimelineReport, TimelineSpec, TimelineStep, dbs_timelines};
 use crate::{RobustConfig, RobustError};
@@ -44,7 +47,11 @@ pub struct FinalTests {
 }
 
 /// Trains the attacker (if the attack test has a budget), runs the attack test, then the env's
-/// own test; `on_attack_progress` gets the attacker's env steps every 100 steps.
+/// own test; `on_attack_progress` gets the attacker's env steps every 100 steps. With
+/// `robust.constant_attackers`, every constant attacker is tested first, the attacker trains
+/// until it reaches each lane's best constant one's damage (on its evaluation episodes) or
+/// its cap, and the strongest attacker of each lane (the trained one, or the best constant
+/// one where that did more damage on the test episodes) is tested too.
 pub fn final_tests<E: RunEnv>(
     setup: &FinalTestSetup,
     protagonist: &mut dyn Agent,
@@ -53,7 +60,13 @@ pub fn final_tests<E: RunEnv>(
     on_attack_progress: &mut dyn FnMut(u64),
 ) -> Result<FinalTests, RobustError> {
     let Some(robust) = setup.robust else {
-        let env_tests = env.final_test(&setup.timeline, 0.0, protagonist, None, seeds)?;
+        let env_tests = env.final_test(
+            &setup.timeline,
+            0.0,
+            protagonist,
+            Adversaries::none(),
+            seeds,
+        )?;
         return Ok(FinalTests {
             attacker: None,
             attack: Vec::new(),
@@ -61,30 +74,117 @@ pub fn final_tests<E: RunEnv>(
             env_tests,
         });
     };
-    let mut attacker =
-        train_fresh_attacker(setup, robust, protagonist, env, seeds, on_attack_progress)?;
-    let attack = attack_outcomes(
+    let (p, episodes) = (robust.p, robust.test_episodes);
+    let mut attackers = vec![Attacker::None, Attacker::Random];
+    if robust.constant_attackers {
+        attackers.extend((0..env.n_actions()).map(Attacker::Constant));
+    }
+    let mut attack = attack_outcomes(protagonist, &attackers, None, env, seeds, p, episodes)?;
+    // Each lane's best constant attacker: the lowest mean return.
+    let best_constant: Vec<Option<(usize, f64)>> = attack
+        .iter()
+        .map(|outcomes| {
+            outcomes
+                .iter()
+                .filter_map(|o| match o.attacker {
+                    Attacker::Constant(a) => Some((a, o.mean_return())),
+                    _ => None,
+                })
+                .min_by(|x, y| x.1.total_cmp(&y.1))
+        })
+        .collect();
+    let targets = match robust.constant_attackers && robust.attack_env_steps > 0 {
+        true => {
+            let actions: Vec<usize> = best_constant.iter().map(|b| b.map_or(0, |b| b.0)).collect();
+            constant_targets(protagonist, &actions, env, seeds, robust.attack_schedule())?
+                .into_iter()
+                .map(Some)
+                .collect()
+        }
+        false => Vec::new(),
+    };
+    let mut attacker = train_fresh_attacker(
+        setup,
+        robust,
         protagonist,
-        trained_agent(&mut attacker),
         env,
         seeds,
-        robust.p,
-        robust.test_episodes,
+        &targets,
+        on_attack_progress,
     )?;
+    if attacker.is_some() {
+        let trained = attack_outcomes(
+            protagonist,
+            &[Attacker::Trained],
+            trained_agent(&mut attacker),
+            env,
+            seeds,
+            p,
+            episodes,
+        )?;
+        for (lane, outcomes) in trained.into_iter().enumerate() {
+            attack[lane].extend(outcomes);
+        }
+    }
+    // The strongest attacker per lane: the best constant one where it beats the trained one.
+    let strongest: Vec<Option<usize>> = attack
+        .iter()
+        .zip(&best_constant)
+        .map(|(outcomes, best)| {
+            let trained = outcomes
+                .iter()
+                .find(|o| o.attacker == Attacker::Trained)
+                .map(TestOutcome::mean_return);
+            match (best, trained) {
+                (Some((action, c)), Some(t)) if *c < t => Some(*action),
+                (Some((action, _)), None) => Some(*action),
+                _ => None,
+            }
+        })
+        .collect();
+    if robust.constant_attackers {
+        for (lane, outcomes) in attack.iter_mut().enumerate() {
+            let source = match strongest[lane] {
+                Some(action) => Attacker::Constant(action),
+                None => Attacker::Trained,
+            };
+            if let Some(o) = outcomes.iter().find(|o| o.attacker == source).cloned() {
+                outcomes.push(TestOutcome {
+                    attacker: Attacker::Strongest,
+                    ..o
+                });
+            }
+        }
+    }
     let exact = env.exact_attack(robust.p, protagonist, trained_agent(&mut attacker))?;
-    let env_tests = env.final_test(
-        &setup.timeline,
-        robust.p,
-        protagonist,
-        trained_agent(&mut attacker),
-        seeds,
-    )?;
+    let adversaries = Adversaries {
+        trained: trained_agent(&mut attacker),
+        strongest: robust.constant_attackers.then_some(strongest.as_slice()),
+    };
+    let env_tests = env.final_test(&setup.timeline, robust.p, protagonist, adversaries, seeds)?;
     Ok(FinalTests {
         attacker,
         attack,
         exact,
         env_tests,
     })
+}
+
+/// The adversaries an env's own test after training faces: the trained attacker (if any)
+/// and, when constant attackers were tested, each lane's strongest (`Some(action)`: its best
+/// constant attacker beat the trained one).
+pub struct Adversaries<'a> {
+    pub trained: Option<&'a mut (dyn Agent + 'static)>,
+    pub strongest: Option<&'a [Option<usize>]>,
+}
+
+impl Adversaries<'_> {
+    pub fn none() -> Self {
+        Self {
+            trained: None,
+            strongest: None,
+        }
+    }
 }
 
 /// An attacker trained against the final protagonist, and how each lane trained.
@@ -108,6 +208,7 @@ pub fn train_fresh_attacker<E: VecEnv + Clone>(
     protagonist: &mut dyn Agent,
     env: &E,
     seeds: &[u64],
+    targets: &[Option<f64>],
     on_progress: &mut dyn FnMut(u64),
 ) -> Result<Option<TrainedAttacker>, RobustError> {
     if robust.attack_env_steps == 0 {
@@ -127,6 +228,7 @@ pub fn train_fresh_attacker<E: VecEnv + Clone>(
         seeds,
         robust.attack_train_p(),
         robust.attack_schedule(),
+        targets,
         StepOptions {
             rule: robust.learning_rule,
             bootstrap_on_truncation: setup.bootstrap_on_truncation,
@@ -139,10 +241,11 @@ pub fn train_fresh_attacker<E: VecEnv + Clone>(
     }))
 }
 
-/// The protagonist's test under no adversary, a random one and (if given) the trained one:
-/// per lane, one outcome per attacker.
+/// The protagonist's test under each of `attackers` (`trained` given where one is the
+/// trained attacker): per lane, one outcome per attacker, in their order.
 pub fn attack_outcomes<E: VecEnv + Clone>(
     protagonist: &mut dyn Agent,
+    attackers: &[Attacker],
     mut trained: Option<&mut (dyn Agent + 'static)>,
     env: &E,
     seeds: &[u64],
@@ -150,15 +253,10 @@ pub fn attack_outcomes<E: VecEnv + Clone>(
     episodes: usize,
 ) -> Result<Vec<Vec<TestOutcome>>, RobustError> {
     let mut per_lane = vec![Vec::new(); seeds.len()];
-    let mut attackers = vec![Attacker::None, Attacker::Random];
-    if trained.is_some() {
-        attackers.push(Attacker::Trained);
-    }
-    for attacker in attackers {
+    for &attacker in attackers {
         let outcomes = test_protagonist(
             protagonist,
-            attacker,
-            trained.as_deref_mut(),
+            Adversary::of(attacker, trained.as_deref_mut()),
             env,
             seeds,
             p,
@@ -214,14 +312,14 @@ pub trait RunEnv: VecEnv + Clone + Serialize + DeserializeOwned {
         Ok(None)
     }
 
-    /// Per lane, the env's own tests of the final protagonist, unattacked and (given an
-    /// `attacker`) attacked with probability `p`; none by default.
+    /// Per lane, the env's own tests of the final protagonist, unattacked and (given
+    /// `adversaries`) attacked with probability `p`; none by default.
     fn final_test(
         &self,
         _timeline: &TimelineSpec,
         _p: f64,
         _protagonist: &mut dyn Agent,
-        _attacker: Option<&mut (dyn Agent + 'static)>,
+        _adversaries: Adversaries,
         _seeds: &[u64],
     ) -> Result<Vec<Vec<LaneTimelines>>, RobustError> {
         Ok(Vec::new())
@@ -276,27 +374,38 @@ fn chain_policies(chain: &NChain, agent: &mut dyn Agent) -> Result<Vec<Vec<usize
     Ok(policies)
 }
 
-/// DBS: the Fig. 3 time lines of the final controller, unattacked and, for a run with a
-/// trained attacker, under it at `p`.
+/// DBS: the Fig. 3 time lines of the final controller, unattacked, under the trained attacker
+/// (if any) and under each lane's strongest (if constant attackers were tested), at `p`.
 impl RunEnv for DbsVecEnv {
     fn final_test(
         &self,
         timeline: &TimelineSpec,
         p: f64,
         protagonist: &mut dyn Agent,
-        mut attacker: Option<&mut (dyn Agent + 'static)>,
+        adversaries: Adversaries,
         seeds: &[u64],
     ) -> Result<Vec<Vec<LaneTimelines>>, RobustError> {
+        let Adversaries {
+            mut trained,
+            strongest,
+        } = adversaries;
         let mut per_lane: Vec<Vec<LaneTimelines>> = (0..seeds.len()).map(|_| Vec::new()).collect();
         let mut tests = vec![Attacker::None];
-        if attacker.is_some() {
+        if trained.is_some() {
             tests.push(Attacker::Trained);
         }
+        if strongest.is_some() {
+            tests.push(Attacker::Strongest);
+        }
         for who in tests {
+            let adversary = Adversary {
+                attacker: who,
+                trained: trained.as_deref_mut(),
+                strongest: strongest.unwrap_or(&[]),
+            };
             let timelines = dbs_timelines(
                 Stimulation::Controller(&mut *protagonist),
-                who,
-                attacker.as_deref_mut(),
+                adversary,
                 self,
                 seeds,
                 timeline,
@@ -306,7 +415,7 @@ impl RunEnv for DbsVecEnv {
                 let report = TimelineReport::new(
                     "agent",
                     who,
-                    who.name(),
+                    &who.name(),
                     p,
                     &seeds[lane..=lane],
                     std::slice::from_ref(&steps),

@@ -18,14 +18,14 @@ mod timeline;
 mod trainer;
 
 pub use attack::{
-    AttackSchedule, Attacker, AttackerEval, AttackerTraining, TestOutcome, test_protagonist,
-    train_attacker,
+    Adversary, AttackSchedule, Attacker, AttackerEval, AttackerTraining, TestOutcome,
+    test_protagonist, train_attacker,
 };
 pub use config::{DelayConfig, RobustConfig, TrainConfig};
 pub use delay::{DelayRecord, DelayedFeedback, Trajectory};
 pub use error::RobustError;
 pub use final_test::{
-    ExactAttack, FinalTestSetup, FinalTests, LaneTimelines, RunEnv, TrainedAttacker,
+    Adversaries, ExactAttack, FinalTestSetup, FinalTests, LaneTimelines, RunEnv, TrainedAttacker,
     attack_outcomes, final_tests, train_fresh_attacker,
 };
 pub use rollout::{LearningRule, Opponent, Side, StepOptions, agent_seeds, play_episodes};

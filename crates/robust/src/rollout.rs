@@ -315,6 +315,59 @@ pub enum Opponent<'a> {
     Uniform(&'a mut [StreamRng]),
     /// A trained adversary, acting greedily.
     Greedy(&'a mut dyn Agent),
+    /// Per lane a fixed action (`Some`), else `agent`'s greedy action.
+    Fixed {
+        actions: Vec<Option<usize>>,
+        agent: Option<&'a mut dyn Agent>,
+    },
+}
+
+impl Opponent<'_> {
+    /// Sets `actions[lane]` to the opponent's action in every lane it takes over
+    /// (`attacked`), from the observations `obs`; the other lanes keep what they hold. The
+    /// trained agent is asked only if some lane needs it, the random one draws only for the
+    /// lanes it takes over, so lanes stay independent.
+    pub(crate) fn act(
+        &mut self,
+        obs: &[f32],
+        attacked: &[bool],
+        actions: &mut [usize],
+        n_actions: usize,
+    ) -> Result<(), RobustError> {
+        match self {
+            Opponent::None => {}
+            Opponent::Greedy(agent) => {
+                if attacked.iter().any(|&a| a) {
+                    agent.act_greedy(obs, actions)?;
+                }
+            }
+            Opponent::Uniform(rngs) => {
+                for (lane, &a) in attacked.iter().enumerate() {
+                    if a {
+                        actions[lane] = rngs[lane].random_range(0..n_actions);
+                    }
+                }
+            }
+            Opponent::Fixed {
+                actions: fixed,
+                agent,
+            } => {
+                let needs_agent = attacked
+                    .iter()
+                    .zip(fixed.iter())
+                    .any(|(&a, f)| a && f.is_none());
+                if let (true, Some(agent)) = (needs_agent, agent) {
+                    agent.act_greedy(obs, actions)?;
+                }
+                for (lane, f) in fixed.iter().enumerate() {
+                    if let Some(action) = f {
+                        actions[lane] = *action;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// What test episodes gave, per lane.
@@ -347,6 +400,7 @@ pub fn play_episodes<V: VecEnv>(
     let mut returns = vec![vec![0.0; episodes]; lanes];
     let mut obs = vec![0.0; lanes * d];
     let (mut actions, mut adversary_actions) = (vec![0; lanes], vec![0; lanes]);
+    let mut attacked = vec![false; lanes];
     let mut mixed = vec![MixedStep::default(); lanes];
     for episode in 0..episodes {
         let mut running = vec![true; lanes];
@@ -359,25 +413,12 @@ pub fn play_episodes<V: VecEnv>(
         }
         while running.iter().any(|&r| r) {
             protagonist.act_greedy(&obs, &mut actions)?;
-            let attacked = !matches!(opponent, Opponent::None);
-            let mut adversary_needed = false;
-            for (lane, &running) in running.iter().enumerate() {
-                adversary_needed |= attacked && running && env.draw_actor(lane) == Actor::Adversary;
+            let any_opponent = !matches!(opponent, Opponent::None);
+            for lane in 0..lanes {
+                attacked[lane] =
+                    any_opponent && running[lane] && env.draw_actor(lane) == Actor::Adversary;
             }
-            match opponent {
-                Opponent::Greedy(adversary) if adversary_needed => {
-                    adversary.act_greedy(&obs, &mut adversary_actions)?
-                }
-                Opponent::Uniform(rngs) => {
-                    // Only the lanes it takes over draw, so lanes stay independent.
-                    for lane in 0..lanes {
-                        if running[lane] && env.draw_actor(lane) == Actor::Adversary {
-                            adversary_actions[lane] = rngs[lane].random_range(0..n_actions);
-                        }
-                    }
-                }
-                _ => {}
-            }
+            opponent.act(&obs, &attacked, &mut adversary_actions, n_actions)?;
             env.step(&actions, &adversary_actions, &running, &mut mixed)?;
             for lane in 0..lanes {
                 if !running[lane] {

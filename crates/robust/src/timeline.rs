@@ -10,15 +10,14 @@
 //! every attacker) is tested on the same networks: differences between them are paired.
 
 use rand::RngExt;
+use real_agent::Agent;
 use real_agent::rng::stream;
-use real_agent::{Agent, AgentError};
 use real_env::{DbsConfig, DbsVecEnv, LaneStep, VecEnv, action_frequency_hz};
 use real_results::layout;
 use real_results::stats::MeanSe;
 use serde::{Deserialize, Serialize};
 
-use crate::attack::{Attacker, opponent};
-use crate::rollout::Opponent;
+use crate::attack::{Adversary, Attacker, opponent};
 
 use crate::RobustError;
 
@@ -273,17 +272,16 @@ fn whole_steps(duration_ms: f64, step_ms: f64) -> Option<usize> {
 }
 
 /// Records `spec.episodes` time lines per seed of `env`'s model under `stimulation`, with
-/// `attacker` (`trained` must then be given) taking over with probability `p` while it is
-/// on. Returns the steps of every time line, per lane and episode.
+/// `adversary` taking over with probability `p` while it is on. Returns the steps of every time line, per lane and episode.
 pub fn dbs_timelines(
     mut stimulation: Stimulation,
-    attacker: Attacker,
-    trained: Option<&mut (dyn Agent + 'static)>,
+    adversary: Adversary,
     env: &DbsVecEnv,
     seeds: &[u64],
     spec: &TimelineSpec,
     p: f64,
 ) -> Result<Vec<Vec<Vec<TimelineStep>>>, RobustError> {
+    let attacker = adversary.attacker;
     let base = env.config();
     let (off_steps, on_steps) = spec.steps(base)?;
     if let Stimulation::Controller(agent) = &stimulation
@@ -312,7 +310,7 @@ pub fn dbs_timelines(
         .iter()
         .map(|&s| stream(s, "timeline/random-adversary"))
         .collect();
-    let mut opponent = opponent(attacker, trained, &mut random)?;
+    let mut opponent = opponent(adversary, &mut random)?;
     let p = if attacker == Attacker::None { 0.0 } else { p };
 
     let (lanes, d) = (seeds.len(), config.history_len);
@@ -340,7 +338,7 @@ pub fn dbs_timelines(
                 for (lane, coin) in coins.iter_mut().enumerate() {
                     attacked[lane] = p > 0.0 && coin.random::<f64>() < p;
                 }
-                adversary_actions(&mut opponent, &obs, &attacked, &mut other)?;
+                opponent.act(&obs, &attacked, &mut other, real_env::N_FREQUENCIES)?;
             }
             for (lane, frequency_hz) in frequencies_hz.iter_mut().enumerate() {
                 *frequency_hz = Some(match (&stimulation, on) {
@@ -370,27 +368,4 @@ pub fn dbs_timelines(
         }
     }
     Ok(timelines)
-}
-
-/// The attacker's actions for the lanes it takes over this step (the trained one is asked
-/// only if some lane needs it; the random one draws only for those lanes).
-fn adversary_actions(
-    opponent: &mut Opponent,
-    obs: &[f32],
-    attacked: &[bool],
-    actions: &mut [usize],
-) -> Result<(), AgentError> {
-    match opponent {
-        Opponent::None => {}
-        Opponent::Greedy(agent) if attacked.iter().any(|&a| a) => agent.act_greedy(obs, actions)?,
-        Opponent::Greedy(_) => {}
-        Opponent::Uniform(rngs) => {
-            for (lane, rng) in rngs.iter_mut().enumerate() {
-                if attacked[lane] {
-                    actions[lane] = rng.random_range(0..real_env::N_FREQUENCIES);
-                }
-            }
-        }
-    }
-    Ok(())
 }
