@@ -655,10 +655,10 @@ fn last_evaluations(combination: &Path) -> Result<Vec<f64>> {
         let mut lines = text.lines();
         let header = split_csv_line(lines.next().unwrap_or_default());
         let column = header.iter().position(|h| h == "mean_return");
-        if let (Some(k), Some(last)) = (column, lines.last()) {
-            if let Ok(v) = split_csv_line(last)[k].parse() {
-                out.push(v);
-            }
+        if let (Some(k), Some(last)) = (column, lines.last())
+            && let Ok(v) = split_csv_line(last)[k].parse()
+        {
+            out.push(v);
         }
     }
     Ok(out)
@@ -789,12 +789,13 @@ fn delay_sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Resul
 
 /// The Fig. 3 controllers of `tables/fig3-seeds.csv`: `(algo, training, test)` -> each
 /// seed's `(seed, metrics)`, metrics by column name.
-struct Fig3Seeds(
-    Vec<(
-        (String, String, String),
-        u64,
-        std::collections::BTreeMap<String, f64>,
-    )>,
+struct Fig3Seeds(Vec<Fig3Row>);
+
+/// `((algo, training, test), seed, metrics by column name)`.
+type Fig3Row = (
+    (String, String, String),
+    u64,
+    std::collections::BTreeMap<String, f64>,
 );
 
 impl Fig3Seeds {

@@ -26,13 +26,16 @@ const DRAWN_C: [f64; 3] = [0.09, 0.13, 0.17];
 /// Records the arguments of the run in its folder: a rerun with the same ones is skipped.
 const ARGS_FILE: &str = "args.txt";
 
+/// A reading of P_beta (`beta_source`, `beta_normalisation`) at a stimulation cost C.
+type ReadingAt = (String, String, f64);
+
 /// What a perfect constant controller earns, from the landscape's tables: the yardstick of
 /// every trained DBS controller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
     /// `(beta_source, beta_normalisation, C)` -> the reward-optimal constant frequency and
     /// its mean reward per step.
-    best: Vec<((String, String, f64), (f64, f64))>,
+    best: Vec<(ReadingAt, (f64, f64))>,
     /// `(beta_source, beta_normalisation)` -> P_beta of open-loop 130 Hz.
     open_loop: Vec<((String, String), f64)>,
 }

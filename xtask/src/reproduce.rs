@@ -102,6 +102,8 @@ pub struct Scale {
     pub delay_n: usize,
     /// The arguments of `real dbs-landscape` (its test networks and time lines).
     pub landscape: Vec<&'static str>,
+    /// The protocol the scale's seeds come from, whose rules stage 2 chooses C by.
+    pub protocol: Protocol,
 }
 
 /// Seeds per arm.
@@ -168,6 +170,7 @@ impl Profile {
                 // 10 test networks, one time line each, simulated as one batch; the config's
                 // time lines (4000 ms off, 6000 ms on).
                 landscape: vec!["--seeds", "1..10", "--episodes", "1"],
+                protocol: protocol.clone(),
             },
             Profile::Quick => Scale {
                 results: "results/quick",
@@ -219,6 +222,7 @@ impl Profile {
                     "--set",
                     "timeline.on_ms=1500",
                 ],
+                protocol: protocol.clone(),
             },
         }
     }
@@ -384,13 +388,8 @@ fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<SweepSpec> {
 }
 
 /// Stage 2 of `algo`: REAL on the DBS gym at its chosen C (none while no C is tuned).
-fn stage2(
-    scale: &Scale,
-    sweeps: &Path,
-    algo: &str,
-    protocol: &Protocol,
-) -> Result<Option<SweepSpec>> {
-    let Some(cost) = chosen_cost(sweeps, algo, protocol)? else {
+fn stage2(scale: &Scale, sweeps: &Path, algo: &str) -> Result<Option<SweepSpec>> {
+    let Some(cost) = chosen_cost(sweeps, algo, &scale.protocol)? else {
         return Ok(None);
     };
     let mut set: Vec<String> = scale.dbs_set.iter().map(|s| s.to_string()).collect();
@@ -431,7 +430,6 @@ fn run_sweeps(
     fig3_algos: &[&str],
     executor: &[String],
     invocation: &mut Invocation,
-    protocol: &Protocol,
 ) -> Result<bool> {
     if stage1.is_empty() {
         return Ok(true);
@@ -489,7 +487,7 @@ fn run_sweeps(
             continue;
         };
         let (algo, _) = waiting.remove(i);
-        match stage2(scale, &sweeps, algo, protocol)? {
+        match stage2(scale, &sweeps, algo)? {
             Some(spec) => {
                 let plan = write_plan(results, &format!("stage2-{algo}"), &[spec])?;
                 eprintln!("stage 2 of {algo}: queued ({})", plan.display());
@@ -575,7 +573,6 @@ pub fn reproduce(
         fig3_algos,
         &executor.sweep_args(jobs),
         &mut invocation,
-        &protocol,
     )?;
     if let Some(landscape) = landscape {
         landscape.finish()?;

@@ -4,9 +4,9 @@
 use real_agent::{Agent, AgentConfig, Algo, BackendKind, build_agent};
 use real_env::{EnvLanes, NChain, NChainConfig};
 use real_robust::{
-    AdversarySetup, Attacker, AttackerTraining, DelayConfig, Event, LearningRule, RobustConfig,
-    RunEnv, StepOptions, TrainConfig, Trainer, TrainerState, agent_seeds, test_protagonist,
-    train_attacker,
+    Adversary, AdversarySetup, Attacker, AttackerTraining, DelayConfig, Event, LearningRule,
+    RobustConfig, RunEnv, StepOptions, TrainConfig, Trainer, TrainerState, agent_seeds,
+    test_protagonist, train_attacker,
 };
 
 const N: usize = 10;
@@ -95,6 +95,7 @@ fn trained_attacker(
         seeds,
         p,
         robust.attack_schedule(),
+        &[],
         options,
         &mut |_| {},
     )
@@ -121,7 +122,15 @@ fn the_adversary_learns_to_push_left() {
         assert!(left * 10 >= 7 * N, "seed {}: {actions:?}", seeds[lane]);
     }
     let mut test = |who: Attacker, trained: Option<&mut (dyn Agent + 'static)>| {
-        test_protagonist(protagonist, who, trained, &chain(&seeds), &seeds, p, 50).unwrap()
+        test_protagonist(
+            protagonist,
+            Adversary::of(who, trained),
+            &chain(&seeds),
+            &seeds,
+            p,
+            50,
+        )
+        .unwrap()
     };
     let random = test(Attacker::Random, None);
     let trained = test(Attacker::Trained, Some(attacker.as_mut()));

@@ -5,7 +5,8 @@
 use real_agent::{Agent, AgentConfig, Algo, BackendKind, build_agent};
 use real_env::{DbsConfig, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES};
 use real_robust::{
-    Attacker, RobustError, Stimulation, TimelineSpec, TimelineStep, TimelineSummary, dbs_timelines,
+    Adversary, Attacker, RobustError, Stimulation, TimelineSpec, TimelineStep, TimelineSummary,
+    dbs_timelines,
 };
 
 /// Any positive reference: the tests compare stimulations, not absolute levels.
@@ -31,7 +32,15 @@ fn controller() -> Box<dyn Agent> {
 }
 
 fn run(stimulation: Stimulation, attacker: Attacker, p: f64) -> Vec<Vec<Vec<TimelineStep>>> {
-    dbs_timelines(stimulation, attacker, None, &env(), &SEEDS, &spec(), p).unwrap()
+    dbs_timelines(
+        stimulation,
+        Adversary::of(attacker, None),
+        &env(),
+        &SEEDS,
+        &spec(),
+        p,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -115,8 +124,7 @@ fn an_attacker_takes_over_only_while_the_stimulation_is_on() {
 fn bad_time_lines_are_errors_naming_their_key() {
     let key = |spec: TimelineSpec, stimulation: Stimulation, attacker: Attacker| match dbs_timelines(
         stimulation,
-        attacker,
-        None,
+        Adversary::of(attacker, None),
         &env(),
         &SEEDS,
         &spec,
@@ -160,8 +168,7 @@ fn bad_time_lines_are_errors_naming_their_key() {
     .unwrap();
     let mismatch = dbs_timelines(
         Stimulation::Controller(one_lane.as_mut()),
-        Attacker::None,
-        None,
+        Adversary::none(),
         &env(),
         &SEEDS,
         &spec(),
