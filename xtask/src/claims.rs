@@ -131,7 +131,7 @@ pub fn sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Result<
     }
     out.extend(delay_sentences(results, delay_n, protocol)?);
     out.extend(fig3_sentences(results, protocol)?);
-    for (_, folder, _, description) in crate::reproduce::FIG3_READINGS {
+    for (_, folder, _, description) in crate::experiments::FIG3_READINGS {
         let reading = fig3_sentences(&results.join(folder), protocol)?;
         if reading.is_empty() {
             out.push(Sentence::plain(format!(
@@ -158,7 +158,7 @@ pub fn sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Result<
 }
 
 /// The sentences of the results folder of Fig. 3 under another reading of P_beta
-/// ([`crate::reproduce::FIG3_READINGS`]), described by `description`.
+/// ([`crate::experiments::FIG3_READINGS`]), described by `description`.
 pub fn reading_sentences(
     results: &Path,
     description: &str,

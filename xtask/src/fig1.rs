@@ -17,8 +17,8 @@ use real_results::proportions::{
 };
 use real_results::stats::{MeanSe, pooled_iqm};
 
+use crate::experiments::fig1_sweep;
 use crate::protocol::Protocol;
-use crate::reproduce::fig1_sweep;
 use crate::tables::{CHAIN_LENGTH, combination_dir, seed_attacks, split_csv_line, write_table};
 
 /// How a protagonist was trained.

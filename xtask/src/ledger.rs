@@ -161,18 +161,8 @@ pub fn current(entries: &[Entry]) -> &[Entry] {
 /// CPU seconds of this process and of its children that have ended and been waited for
 /// (with theirs, recursively: a sweep waits for its training runs).
 pub fn cpu_s() -> f64 {
-    let usage = |who: libc::c_int| {
-        // SAFETY: getrusage writes into the zeroed struct we own.
-        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-        match unsafe { libc::getrusage(who, &mut usage) } {
-            0 => {
-                let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-                secs(usage.ru_utime) + secs(usage.ru_stime)
-            }
-            _ => f64::NAN,
-        }
-    };
-    usage(libc::RUSAGE_SELF) + usage(libc::RUSAGE_CHILDREN)
+    use real_results::stable::usage;
+    usage(libc::RUSAGE_SELF).0 + usage(libc::RUSAGE_CHILDREN).0
 }
 
 /// CPU seconds of the running process `pid` and of its children that have ended and been

@@ -2,6 +2,7 @@
 
 mod claims;
 mod dbs_study;
+mod experiments;
 mod fig1;
 mod fig3;
 mod figures;
@@ -87,7 +88,7 @@ enum Task {
         /// Run only one experiment (the figures of the others are still drawn from what
         /// exists).
         #[arg(long, value_enum)]
-        only: Option<reproduce::Only>,
+        only: Option<experiments::Only>,
         #[command(flatten)]
         executor: reproduce::ExecutorArgs,
     },
@@ -100,7 +101,7 @@ fn main() -> Result<()> {
         Task::Fig1Table { algos } => {
             let results = repo().join("results");
             let protocol = protocol::Protocol::load(&repo())?;
-            for (prefix, _, _) in reproduce::FIG1_SETTINGS {
+            for (prefix, _, _) in experiments::FIG1_SETTINGS {
                 fig1_tables(&results, prefix, &algos, &FIG1_NS, &protocol)?;
             }
             Ok(())
@@ -127,7 +128,7 @@ const FIG1_NS: [usize; 3] = [25, 50, 75];
 const SWITCH_ON_MS: f64 = 4000.0;
 
 /// Writes `tables/<prefix>-seeds.csv` and `tables/<prefix>.csv` from the sweeps of the Fig. 1
-/// experiment `prefix` ([`reproduce::FIG1_SETTINGS`]); none when none of its runs exist, so
+/// experiment `prefix` ([`experiments::FIG1_SETTINGS`]); none when none of its runs exist, so
 /// tables committed from another machine's runs stay.
 fn fig1_tables(
     results: &Path,
@@ -152,7 +153,7 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let (fig1_algos, fig3_algos) = (owned(&FIG1_ALGOS), owned(&FIG3_ALGOS));
     let protocol = protocol::Protocol::load(&repo())?;
-    for (prefix, _, _) in reproduce::FIG1_SETTINGS {
+    for (prefix, _, _) in experiments::FIG1_SETTINGS {
         fig1_tables(results, prefix, &fig1_algos, ns, &protocol)?;
     }
     let choices = fig3::fig3_table(results, &fig3_algos, &protocol)?;

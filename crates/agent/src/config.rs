@@ -1,15 +1,64 @@
 //! The `[agent]` section of a run config: what every value-based strategy shares, plus one
 //! sub-table per strategy for what is particular to it.
 
+use std::fmt::Debug;
+
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{AgentError, invalid, require};
-use crate::strategy::{Strategy, StrategyConfig, with_strategies};
+use crate::optim::AdamSgldConfig;
 
-/// [`Algo`] and [`AgentConfig`] from the strategy registry (`strategy/mod.rs`): a variant and
-/// a sub-table per strategy; the fields every value-based strategy shares are written here.
+/// The registry: every strategy, once, as `Variant key: Type(Config)`. `key` is the `algo`
+/// value in configs, the `[agent.<key>]` sub-table and the module under `strategy/`; `Type`
+/// implements `Strategy` (`strategy/mod.rs`) with `Config`, its sub-table, as its config; this module expands the list into [`Algo`] and [`AgentConfig`]'s sub-tables,
+/// `strategy/mod.rs` into the strategy modules and `build_agent`. Adding a strategy is its
+/// file, its sub-table's type below (or an existing one) and one line here.
+macro_rules! with_strategies {
+    ($then:ident) => {
+        $then! {
+            /// DQN with epsilon-greedy exploration (Mnih et al. 2013).
+            Dqn dqn: Dqn(DqnConfig),
+            /// Adam LMCDQN: greedy on a Q-network sampled by Adam SGLD (Ishfaq et al. 2024).
+            Lmcdqn lmcdqn: AdamLmcDqn(LmcdqnConfig),
+            /// Bootstrapped DQN: K masked heads, one per episode (Osband et al. 2016).
+            Bootstrapped bootstrapped: BootstrappedDqn(BootstrappedConfig),
+            /// NoisyNet DQN: factorised Gaussian noisy layers (Fortunato et al. 2018).
+            Noisynet noisynet: NoisyNetDqn(NoisyNetConfig),
+            /// DQN with perturbed-history exploration: M reward-perturbed copies (Ishfaq et
+            /// al. 2021).
+            Phe phe: Phe(PheConfig),
+        }
+    };
+}
+pub(crate) use with_strategies;
+
+/// A strategy's sub-table of `[agent]`: serialisable, with defaults, range-checked.
+pub trait StrategyConfig:
+    Debug + Clone + PartialEq + Default + Serialize + DeserializeOwned
+{
+    /// The strategy's default `agent.grad_steps` (J of paper Algorithm 2 when `train_every`
+    /// is 1).
+    const DEFAULT_GRAD_STEPS: u64 = 1;
+
+    /// Checks ranges; keys are relative to the sub-table.
+    fn validate(&self) -> Result<(), AgentError>;
+}
+
+/// [`Algo`] and [`AgentConfig`] from the strategy registry ([`with_strategies`]): a variant
+/// and a sub-table per strategy; the fields every value-based strategy shares are written
+/// here. The expansion is, for the registry's five strategies:
+///
+/// ```text
+/// pub enum Algo { Dqn, Lmcdqn, Bootstrapped, Noisynet, Phe }
+/// pub struct AgentConfig {
+///     pub algo: Algo, pub hidden: Vec<usize>, pub lr: f64, ... (the shared fields),
+///     pub dqn: DqnConfig, pub lmcdqn: LmcdqnConfig, pub bootstrapped: BootstrappedConfig,
+///     pub noisynet: NoisyNetConfig, pub phe: PheConfig,
+/// }
+/// ```
 macro_rules! agent_config {
-    ($( $(#[$doc:meta])* $variant:ident $key:ident: $strategy:ident, )*) => {
+    ($( $(#[$doc:meta])* $variant:ident $key:ident: $strategy:ident($config:ident), )*) => {
         /// The exploration strategy.
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
         #[serde(rename_all = "lowercase")]
@@ -28,7 +77,7 @@ macro_rules! agent_config {
             /// The strategy's default `agent.grad_steps`.
             fn default_grad_steps(self) -> u64 {
                 match self {
-                    $( Algo::$variant => <crate::strategy::$strategy as Strategy>::DEFAULT_GRAD_STEPS, )*
+                    $( Algo::$variant => <$config as StrategyConfig>::DEFAULT_GRAD_STEPS, )*
                 }
             }
         }
@@ -79,7 +128,7 @@ macro_rules! agent_config {
                 /// The sub-table of this strategy:
                 $(#[$doc])*
                 #[serde(default)]
-                pub $key: <crate::strategy::$strategy as Strategy>::Config,
+                pub $key: $config,
             )*
         }
 
@@ -118,6 +167,135 @@ macro_rules! agent_config {
     };
 }
 with_strategies!(agent_config);
+
+/// DQN's epsilon schedule (reference: LinearEpsilonGreedy, 1.0 -> 0.01 over 1000 steps).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DqnConfig {
+    pub epsilon_start: f64,
+    pub epsilon_end: f64,
+    /// Env steps over which epsilon falls from start to end.
+    pub epsilon_decay_steps: u64,
+}
+
+impl Default for DqnConfig {
+    fn default() -> Self {
+        Self {
+            epsilon_start: 1.0,
+            epsilon_end: 0.01,
+            epsilon_decay_steps: 1000,
+        }
+    }
+}
+
+impl StrategyConfig for DqnConfig {
+    fn validate(&self) -> Result<(), AgentError> {
+        for (key, value) in [
+            ("epsilon_start", self.epsilon_start),
+            ("epsilon_end", self.epsilon_end),
+        ] {
+            require((0.0..=1.0).contains(&value), key, "in [0, 1]", value)?;
+        }
+        Ok(())
+    }
+}
+
+/// The `[agent.lmcdqn]` table: the hyperparameters of Adam SGLD (paper Algorithm 2), the
+/// optimizer whose noise makes the Q-network an approximate posterior sample.
+pub type LmcdqnConfig = AdamSgldConfig;
+
+impl StrategyConfig for LmcdqnConfig {
+    /// J of paper Algorithm 2: Adam SGLD takes several noisy steps per env step, as the
+    /// reference's `update_num` does.
+    const DEFAULT_GRAD_STEPS: u64 = 4;
+
+    fn validate(&self) -> Result<(), AgentError> {
+        AdamSgldConfig::validate(self)
+    }
+}
+
+/// The `[agent.bootstrapped]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BootstrappedConfig {
+    /// Number of heads K (10, as Osband et al. 2016 use; the reference sweeps 1, 2, 4, 8).
+    pub n_heads: usize,
+    /// Probability that a head trains on a transition (Osband et al. 2016 use 0.5 on their
+    /// chain; 1 trains every head on every transition, as the Explorer reference does).
+    pub p_mask: f64,
+}
+
+impl Default for BootstrappedConfig {
+    fn default() -> Self {
+        Self {
+            n_heads: 10,
+            p_mask: 0.5,
+        }
+    }
+}
+
+impl StrategyConfig for BootstrappedConfig {
+    fn validate(&self) -> Result<(), AgentError> {
+        require(self.n_heads >= 1, "n_heads", ">= 1", self.n_heads)?;
+        let p = self.p_mask;
+        require(p > 0.0 && p <= 1.0, "p_mask", "in (0, 1]", p)
+    }
+}
+
+/// The `[agent.noisynet]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoisyNetConfig {
+    /// Initial noise scale: sigma starts at `sigma0 / sqrt(fan_in)` (Fortunato et al.'s
+    /// factorised default 0.5).
+    pub sigma0: f64,
+}
+
+impl Default for NoisyNetConfig {
+    fn default() -> Self {
+        Self { sigma0: 0.5 }
+    }
+}
+
+impl StrategyConfig for NoisyNetConfig {
+    fn validate(&self) -> Result<(), AgentError> {
+        let sigma0 = self.sigma0;
+        require(
+            sigma0 >= 0.0 && sigma0.is_finite(),
+            "sigma0",
+            ">= 0",
+            sigma0,
+        )
+    }
+}
+
+/// The `[agent.phe]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PheConfig {
+    /// Number of perturbed copies M (4; the reference sweeps 1, 2, 4, 8).
+    pub n_copies: usize,
+    /// Standard deviation of the reward perturbations (the reference's `noise_std`; 0.01
+    /// from an N = 25 sweep over 0.01, 0.1, 1).
+    pub sigma: f64,
+}
+
+impl Default for PheConfig {
+    fn default() -> Self {
+        Self {
+            n_copies: 4,
+            sigma: 0.01,
+        }
+    }
+}
+
+impl StrategyConfig for PheConfig {
+    fn validate(&self) -> Result<(), AgentError> {
+        require(self.n_copies >= 1, "n_copies", ">= 1", self.n_copies)?;
+        let sigma = self.sigma;
+        require(sigma >= 0.0 && sigma.is_finite(), "sigma", ">= 0", sigma)
+    }
+}
 
 mod defaults {
     pub fn hidden() -> Vec<usize> {

@@ -9,13 +9,8 @@
 //! and a rounded product then a rounded sum elsewhere. Its epilogue, `alpha * ab` or
 //! `alpha * ab + 0` with `alpha = 1`, changes nothing: an accumulator that starts at +0 never
 //! holds -0. So the products are identical, which the tests check against `general_mat_mul`
-//! on every shape the networks use.
-//!
-//! Tried and not kept: the same loops in 512-bit registers where the CPU has AVX-512F (the
-//! same fused terms per element, so the same bits). Pinned side by side on this project's
-//! 2-core machine, one seed of Adam LMCDQN (10^5 steps) took 12.9 CPU-s against 12.0 for
-//! these 256-bit loops, and ten seeds were no faster; the machine seems to gain nothing from
-//! the wider multiply-adds, and pays for them in clock.
+//! on every shape the networks use. (Wider, 512-bit versions were tried and were slower:
+//! `docs/performance-log.md`.)
 
 use std::mem::MaybeUninit;
 

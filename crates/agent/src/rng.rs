@@ -12,11 +12,10 @@ use rand::SeedableRng;
 use rand_xoshiro::SplitMix64;
 pub use rand_xoshiro::Xoshiro256PlusPlus as StreamRng;
 
-/// FNV-1a: a stable hash, so stream ids do not change between builds or platforms.
+/// A stream's id: the stable hash of its name, so ids do not change between builds or
+/// platforms.
 fn stream_id(name: &str) -> u64 {
-    name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
+    real_results::stable::fnv1a(name.bytes())
 }
 
 /// The stream `name` of the run with seed `seed`: the seed is scrambled by SplitMix64, mixed

@@ -315,18 +315,9 @@ pub fn delays_csv(log: &[(Actor, DelayRecord)]) -> String {
     out
 }
 
-/// CPU seconds and peak resident memory of this process.
+/// CPU seconds and peak resident memory (MB) of this process.
 pub fn process_usage() -> (f64, f64) {
-    // SAFETY: getrusage writes into the zeroed struct we own.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let ok = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) } == 0;
-    if !ok {
-        return (f64::NAN, f64::NAN);
-    }
-    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    let cpu = secs(usage.ru_utime) + secs(usage.ru_stime);
-    // ru_maxrss is in kilobytes on Linux.
-    (cpu, usage.ru_maxrss as f64 / 1024.0)
+    real_results::stable::usage(libc::RUSAGE_SELF)
 }
 
 /// Writes `<stem>.csv` (the steps of `timelines`, per seed and episode) and `<stem>.json`

@@ -3,13 +3,8 @@
 //! reports the time of the whole batch; divide by the batch size for the time per
 //! network-second.
 //!
-//! Targets (issue 15), on an idle machine: `one_network_1s` at most 0.05 s, and at most
-//! 0.03 s per network-second in a batch of 10 or more (`batch_of_10_1s` at most 0.3 s,
-//! `batch_of_16_1s` at most 0.48 s); not reached yet. On the 2-core dev machine (Xeon,
-//! AVX-512), idle, pinned to one core: 0.076 s for one network, 0.041 s and 0.039 s per
-//! network-second in batches of 10 and 16. The kernel's measured throughput floor there is
-//! about 0.026 s per network-second in a batch and 0.041 s for one network (see the module
-//! documentation of `bgm/network.rs`).
+//! The figures measured with it, and the targets they were measured against, are in
+//! `docs/performance-log.md`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use real_env::bgm::{

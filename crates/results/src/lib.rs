@@ -14,4 +14,5 @@ pub mod layout;
 pub mod means;
 pub mod multiplicity;
 pub mod proportions;
+pub mod stable;
 pub mod stats;

@@ -6,7 +6,6 @@
 //! give a point interval and a p-value of 0 if the means differ, 1 if they do not.
 
 use crate::dist;
-use crate::stats::mean;
 
 /// A mean (or a difference of means) with its interval, standard error, degrees of freedom
 /// and the two-sided p-value of "it is 0".
@@ -53,9 +52,24 @@ impl TEstimate {
     }
 }
 
+/// The arithmetic mean (NaN for no values).
+pub fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len() as f64
+}
+
+/// The sample variance, n - 1 in the denominator (for at least two values).
 fn variance(values: &[f64]) -> f64 {
     let m = mean(values);
     values.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (values.len() - 1) as f64
+}
+
+/// The standard error of the mean: the sample standard deviation over sqrt(n); 0 for fewer
+/// than two values.
+pub fn standard_error(values: &[f64]) -> f64 {
+    match values.len() {
+        0 | 1 => 0.0,
+        n => (variance(values) / n as f64).sqrt(),
+    }
 }
 
 /// Student's t interval of the mean of `values` at `level` (and the test of mean 0); `None`

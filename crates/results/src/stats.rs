@@ -112,20 +112,7 @@ fn t_ci95(values: &[f64]) -> (f64, f64) {
     crate::means::t_interval(values, 0.95).map_or((values[0], values[0]), |t| (t.low, t.high))
 }
 
-pub fn mean(values: &[f64]) -> f64 {
-    values.iter().sum::<f64>() / values.len() as f64
-}
-
-/// Sample standard deviation (n - 1 in the denominator) over sqrt(n).
-pub fn standard_error(values: &[f64]) -> f64 {
-    let n = values.len();
-    if n < 2 {
-        return 0.0;
-    }
-    let m = mean(values);
-    let var = values.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64;
-    (var / n as f64).sqrt()
-}
+pub use crate::means::{mean, standard_error};
 
 /// Mean of the values left after dropping the lowest and highest `floor(n / 4)` (scipy's
 /// `trim_mean(x, 0.25)`, which rliable's IQM uses).

@@ -18,15 +18,12 @@
 //! once through the public sampler ([`Ziggurat::recover`]) and then checked by drawing normals
 //! both ways; if anything disagrees, every draw goes through rand_distr.
 //!
-//! One lane at a time, drawing takes about six cycles a normal, a fifth of a ten-seed Adam
-//! LMCDQN run (perf). Where the CPU has AVX-512, groups of three to eight lanes run side by
-//! side in 512-bit registers (`eight_lanes`): the fast path on eight candidates with gathered
-//! table entries, a rejected lane finished by rand_distr on the spot. Per normal, in CPU time
-//! on this project's 2-core machine: 1.75 ns for eight lanes against 2.5 ns one at a time,
-//! 2.1 against 2.6 ns for ten (eight, then two alone). The gathers and the rejections are
-//! most of it: without rejections the eight-lane loop takes 0.8 ns, and each rejection costs
-//! a branch miss behind two gathers' latency. (A four-lane AVX2 version, tried before, cut
-//! the function's share of a profile from 22% to 17% but not the run's time.)
+//! Where the CPU has AVX-512, groups of three to eight lanes run side by side in 512-bit
+//! registers (`eight_lanes`): the fast path on eight candidates with gathered table entries,
+//! a rejected lane finished by rand_distr on the spot. Every lane draws one normal per
+//! iteration, so the lanes stay in lockstep and each stream is consumed as one lane alone
+//! consumes it. (Measurements, and a four-lane AVX2 version that did not pay:
+//! `docs/performance-log.md`.)
 
 use std::convert::Infallible;
 use std::sync::OnceLock;

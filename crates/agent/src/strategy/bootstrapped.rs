@@ -10,48 +10,19 @@
 //! - Evaluation: majority vote of the heads' greedy actions, ties to the lowest action.
 
 use rand::RngExt;
-use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
-use crate::config::AgentConfig;
-use crate::error::{AgentError, require};
+use crate::config::{AgentConfig, BootstrappedConfig};
+use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
 use crate::rng::{StreamRng, stream};
-use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
+use crate::strategy::{Agent, Strategy, torch_adam};
 use crate::td::Ensemble;
 
 const MASK_STREAM: &str = "bootstrap-mask";
 const HEAD_STREAM: &str = "episode-head";
 const HEAD_VALUE: &str = "episode-head";
-
-/// The `[agent.bootstrapped]` table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BootstrappedConfig {
-    /// Number of heads K (10, as Osband et al. 2016 use; the reference sweeps 1, 2, 4, 8).
-    pub n_heads: usize,
-    /// Probability that a head trains on a transition (Osband et al. 2016 use 0.5 on their
-    /// chain; 1 trains every head on every transition, as the Explorer reference does).
-    pub p_mask: f64,
-}
-
-impl Default for BootstrappedConfig {
-    fn default() -> Self {
-        Self {
-            n_heads: 10,
-            p_mask: 0.5,
-        }
-    }
-}
-
-impl StrategyConfig for BootstrappedConfig {
-    fn validate(&self) -> Result<(), AgentError> {
-        require(self.n_heads >= 1, "n_heads", ">= 1", self.n_heads)?;
-        let p = self.p_mask;
-        require(p > 0.0 && p <= 1.0, "p_mask", "in (0, 1]", p)
-    }
-}
 
 /// The Bootstrapped DQN agent.
 pub struct BootstrappedDqn {
@@ -184,6 +155,7 @@ impl Agent for BootstrappedDqn {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::StrategyConfig;
     use crate::config::Algo;
 
     fn agent(p_mask: f64, seeds: &[u64]) -> BootstrappedDqn {

@@ -6,55 +6,21 @@
 //! defaults epsilon has reached 0.01 when the random phase ends).
 
 use rand::RngExt;
-use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
-use crate::config::AgentConfig;
-use crate::error::{AgentError, require};
+use crate::config::{AgentConfig, DqnConfig};
+use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
-use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
+use crate::strategy::{Agent, Strategy, torch_adam};
 
-/// DQN's epsilon schedule (reference: LinearEpsilonGreedy, 1.0 -> 0.01 over 1000 steps).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DqnConfig {
-    pub epsilon_start: f64,
-    pub epsilon_end: f64,
-    /// Env steps over which epsilon falls from start to end.
-    pub epsilon_decay_steps: u64,
-}
-
-impl Default for DqnConfig {
-    fn default() -> Self {
-        Self {
-            epsilon_start: 1.0,
-            epsilon_end: 0.01,
-            epsilon_decay_steps: 1000,
-        }
+/// Epsilon after `step` env steps: linear from `epsilon_start` to `epsilon_end` over
+/// `epsilon_decay_steps`, then flat.
+pub fn epsilon(schedule: &DqnConfig, step: u64) -> f64 {
+    if step >= schedule.epsilon_decay_steps {
+        return schedule.epsilon_end;
     }
-}
-
-impl StrategyConfig for DqnConfig {
-    fn validate(&self) -> Result<(), AgentError> {
-        for (key, value) in [
-            ("epsilon_start", self.epsilon_start),
-            ("epsilon_end", self.epsilon_end),
-        ] {
-            require((0.0..=1.0).contains(&value), key, "in [0, 1]", value)?;
-        }
-        Ok(())
-    }
-}
-
-impl DqnConfig {
-    /// Epsilon after `step` env steps.
-    pub fn epsilon(&self, step: u64) -> f64 {
-        if step >= self.epsilon_decay_steps {
-            return self.epsilon_end;
-        }
-        let frac = step as f64 / self.epsilon_decay_steps as f64;
-        self.epsilon_start + frac * (self.epsilon_end - self.epsilon_start)
-    }
+    let frac = step as f64 / schedule.epsilon_decay_steps as f64;
+    schedule.epsilon_start + frac * (schedule.epsilon_end - schedule.epsilon_start)
 }
 
 /// The DQN agent.
@@ -86,7 +52,7 @@ impl Agent for Dqn {
     learner_field!();
 
     fn explore(&mut self, obs: &[f32], actions: &mut [usize]) -> Result<(), AgentError> {
-        let epsilon = self.schedule.epsilon(self.learner.counters().env_steps);
+        let epsilon = epsilon(&self.schedule, self.learner.counters().env_steps);
         self.learner.greedy(obs, Weights::Mean, actions)?;
         for (lane, action) in actions.iter_mut().enumerate() {
             // Every lane draws its coin (and, on heads, its action) from its own stream.
@@ -113,9 +79,9 @@ mod tests {
     #[test]
     fn epsilon_falls_linearly_then_stays() {
         let s = DqnConfig::default();
-        assert_eq!(s.epsilon(0), 1.0);
-        assert!((s.epsilon(500) - 0.505).abs() < 1e-12);
-        assert_eq!(s.epsilon(1000), 0.01);
-        assert_eq!(s.epsilon(50_000), 0.01);
+        assert_eq!(epsilon(&s, 0), 1.0);
+        assert!((epsilon(&s, 500) - 0.505).abs() < 1e-12);
+        assert_eq!(epsilon(&s, 1000), 0.01);
+        assert_eq!(epsilon(&s, 50_000), 0.01);
     }
 }

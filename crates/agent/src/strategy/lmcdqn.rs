@@ -5,18 +5,14 @@
 //! agent acts greedily on it; exploration comes only from the noise in the weights.
 
 use crate::backend::BackendKind;
-use crate::config::AgentConfig;
+use crate::config::{AgentConfig, LmcdqnConfig};
 use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
-use crate::optim::{AdamSgldConfig, NoiseStreams};
+use crate::optim::NoiseStreams;
 use crate::rng::stream;
-use crate::strategy::{Agent, Strategy, StrategyConfig};
+use crate::strategy::{Agent, Strategy};
 
 const NOISE_STREAM: &str = "sgld-noise";
-
-/// The `[agent.lmcdqn]` table: the hyperparameters of Adam SGLD (paper Algorithm 2), the
-/// optimizer whose noise makes the Q-network an approximate posterior sample.
-pub type LmcdqnConfig = AdamSgldConfig;
 
 /// The Adam LMCDQN agent.
 pub struct AdamLmcDqn {
@@ -27,9 +23,6 @@ pub struct AdamLmcDqn {
 
 impl Strategy for AdamLmcDqn {
     type Config = LmcdqnConfig;
-    /// J of paper Algorithm 2: Adam SGLD takes several noisy steps per env step, as the
-    /// reference's `update_num` does.
-    const DEFAULT_GRAD_STEPS: u64 = 4;
 
     fn new(
         config: &AgentConfig,
@@ -48,12 +41,6 @@ impl Strategy for AdamLmcDqn {
         let spec = LearnerSpec::single(optimizer);
         let learner = QLearner::new(config, obs_dim, n_actions, seeds, backend, spec)?;
         Ok(Self { learner, noise })
-    }
-}
-
-impl StrategyConfig for LmcdqnConfig {
-    fn validate(&self) -> Result<(), AgentError> {
-        AdamSgldConfig::validate(self)
     }
 }
 

@@ -1,13 +1,9 @@
 //! The exploration strategies, one file each, behind one [`Agent`] interface.
 
-use std::fmt::Debug;
-
 use burn::optim::{AdamConfig, ModuleOptimizer};
-use serde::Serialize;
-use serde::de::DeserializeOwned;
 
 use crate::backend::BackendKind;
-use crate::config::{AgentConfig, Algo};
+use crate::config::{AgentConfig, Algo, StrategyConfig, with_strategies};
 use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, Counters, QLearner, Weights};
 use crate::replay::Transition;
@@ -27,33 +23,9 @@ macro_rules! learner_field {
     };
 }
 
-/// The registry: every strategy, once, as `Variant key: Type`. `key` is the `algo` value in
-/// configs, the `[agent.<key>]` sub-table and the module under `strategy/`; `Type` implements
-/// [`Strategy`]. `config.rs` expands this list into [`Algo`] and [`AgentConfig`]'s sub-tables,
-/// this module into the modules and [`build_agent`]. Adding a strategy is its file plus one
-/// line here.
-macro_rules! with_strategies {
-    ($then:ident) => {
-        $then! {
-            /// DQN with epsilon-greedy exploration (Mnih et al. 2013).
-            Dqn dqn: Dqn,
-            /// Adam LMCDQN: greedy on a Q-network sampled by Adam SGLD (Ishfaq et al. 2024).
-            Lmcdqn lmcdqn: AdamLmcDqn,
-            /// Bootstrapped DQN: K masked heads, one per episode (Osband et al. 2016).
-            Bootstrapped bootstrapped: BootstrappedDqn,
-            /// NoisyNet DQN: factorised Gaussian noisy layers (Fortunato et al. 2018).
-            Noisynet noisynet: NoisyNetDqn,
-            /// DQN with perturbed-history exploration: M reward-perturbed copies (Ishfaq et
-            /// al. 2021).
-            Phe phe: Phe,
-        }
-    };
-}
-pub(crate) use with_strategies;
-
 /// The strategies' modules, their types re-exported, and [`build_agent`].
 macro_rules! strategy_modules {
-    ($( $(#[$doc:meta])* $variant:ident $key:ident: $strategy:ident, )*) => {
+    ($( $(#[$doc:meta])* $variant:ident $key:ident: $strategy:ident($config:ident), )*) => {
         $( mod $key; pub use $key::$strategy; )*
 
         /// Builds the agent `config` asks for, one lane per seed.
@@ -147,10 +119,8 @@ pub trait Agent: Send {
 
 /// What the registry ([`with_strategies`]) needs of a strategy.
 pub trait Strategy: Agent + Sized + 'static {
-    /// Its `[agent.<key>]` sub-table.
+    /// Its `[agent.<key>]` sub-table (`config.rs`).
     type Config: StrategyConfig;
-    /// Its default `agent.grad_steps` (J of paper Algorithm 2 when `train_every` is 1).
-    const DEFAULT_GRAD_STEPS: u64 = 1;
     /// The agent for `config`, one lane per seed.
     fn new(
         config: &AgentConfig,
@@ -159,14 +129,6 @@ pub trait Strategy: Agent + Sized + 'static {
         seeds: &[u64],
         backend: BackendKind,
     ) -> Result<Self, AgentError>;
-}
-
-/// A strategy's sub-table of `[agent]`: serialisable, with defaults, range-checked.
-pub trait StrategyConfig:
-    Debug + Clone + PartialEq + Default + Serialize + DeserializeOwned
-{
-    /// Checks ranges; keys are relative to the sub-table.
-    fn validate(&self) -> Result<(), AgentError>;
 }
 
 /// Adam as the reference's torch code runs it: default betas, eps 1e-8, bias correction.

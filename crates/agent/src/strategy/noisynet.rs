@@ -13,41 +13,12 @@
 //! reference code. The alternative, a mean-weight target, would lower the variance of `y`,
 //! but then the TD target would not be the loss the paper defines and the reference runs.
 
-use serde::{Deserialize, Serialize};
-
 use crate::backend::BackendKind;
-use crate::config::AgentConfig;
-use crate::error::{AgentError, require};
+use crate::config::{AgentConfig, NoisyNetConfig};
+use crate::error::AgentError;
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights};
-use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
+use crate::strategy::{Agent, Strategy, torch_adam};
 use crate::td::Ensemble;
-
-/// The `[agent.noisynet]` table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct NoisyNetConfig {
-    /// Initial noise scale: sigma starts at `sigma0 / sqrt(fan_in)` (Fortunato et al.'s
-    /// factorised default 0.5).
-    pub sigma0: f64,
-}
-
-impl Default for NoisyNetConfig {
-    fn default() -> Self {
-        Self { sigma0: 0.5 }
-    }
-}
-
-impl StrategyConfig for NoisyNetConfig {
-    fn validate(&self) -> Result<(), AgentError> {
-        let sigma0 = self.sigma0;
-        require(
-            sigma0 >= 0.0 && sigma0.is_finite(),
-            "sigma0",
-            ">= 0",
-            sigma0,
-        )
-    }
-}
 
 /// The NoisyNet DQN agent.
 pub struct NoisyNetDqn {
@@ -96,6 +67,7 @@ impl Agent for NoisyNetDqn {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::StrategyConfig;
     use crate::config::Algo;
 
     fn agent(sigma0: f64) -> NoisyNetDqn {

@@ -16,46 +16,17 @@
 //! the reference's extra noisy L2 penalty on the parameters is left out.
 
 use rand_distr::{Distribution, Normal};
-use serde::{Deserialize, Serialize};
 
 use crate::backend::BackendKind;
-use crate::config::AgentConfig;
-use crate::error::{AgentError, invalid, require};
+use crate::config::{AgentConfig, PheConfig};
+use crate::error::{AgentError, invalid};
 use crate::learner::{AgentSnapshot, LearnerSpec, QLearner, Weights, argmax};
 use crate::replay::Transition;
 use crate::rng::{StreamRng, stream};
-use crate::strategy::{Agent, Strategy, StrategyConfig, torch_adam};
+use crate::strategy::{Agent, Strategy, torch_adam};
 use crate::td::Ensemble;
 
 const PERTURBATION_STREAM: &str = "reward-perturbation";
-
-/// The `[agent.phe]` table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct PheConfig {
-    /// Number of perturbed copies M (4; the reference sweeps 1, 2, 4, 8).
-    pub n_copies: usize,
-    /// Standard deviation of the reward perturbations (the reference's `noise_std`; 0.01
-    /// from an N = 25 sweep over 0.01, 0.1, 1).
-    pub sigma: f64,
-}
-
-impl Default for PheConfig {
-    fn default() -> Self {
-        Self {
-            n_copies: 4,
-            sigma: 0.01,
-        }
-    }
-}
-
-impl StrategyConfig for PheConfig {
-    fn validate(&self) -> Result<(), AgentError> {
-        require(self.n_copies >= 1, "n_copies", ">= 1", self.n_copies)?;
-        let sigma = self.sigma;
-        require(sigma >= 0.0 && sigma.is_finite(), "sigma", ">= 0", sigma)
-    }
-}
 
 /// The PHE agent.
 pub struct Phe {
@@ -164,6 +135,7 @@ impl Agent for Phe {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::StrategyConfig;
     use crate::config::Algo;
     use crate::td::OnlineBatch;
 

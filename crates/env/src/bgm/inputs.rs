@@ -14,17 +14,10 @@ const SMC_MEAN_RATE_HZ: f64 = 14.0;
 /// Coefficient of variation of the SMC pulse rate.
 const SMC_RATE_CV: f64 = 0.2;
 
-/// FNV-1a: a stable hash, so stream ids (and cache keys) do not change between builds or
-/// platforms.
+/// The stable hash (FNV-1a) of a text, so stream ids (and cache keys) do not change between
+/// builds or platforms.
 pub(crate) fn stable_hash(text: &str) -> u64 {
-    stable_hash_of_bytes(text.bytes())
-}
-
-/// [`stable_hash`] of any bytes.
-pub(crate) fn stable_hash_of_bytes(bytes: impl IntoIterator<Item = u8>) -> u64 {
-    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
+    real_results::stable::fnv1a(text.bytes())
 }
 
 /// The random stream `name` of the run with seed `seed`: ChaCha8 keyed by the seed, on the

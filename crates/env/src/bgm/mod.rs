@@ -19,8 +19,8 @@ mod params;
 mod run;
 
 pub use fast_exp::{ExpKind, fast_exp};
+pub(crate) use inputs::stable_hash;
 pub use inputs::{DbsTrain, InitialState, MAX_DBS_HZ, SmcPulses};
-pub(crate) use inputs::{stable_hash, stable_hash_of_bytes};
 pub use metrics::{
     BETA_BAND_HZ, BetaPowerEstimator, DEFAULT_BETA_WINDOW_MS, RESPONSE_WINDOW_MS, TRANSIENT_MS,
     TimeWindow, error_index, firing_rate_hz,

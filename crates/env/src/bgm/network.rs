@@ -19,66 +19,16 @@
 //!
 //! Speed work keeps every bit: the test `every_bit_is_as_recorded_on_every_instruction_set`
 //! hashes every potential and spike of a few runs on each instruction set the machine has and
-//! compares them with hashes recorded before the work of issue 15 began. An operation may be
+//! compares them with hashes recorded from the version before any speed work. An operation may be
 //! reordered against independent ones (the exponentials of each gating function run in
 //! lockstep, see `fast_exp_lockstep`) or skipped when its result is already in place, but
 //! every value is computed by the same operations as before.
 //!
-//! What the compiler does with these loops is fragile. On AVX-512 the thalamus, STN, GPe and
-//! GPi loops each vectorise across elements (8 per register). A software pipeline that has
-//! the STN loop compute the exponentials of element i + 8 while it divides and updates
-//! element i (through per-exponential scratch arrays, so the dependence has distance 8)
-//! keeps the loop scalar instead, with the exponentials vectorised only within an element;
-//! it ran 2-3 times slower (issue 15, second round). Check with `objdump -d` that each loop
-//! still has its `vdivpd` on `zmm` registers after a change to a loop body.
-//!
-//! Two more levers that did not pay (issue 15, third round; ratios of CPU time pinned to one
-//! core of the busy 2-core dev machine). Padding to 2 and running each nucleus loop as a
-//! multiple-of-8 piece plus pieces of 4 and 2 of known length, so that one network of 10
-//! neurons would cost 8 + 2 elements' work instead of 16: LLVM compiles the short pieces
-//! mostly to scalar code, not `ymm`/`xmm` (presumably its rule against vectorising loops of
-//! fewer than 16 iterations that need run-time checks), and it ran 1.3 times slower for one
-//! network, 1.15 times for ten.
-//! Computing the ring couplings without a modulo per neuron: no measurable change. For
-//! scale: with every division of the gating functions replaced by a multiply (wrong
-//! results, measurement only) a step takes 16% less time for one network and 22% less for
-//! ten, so even a free division leaves the exponentials and the padding as the cost.
-//!
-//! Where the limit is (issue 15, fourth round, measured on the dev machine: 3.31 GHz with
-//! zmm work in flight, two 512-bit FP ops per cycle, `vdivpd zmm` one per 16 cycles). One
-//! column of the four nucleus loops (8 elements each) is 1223 zmm ALU uops and 35 divisions
-//! (the clamp's min and max 46 of them, skipped when a range guard proves them the
-//! identity). A synthetic loop with exactly that op mix and no dependences runs at 672
-//! cycles per column: 26 ms per network-second in a batch of 10 for the kernel loops alone,
-//! 41 ms for one network (16 padded elements). The batch today reaches 57% of that peak, so
-//! 30 ms for a batch would need the whole step at about 90% of peak: less arithmetic, not
-//! better scheduling (the kernel is 98% of a batch's step in a perf profile of the bench).
-//! One network runs at about half the ALU rate: two iterations per nucleus leave the
-//! exponentials' chains (some 180 cycles each) exposed. Splitting the STN loop in two (the
-//! gating functions into scratch arrays, then the update), so that shorter bodies overlap,
-//! ran 1.1-1.25 times slower for a batch of 10; two elements per iteration with their
-//! exponentials in lockstep (the thalamus, the halves of each array as separate slices,
-//! padded to 16) left LLVM's loop scalar: 1.85 times slower. Forcing LLVM to interleave
-//! two vector iterations (`-C llvm-args=-force-vector-interleave=2`): one network unchanged
-//! (75.1 against 75.5 ms), a batch of 10 1.15 times slower. The thalamus loop written with
-//! AVX-512 intrinsics, two vectors per iteration with their twelve exponentials in lockstep
-//! (same bits): one network 74.3-74.9 -> 72.0-74.0 ms, a batch of 10 unchanged; so more
-//! independent chains per iteration buy little, and what holds the loops at about 57% of
-//! peak is not yet understood.
-//!
-//! Two more that did not pay (issue 15, fifth round, criterion, pinned, idle machine; same
-//! bits, the bit test passes). llvm-mca's model of these loops (its Sapphire Rapids entry)
-//! predicts 949 cycles per column, near the 1053 measured for a batch of 10, with the
-//! scheduler full most of the time and the divider busy for 574 of them: each vector's
-//! divisions wait for its own exponentials, which suggested overlapping them across
-//! vectors. The four loops written once for an explicit AVX-512 vector type (operators on
-//! intrinsics) and run one vector ahead (vector i's divisions, then vector i + 1's
-//! exponentials, then vector i's update): one network 76.1 ms, batches of 10 and 16 447 and
-//! 666 ms, against 78.5, 482 and 685 ms for these loops in the same session (within noise;
-//! llvm-mca predicts no gain either, the carried exponentials spilling). Two vectors per
-//! iteration in lockstep on top (16 elements): a batch of 16 768-800 ms, slower; one
-//! network 77-82 ms. The divider's rate was checked directly: one `vdivpd zmm` per 16.4
-//! cycles, so 35 divisions take 574 cycles of a column's 1053.
+//! What the compiler does with these loops is fragile: on AVX-512 each of the thalamus,
+//! STN, GPe and GPi loops must vectorise across elements (8 per register). Check with
+//! `objdump -d` that each loop still has its `vdivpd` on `zmm` registers after a change to a
+//! loop body. The restructurings tried for speed, and why none was kept, are in
+//! `docs/performance-log.md`.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
@@ -1233,11 +1183,9 @@ mod tests {
         isas
     }
 
-    /// FNV-1a over the bytes of 64-bit words.
+    /// FNV-1a continued over the bytes of a 64-bit word.
     fn fnv1a(hash: u64, word: u64) -> u64 {
-        word.to_le_bytes()
-            .iter()
-            .fold(hash, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+        real_results::stable::fnv1a_from(hash, word.to_le_bytes())
     }
 
     /// A lane of [`exact_hash`]: seed, condition, DBS frequency (Hz).

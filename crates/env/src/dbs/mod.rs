@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::bgm::{
     BatchedNetwork, BetaPowerEstimator, Condition, DT_MS, DbsTrain, ExpKind, InitialState,
     LaneSetup, Nucleus, RESPONSE_WINDOW_MS, SAMPLES_PER_MS, SmcPulses, TRANSIENT_MS, TimeWindow,
-    error_index, stable_hash, stable_hash_of_bytes,
+    error_index, stable_hash,
 };
 use crate::{Env, EnvError, LaneStep, Step, VecEnv};
 
@@ -357,7 +357,7 @@ fn simulator_fingerprint(exp: ExpKind) -> u64 {
                 words.push(u64::MAX);
             }
         }
-        stable_hash_of_bytes(words.iter().flat_map(|word| word.to_le_bytes()))
+        real_results::stable::fnv1a(words.iter().flat_map(|word| word.to_le_bytes()))
     })
 }
 
