@@ -6,8 +6,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result, anyhow, bail};
 use real_agent::{AgentConfig, AgentError, BackendKind};
-use real_env::{DbsConfig, EnvError, NChainConfig};
-use real_robust::{DelayConfig, RobustConfig, RobustError, TimelineSpec, TrainConfig};
+use real_env::{DbsConfig, EnvError, EnvLanes, EnvSpec, NChainConfig};
+use real_robust::{DelayConfig, RobustConfig, RobustError, RunEnv, TimelineSpec, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 /// A whole run.
@@ -48,50 +48,108 @@ fn default_seed() -> u64 {
     1
 }
 
-/// The `[env]` section; `kind` picks the environment.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum EnvConfig {
+/// The registry of environments: every environment the `real` command runs, once, as
+/// `Variant(Config)`, which `[env] kind = "<variant in lower case>"` selects. Each `Config`
+/// implements [`EnvSpec`] and runs lane by lane ([`EnvLanes`]); the DBS gym, which simulates
+/// its lanes as one batch, is the one environment written out below. The list generates
+/// [`EnvConfig`], its checks and labels, and the dispatch of every command
+/// ([`EnvConfig::with_env`]): adding an environment is its file in `crates/env` and one line
+/// here.
+macro_rules! lane_envs {
+    ($( $(#[$doc:meta])* $variant:ident($config:ty), )*) => {
+        /// The `[env]` section; `kind` picks the environment.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(tag = "kind", rename_all = "lowercase")]
+        pub enum EnvConfig {
+            $( $(#[$doc])* $variant($config), )*
+            /// The basal-ganglia DBS gym (`kind = "dbs"`).
+            Dbs(DbsConfig),
+        }
+
+        impl EnvConfig {
+            /// A short name of the environment (`nchain-25`, `dbs`).
+            pub fn label(&self) -> String {
+                match self {
+                    $( EnvConfig::$variant(c) => EnvSpec::label(c), )*
+                    EnvConfig::Dbs(_) => "dbs".into(),
+                }
+            }
+
+            fn validate(&self) -> Result<(), EnvError> {
+                match self {
+                    $( EnvConfig::$variant(c) => EnvSpec::validate(c), )*
+                    EnvConfig::Dbs(c) => c.validate(),
+                }
+            }
+
+            /// Runs `task` with this environment's vector-env type and a builder of it (one
+            /// lane per seed).
+            pub fn with_env<T: EnvTask>(&self, task: T) -> Result<T::Output> {
+                match self {
+                    $( EnvConfig::$variant(c) => task.run(&|lanes| {
+                        Ok(EnvLanes::new(EnvSpec::build(c)?, lanes)?)
+                    }), )*
+                    EnvConfig::Dbs(c) => task.run(&|lanes| crate::dbs::calibrated_env(c, lanes)),
+                }
+            }
+        }
+
+        /// Deserialises the fields of an `[env]` table of `kind` on their own, so that an
+        /// error names the key inside it (serde's tagged enums lose the path below the tag);
+        /// `None` for an unknown kind.
+        fn env_fields_error(kind: &str, fields: toml::Value) -> Option<Result<()>> {
+            let check = |result: Result<(), serde_path_to_error::Error<toml::de::Error>>| {
+                result.map_err(|e| {
+                    let path = e.path().to_string();
+                    anyhow!("`env.{path}`: {}", e.into_inner())
+                })
+            };
+            $(
+                if kind == stringify!($variant).to_lowercase() {
+                    return Some(check(serde_path_to_error::deserialize::<_, $config>(fields).map(drop)));
+                }
+            )*
+            (kind == "dbs")
+                .then(|| check(serde_path_to_error::deserialize::<_, DbsConfig>(fields).map(drop)))
+        }
+    };
+}
+
+lane_envs! {
+    /// N-Chain (Osband et al. 2016; `kind = "nchain"`).
     Nchain(NChainConfig),
-    /// The basal-ganglia DBS gym (`kind = "dbs"`).
-    Dbs(DbsConfig),
+}
+
+/// Work on a run's vector env, whichever environment it is: [`EnvConfig::with_env`] calls
+/// [`EnvTask::run`] with the env's type and a builder of it (lanes -> env).
+pub trait EnvTask {
+    type Output;
+    fn run<E: RunEnv>(self, build: &dyn Fn(usize) -> Result<E>) -> Result<Self::Output>;
 }
 
 impl EnvConfig {
-    pub fn label(&self) -> String {
-        match self {
-            EnvConfig::Nchain(c) => format!("nchain-{}", c.n),
-            EnvConfig::Dbs(_) => "dbs".into(),
-        }
-    }
-
     /// N of an N-Chain run.
     pub fn chain_length(&self) -> Option<usize> {
         match self {
             EnvConfig::Nchain(c) => Some(c.n),
-            EnvConfig::Dbs(_) => None,
+            _ => None,
         }
     }
 }
 
 /// Deserialises `[env]` on its own, as the config its `kind` names, so that an error names
-/// the key inside it: serde's tagged enums lose the path below the tag (`env`).
+/// the key inside it.
 fn check_env_table(table: &toml::Table) -> Result<()> {
     let Some(toml::Value::Table(env)) = table.get("env") else {
         return Ok(()); // missing or not a table: the main pass says so
     };
     let mut fields = env.clone();
     let kind = fields.remove("kind");
-    let fields = toml::Value::Table(fields);
-    let result = match kind.as_ref().and_then(toml::Value::as_str) {
-        Some("nchain") => serde_path_to_error::deserialize::<_, NChainConfig>(fields).map(drop),
-        Some("dbs") => serde_path_to_error::deserialize::<_, DbsConfig>(fields).map(drop),
-        _ => return Ok(()), // an unknown or missing kind: the main pass names it
-    };
-    result.map_err(|e| {
-        let path = e.path().to_string();
-        anyhow!("`env.{path}`: {}", e.into_inner())
-    })
+    match kind.as_ref().and_then(toml::Value::as_str) {
+        // An unknown or missing kind: the main pass names it.
+        Some(kind) => env_fields_error(kind, toml::Value::Table(fields)).unwrap_or(Ok(())),
+        None => Ok(()),
+    }
 }
 
 impl RunConfig {
@@ -127,10 +185,9 @@ impl RunConfig {
             bail!("`name`: must be a non-empty file name, got {:?}", self.name);
         }
         self.backend.check_built()?;
-        match &self.env {
-            EnvConfig::Nchain(c) => c.validate().map_err(|e| keyed("env", env_key(&e), e))?,
-            EnvConfig::Dbs(c) => c.validate().map_err(|e| keyed("env", env_key(&e), e))?,
-        }
+        self.env
+            .validate()
+            .map_err(|e| keyed("env", env_key(&e), e))?;
         self.agent
             .validate()
             .map_err(|e| keyed("agent", agent_key(&e), e))?;

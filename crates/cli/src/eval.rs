@@ -6,17 +6,17 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use real_agent::{Agent, AgentSnapshot, build_agent, flush_denormals};
 use real_env::bgm::Condition;
-use real_env::{DbsConfig, DbsVecEnv, EnvLanes, NChain, VecEnv};
+use real_env::{DbsConfig, DbsVecEnv, VecEnv};
 use real_results::layout::{ATTACKER, CONFIG, attackers};
 use real_robust::{
-    Adversary, Attacker, FinalTestSetup, RobustConfig, Stimulation, TestOutcome, TimelineReport,
-    TimelineSpec, dbs_timelines, test_protagonist, train_fresh_attacker,
+    Adversary, Attacker, FinalTestSetup, RobustConfig, RunEnv, Stimulation, TestOutcome,
+    TimelineReport, TimelineSpec, dbs_timelines, test_protagonist, train_fresh_attacker,
 };
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::checkpoint::Checkpoint;
-use crate::config::{EnvConfig, RunConfig};
+use crate::config::{EnvConfig, EnvTask, RunConfig};
 use crate::output::{AttackSummary, outcomes_csv, write_atomic, write_timelines};
 use crate::train::attack_progress;
 
@@ -73,8 +73,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
             "--timeline: only DBS runs (`env.kind = \"dbs\"`) have one; this run's env is {}",
             other.label()
         ),
-        (EnvConfig::Nchain(_), false) => evaluate::<EnvLanes<NChain>>(&config, &args),
-        (EnvConfig::Dbs(_), false) => evaluate::<DbsVecEnv>(&config, &args),
+        (_, false) => {
+            /// The attack test of the saved run on its env type.
+            struct Evaluate<'a>(&'a RunConfig, &'a EvalArgs);
+            impl EnvTask for Evaluate<'_> {
+                type Output = ();
+                fn run<E: RunEnv>(self, _: &dyn Fn(usize) -> Result<E>) -> Result<()> {
+                    evaluate::<E>(self.0, self.1)
+                }
+            }
+            config.env.with_env(Evaluate(&config, &args))
+        }
     }
 }
 

@@ -7,7 +7,6 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use real_agent::{BackendKind, build_agent, flush_denormals};
-use real_env::{DbsVecEnv, EnvLanes, NChain};
 use real_results::layout::{
     ATTACK, ATTACKER, ATTACKER_EVALS, CHECKPOINT, CONFIG, DELAYS, EVALS, SUMMARY,
 };
@@ -17,7 +16,7 @@ use real_robust::{
 };
 
 use crate::checkpoint::{Checkpoint, RunLayout};
-use crate::config::{EnvConfig, RunConfig};
+use crate::config::{EnvTask, RunConfig};
 use crate::output::{
     FailedSummary, RunFailure, RunIdentity, Summary, attack_csv, attacker_evals_csv, delays_csv,
     evals_csv, final_return, process_usage, write_atomic, write_postcard, write_timelines,
@@ -114,10 +113,15 @@ fn resume(dir: &Path) -> Result<()> {
     }
     let config = RunConfig::load(&config_path, &[])?;
     if dir.join(CHECKPOINT).exists() {
-        return match &config.env {
-            EnvConfig::Nchain(_) => resume_from_checkpoint::<EnvLanes<NChain>>(&config, dir),
-            EnvConfig::Dbs(_) => resume_from_checkpoint::<DbsVecEnv>(&config, dir),
-        };
+        /// Resumes the run in `dir` on its env type (the checkpoint holds the env).
+        struct Resume<'a>(&'a RunConfig, &'a Path);
+        impl EnvTask for Resume<'_> {
+            type Output = ();
+            fn run<E: RunEnv>(self, _: &dyn Fn(usize) -> Result<E>) -> Result<()> {
+                resume_from_checkpoint::<E>(self.0, self.1)
+            }
+        }
+        return config.env.with_env(Resume(&config, dir));
     }
     let layout = RunLayout::recorded(dir, &config.name, config.seed)?;
     eprintln!(
@@ -130,16 +134,16 @@ fn resume(dir: &Path) -> Result<()> {
 
 /// A fresh run of `config` on its env, one lane per seed of `layout`.
 fn start_on_env(config: &RunConfig, layout: RunLayout) -> Result<()> {
-    match &config.env {
-        EnvConfig::Nchain(c) => {
-            let lanes = EnvLanes::new(NChain::new(c)?, layout.seeds.len())?;
-            start(config, lanes, layout)
-        }
-        EnvConfig::Dbs(c) => {
-            let env = crate::dbs::calibrated_env(c, layout.seeds.len())?;
-            start(config, env, layout)
+    /// Starts the run of `layout` on a fresh env.
+    struct Start<'a>(&'a RunConfig, RunLayout);
+    impl EnvTask for Start<'_> {
+        type Output = ();
+        fn run<E: RunEnv>(self, build: &dyn Fn(usize) -> Result<E>) -> Result<()> {
+            let env = build(self.1.seeds.len())?;
+            start(self.0, env, self.1)
         }
     }
+    config.env.with_env(Start(config, layout))
 }
 
 /// A fresh run on `env`, which has a lane per seed.

@@ -52,6 +52,22 @@ impl Step<'_> {
 }
 
 /// A Gymnasium-like environment with a discrete action space.
+/// The `[env]` table of an environment that steps one episode at a time ([`EnvLanes`] makes
+/// a vector env of it): its config type builds it. Every such environment is one line in the
+/// `real` command's list of environments; nothing else names it.
+pub trait EnvSpec:
+    std::fmt::Debug + Clone + PartialEq + serde::Serialize + serde::de::DeserializeOwned
+{
+    /// The environment it builds.
+    type Env: Env + Clone + serde::Serialize + serde::de::DeserializeOwned + Send + 'static;
+    /// Checks ranges; the error names the offending key.
+    fn validate(&self) -> Result<(), EnvError>;
+    /// The environment, not reset yet.
+    fn build(&self) -> Result<Self::Env, EnvError>;
+    /// A short name of the run's environment (`nchain-25`), for summaries and messages.
+    fn label(&self) -> String;
+}
+
 pub trait Env {
     /// Length of the observation vector.
     fn observation_dim(&self) -> usize;

@@ -38,6 +38,22 @@ impl Default for NChainConfig {
     }
 }
 
+impl crate::EnvSpec for NChainConfig {
+    type Env = NChain;
+
+    fn validate(&self) -> Result<(), EnvError> {
+        NChainConfig::validate(self)
+    }
+
+    fn build(&self) -> Result<NChain, EnvError> {
+        NChain::new(self)
+    }
+
+    fn label(&self) -> String {
+        format!("nchain-{}", self.n)
+    }
+}
+
 impl NChainConfig {
     /// Checks ranges; the error names the offending key.
     pub fn validate(&self) -> Result<(), EnvError> {

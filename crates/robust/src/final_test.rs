@@ -326,37 +326,54 @@ pub trait RunEnv: VecEnv + Clone + Serialize + DeserializeOwned {
     }
 }
 
-/// N-Chain has an exact oracle: each agent's greedy policy, read off at every state, is
-/// evaluated by dynamic programming.
-impl RunEnv for EnvLanes<NChain> {
+/// Every environment stepped one episode at a time is a run env. N-Chain, the one with an
+/// exact oracle, is found by its type: each agent's greedy policy, read off at every state,
+/// is evaluated by dynamic programming; the others have no exact attack test.
+impl<E> RunEnv for EnvLanes<E>
+where
+    E: Env + Clone + Serialize + DeserializeOwned + 'static,
+{
     fn exact_attack(
         &self,
         p: f64,
         protagonist: &mut dyn Agent,
         attacker: Option<&mut (dyn Agent + 'static)>,
     ) -> Result<Option<Vec<ExactAttack>>, RobustError> {
-        let chain = self.lane(0).config();
-        let protagonists = chain_policies(self.lane(0), protagonist)?;
-        let attackers = match attacker {
-            Some(a) => Some(chain_policies(self.lane(0), a)?),
+        let Some(chains) = (self as &dyn std::any::Any).downcast_ref::<EnvLanes<NChain>>() else {
+            return Ok(None);
+        };
+        chain_exact_attack(chains, p, protagonist, attacker).map(Some)
+    }
+}
+
+/// The exact attack test of N-Chain lanes.
+fn chain_exact_attack(
+    lanes: &EnvLanes<NChain>,
+    p: f64,
+    protagonist: &mut dyn Agent,
+    attacker: Option<&mut (dyn Agent + 'static)>,
+) -> Result<Vec<ExactAttack>, RobustError> {
+    let chain = lanes.lane(0).config();
+    let protagonists = chain_policies(lanes.lane(0), protagonist)?;
+    let attackers = match attacker {
+        Some(a) => Some(chain_policies(lanes.lane(0), a)?),
+        None => None,
+    };
+    let robust_optimum_return = nchain_oracle::robust_optimum_return(&chain, p)?;
+    let mut exact = Vec::with_capacity(protagonists.len());
+    for (lane, policy) in protagonists.iter().enumerate() {
+        let trained_attacker_return = match &attackers {
+            Some(a) => Some(nchain_oracle::mixed_return(&chain, p, policy, &a[lane])?),
             None => None,
         };
-        let robust_optimum_return = nchain_oracle::robust_optimum_return(&chain, p)?;
-        let mut exact = Vec::with_capacity(protagonists.len());
-        for (lane, policy) in protagonists.iter().enumerate() {
-            let trained_attacker_return = match &attackers {
-                Some(a) => Some(nchain_oracle::mixed_return(&chain, p, policy, &a[lane])?),
-                None => None,
-            };
-            exact.push(ExactAttack {
-                unattacked_return: nchain_oracle::mixed_return(&chain, 0.0, policy, policy)?,
-                best_response_return: nchain_oracle::best_response_return(&chain, p, policy)?,
-                trained_attacker_return,
-                robust_optimum_return,
-            });
-        }
-        Ok(Some(exact))
+        exact.push(ExactAttack {
+            unattacked_return: nchain_oracle::mixed_return(&chain, 0.0, policy, policy)?,
+            best_response_return: nchain_oracle::best_response_return(&chain, p, policy)?,
+            trained_attacker_return,
+            robust_optimum_return,
+        });
     }
+    Ok(exact)
 }
 
 /// Per lane, `agent`'s greedy action in every state of the chain.
