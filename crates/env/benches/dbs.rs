@@ -47,7 +47,7 @@ fn bench_dbs(c: &mut Criterion) {
         ..DbsConfig::default()
     };
     let mut env = DbsEnv::new(&config, 1.0).unwrap();
-    env.reset(Some(1));
+    env.reset(Some(1)).unwrap();
     let mut action = 0;
     group.bench_function("control_step", |b| {
         b.iter(|| {
@@ -55,7 +55,7 @@ fn bench_dbs(c: &mut Criterion) {
             env.step(action).unwrap().reward
         })
     });
-    group.bench_function("reset", |b| b.iter(|| env.reset(None)[0]));
+    group.bench_function("reset", |b| b.iter(|| env.reset(None).unwrap()[0]));
     let (mut one, mut one_train) = network(1);
     group.bench_function("network_100ms", |b| {
         b.iter(|| bare_network_100ms(&mut one, &mut one_train))

@@ -74,8 +74,9 @@ pub trait Env {
     /// Number of discrete actions; actions are `0..n_actions()`.
     fn n_actions(&self) -> usize;
     /// Starts a new episode. `seed`, when given, reseeds the environment's own stream
-    /// (deterministic environments ignore it). Returns the first observation.
-    fn reset(&mut self, seed: Option<u64>) -> &[f32];
+    /// (deterministic environments ignore it). Returns the first observation; fails only
+    /// where the environment reads or writes files, naming the file.
+    fn reset(&mut self, seed: Option<u64>) -> Result<&[f32], EnvError>;
     /// Applies `action` and advances one step.
     fn step(&mut self, action: usize) -> Result<Step<'_>, EnvError>;
 }

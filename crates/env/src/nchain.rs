@@ -122,7 +122,7 @@ impl NChain {
             done: false,
             obs: vec![0.0; config.n],
         };
-        env.reset(None);
+        env.reset(None).unwrap();
         Ok(env)
     }
 
@@ -163,12 +163,12 @@ impl Env for NChain {
         2
     }
 
-    fn reset(&mut self, _seed: Option<u64>) -> &[f32] {
+    fn reset(&mut self, _seed: Option<u64>) -> Result<&[f32], EnvError> {
         self.state = START_STATE;
         self.steps = 0;
         self.done = false;
         self.encode();
-        &self.obs
+        Ok(&self.obs)
     }
 
     fn step(&mut self, action: usize) -> Result<Step<'_>, EnvError> {
@@ -202,7 +202,7 @@ mod tests {
     /// Runs one episode with a fixed action and returns (return, steps, last step's flags).
     fn run_constant(n: usize, action: usize) -> (f64, usize, bool, bool) {
         let mut env = NChain::new(&NChainConfig { n, horizon: None }).unwrap();
-        env.reset(None);
+        env.reset(None).unwrap();
         let (mut ret, mut steps) = (0.0, 0);
         loop {
             let step = env.step(action).unwrap();
@@ -242,7 +242,7 @@ mod tests {
             horizon: None,
         })
         .unwrap();
-        assert_eq!(env.reset(None), &[1.0, 1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(env.reset(None).unwrap(), &[1.0, 1.0, 0.0, 0.0, 0.0]);
         assert_eq!(env.step(1).unwrap().observation, &[1.0, 1.0, 1.0, 0.0, 0.0]);
         env.step(0).unwrap();
         assert_eq!(env.step(0).unwrap().observation, &[1.0, 0.0, 0.0, 0.0, 0.0]);
@@ -257,13 +257,13 @@ mod tests {
             horizon: Some(4),
         })
         .unwrap();
-        env.reset(None);
+        env.reset(None).unwrap();
         for _ in 0..3 {
             assert!(!env.step(1).unwrap().truncated);
         }
         assert!(env.step(1).unwrap().truncated);
         assert_eq!(env.step(1), Err(EnvError::EpisodeOver));
-        env.reset(None);
+        env.reset(None).unwrap();
         assert!(env.step(0).is_ok());
     }
 

@@ -132,7 +132,7 @@ impl<V: VecEnv> PrMdp<V> {
     }
 
     /// See [`VecEnv::reset`].
-    pub fn reset(&mut self, resets: &[(usize, Option<u64>)]) {
+    pub fn reset(&mut self, resets: &[(usize, Option<u64>)]) -> Result<(), EnvError> {
         self.inner.reset(resets)
     }
 
@@ -210,7 +210,7 @@ mod tests {
         .unwrap();
         let coins = vec![CoinRng::seed_from_u64(seed)];
         let mut mixed = PrMdp::new(EnvLanes::new(env, 1).unwrap(), p, coins).unwrap();
-        mixed.reset(&[(0, None)]);
+        mixed.reset(&[(0, None)]).unwrap();
         mixed
     }
 
@@ -288,7 +288,7 @@ mod tests {
         .unwrap();
         let coins = vec![CoinRng::seed_from_u64(4), CoinRng::seed_from_u64(4)];
         let mut two = PrMdp::new(EnvLanes::new(env, 2).unwrap(), 0.5, coins).unwrap();
-        two.reset(&[(0, None), (1, None)]);
+        two.reset(&[(0, None), (1, None)]).unwrap();
         let mut out = [MixedStep::default(); 2];
         let mut actors = [Vec::new(), Vec::new()];
         for t in 0..40 {

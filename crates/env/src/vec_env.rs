@@ -38,8 +38,9 @@ pub trait VecEnv {
     /// Number of discrete actions; actions are `0..n_actions()`.
     fn n_actions(&self) -> usize;
     /// Starts a new episode in every lane of `resets`, each `(lane, seed)` as
-    /// [`Env::reset`] takes its seed.
-    fn reset(&mut self, resets: &[(usize, Option<u64>)]);
+    /// [`Env::reset`] takes its seed. Fails only where the env reads or writes files (the DBS
+    /// gym's warm-up cache), naming the file.
+    fn reset(&mut self, resets: &[(usize, Option<u64>)]) -> Result<(), EnvError>;
     /// The current observation of `lane`.
     fn observation(&self, lane: usize) -> &[f32];
     /// Applies `actions[lane]` to every lane where it is `Some`, writing that lane's outcome
@@ -100,12 +101,13 @@ impl<E: Env> VecEnv for EnvLanes<E> {
         self.envs[0].n_actions()
     }
 
-    fn reset(&mut self, resets: &[(usize, Option<u64>)]) {
+    fn reset(&mut self, resets: &[(usize, Option<u64>)]) -> Result<(), EnvError> {
         let d = self.observation_dim();
         for &(lane, seed) in resets {
-            let observation = self.envs[lane].reset(seed);
+            let observation = self.envs[lane].reset(seed)?;
             self.observations[lane * d..(lane + 1) * d].copy_from_slice(observation);
         }
+        Ok(())
     }
 
     fn observation(&self, lane: usize) -> &[f32] {
@@ -158,10 +160,10 @@ mod tests {
         })
         .unwrap();
         let mut lanes = EnvLanes::new(chain.clone(), 2).unwrap();
-        lanes.reset(&[(0, None), (1, None)]);
+        lanes.reset(&[(0, None), (1, None)]).unwrap();
         let mut steps = [LaneStep::default(); 2];
         let mut alone = chain;
-        alone.reset(None);
+        alone.reset(None).unwrap();
         for t in 0..5 {
             let held = t % 2 == 1;
             lanes

@@ -141,8 +141,7 @@ impl DbsLanes {
             )));
         }
         let env = &mut self.env;
-        py.detach(|| env.reset(&resets));
-        Ok(())
+        py.detach(|| env.reset(&resets)).map_err(py_error)
     }
 
     /// Steps every lane whose `active` entry is true (every lane if `active` is None) with
@@ -317,8 +316,11 @@ impl NChainEnv {
     }
 
     /// Starts an episode; returns the first observation.
-    fn reset<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        PyArray1::from_slice(py, self.env.reset(None))
+    fn reset<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        Ok(PyArray1::from_slice(
+            py,
+            self.env.reset(None).map_err(py_error)?,
+        ))
     }
 
     /// Applies `action`; returns (observation, reward, terminated, truncated).

@@ -117,7 +117,7 @@ impl<V: VecEnv + Clone> Side<V> {
             .enumerate()
             .map(|(lane, &seed)| (lane, Some(stream(seed, streams.env).random::<u64>())))
             .collect();
-        mixed.reset(&resets);
+        mixed.reset(&resets)?;
         let obs_dim = env.observation_dim();
         let mut side = Self {
             obs: Vec::with_capacity(seeds.len() * obs_dim),
@@ -290,7 +290,7 @@ pub fn learning_step<V: VecEnv>(
         }
     }
     // The lanes whose episode ended start the next one together.
-    side.env.reset(&scratch.resets);
+    side.env.reset(&scratch.resets)?;
     for &(lane, _) in &scratch.resets {
         side.obs[lane * d..(lane + 1) * d].copy_from_slice(side.env.observation(lane));
         learner.begin_episode(lane);
@@ -407,7 +407,7 @@ pub fn play_episodes<V: VecEnv>(
         let resets: Vec<(usize, Option<u64>)> = (0..lanes)
             .map(|lane| (lane, Some(seeds[lane][episode])))
             .collect();
-        env.reset(&resets);
+        env.reset(&resets)?;
         for lane in 0..lanes {
             obs[lane * d..(lane + 1) * d].copy_from_slice(env.observation(lane));
         }

@@ -324,7 +324,7 @@ pub fn dbs_timelines(
         let resets: Vec<(usize, Option<u64>)> = (0..lanes)
             .map(|lane| (lane, Some(env_seeds[lane].random::<u64>())))
             .collect();
-        envs.reset(&resets);
+        envs.reset(&resets)?;
         for lane in 0..lanes {
             obs[lane * d..(lane + 1) * d].copy_from_slice(envs.observation(lane));
         }

@@ -128,11 +128,20 @@ impl WarmupCache {
             .join(format!("dbs-warmup-{:016x}.bin", stable_hash(key)))
     }
 
-    /// The one-lane network cached under `key`, if there is one.
-    pub(crate) fn load(&self, key: &str) -> Option<MeasuredNetwork> {
-        let bytes = std::fs::read(self.file(key)).ok()?;
-        let entry: CachedWarmup = postcard::from_bytes(&bytes).ok()?;
-        (entry.key == key && entry.network.network.n_lanes() == 1).then_some(entry.network)
+    /// The one-lane network cached under `key`, if there is one: `None` without a file and
+    /// for a file that is not exactly that warm-up (damaged, another key), an error naming the
+    /// file if it exists but cannot be read.
+    pub(crate) fn load(&self, key: &str) -> Result<Option<MeasuredNetwork>, EnvError> {
+        let path = self.file(key);
+        let bytes = match std::fs::read(&path) {
+            Ok(bytes) => bytes,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(read_error(&path, e.to_string())),
+        };
+        let Ok(entry) = postcard::from_bytes::<CachedWarmup>(&bytes) else {
+            return Ok(None);
+        };
+        Ok((entry.key == key && entry.network.network.n_lanes() == 1).then_some(entry.network))
     }
 
     /// Stores the one-lane `network` under `key`.

@@ -801,9 +801,9 @@ impl VecEnv for DbsVecEnv {
     /// the stream at `seed`), warms the new networks up together without stimulation (or
     /// reads their warm-ups from the cache), and fills each lane's whole history with the
     /// P_beta of the warm-up's last step-length interval.
-    fn reset(&mut self, resets: &[(usize, Option<u64>)]) {
+    fn reset(&mut self, resets: &[(usize, Option<u64>)]) -> Result<(), EnvError> {
         if resets.is_empty() {
-            return;
+            return Ok(());
         }
         let mut seeds = Vec::with_capacity(resets.len());
         for &(index, seed) in resets {
@@ -830,48 +830,47 @@ impl VecEnv for DbsVecEnv {
             Some(cache) => keys
                 .iter()
                 .map(|key| {
-                    cache
-                        .load(key)
-                        .filter(|single| self.measured.same_model(single))
+                    Ok(cache
+                        .load(key)?
+                        .filter(|single| self.measured.same_model(single)))
                 })
-                .collect(),
+                .collect::<Result<_, EnvError>>()?,
             None => vec![None; seeds.len()],
         };
         let missing: Vec<usize> = (0..seeds.len()).filter(|&i| cached[i].is_none()).collect();
         let missing_seeds: Vec<u64> = missing.iter().map(|&i| seeds[i]).collect();
-        let warm = (!missing.is_empty()).then(|| {
-            warmed_up_network(
+        let warm = match missing.is_empty() {
+            true => None,
+            false => Some(warmed_up_network(
                 &self.config,
                 condition,
                 &missing_seeds,
                 timing,
                 total_samples,
-            )
-            .expect("a validated config builds a valid network")
-        });
+            )?),
+        };
         if let (Some(cache), Some(warm)) = (&self.warmup_cache, &warm) {
             for (warm_lane, &i) in missing.iter().enumerate() {
-                let single = warm.single_lane(warm_lane).expect("a lane of the batch");
-                // A cache that cannot be written leaves the run's results as they are, only
-                // its later warm-ups simulated again; nothing to report here.
-                let _ = cache.store(&keys[i], single);
+                // A cache that cannot be written is an error naming the file: the run's
+                // results would not change, but every later run would simulate its warm-ups.
+                cache.store(&keys[i], warm.single_lane(warm_lane)?)?;
             }
         }
-        let mut next_missing = 0..;
+        // The lanes without a cached warm-up are the batch simulated above, in order.
+        let mut next_missing = 0;
         for (i, &(index, _)) in resets.iter().enumerate() {
-            let (source, source_lane) = match &cached[i] {
-                Some(single) => (single, 0),
-                None => (
-                    warm.as_ref().expect("simulated above"),
-                    next_missing.next().expect("unbounded"),
-                ),
+            let (source, source_lane) = match (&cached[i], &warm) {
+                (Some(single), _) => (single, 0),
+                (None, Some(warm)) => {
+                    next_missing += 1;
+                    (warm, next_missing - 1)
+                }
+                (None, None) => unreachable!("a lane is missing only if the batch was simulated"),
             };
-            self.measured
-                .copy_lane_from(index, source, source_lane)
-                .expect("the same model");
+            self.measured.copy_lane_from(index, source, source_lane)?;
             let lane = &mut self.lanes[index];
             lane.smc = SmcPulses::from_seed(lane.episode_seed, total_samples as f64 * DT_MS);
-            lane.dbs = DbsTrain::new(0.0).expect("0 Hz is a valid frequency");
+            lane.dbs = DbsTrain::new(0.0)?;
             lane.steps = 0;
             lane.done = false;
             self.measure_step(index, 0.0);
@@ -879,6 +878,7 @@ impl VecEnv for DbsVecEnv {
             let value = observed_value(&self.config, lane.info.beta_normalised);
             lane.observation.iter_mut().for_each(|x| *x = value);
         }
+        Ok(())
     }
 
     fn observation(&self, lane: usize) -> &[f32] {
@@ -964,9 +964,9 @@ impl Env for DbsEnv {
     }
 
     /// See [`DbsVecEnv`]'s reset.
-    fn reset(&mut self, seed: Option<u64>) -> &[f32] {
-        self.batch.reset(&[(0, seed)]);
-        self.batch.observation(0)
+    fn reset(&mut self, seed: Option<u64>) -> Result<&[f32], EnvError> {
+        self.batch.reset(&[(0, seed)])?;
+        Ok(self.batch.observation(0))
     }
 
     fn step(&mut self, action: usize) -> Result<Step<'_>, EnvError> {
@@ -996,7 +996,7 @@ mod tests {
         seed: u64,
         frequencies_hz: &[f64],
     ) -> Vec<(f64, DbsStepInfo, Vec<f32>)> {
-        env.reset(Some(seed));
+        env.reset(Some(seed)).unwrap();
         frequencies_hz
             .iter()
             .map(|&hz| {
@@ -1019,7 +1019,7 @@ mod tests {
     fn pulse_train_stays_continuous_when_the_frequency_changes() {
         let actions = [8, 0, 11, 3, 3, 5, 1, 10, 0, 0, 7, 2];
         let mut env = DbsVecEnv::new(&config(actions.len()), 1.0, 1).unwrap();
-        env.reset(&[(0, Some(11))]);
+        env.reset(&[(0, Some(11))]).unwrap();
         let first_sample = env.measured.network.sample(0) + 1;
         // Per sample: the DBS current the network got and the frequency in force.
         let mut currents = Vec::new();
@@ -1196,7 +1196,7 @@ mod tests {
         let beta_reference = 2.5e-3;
         let actions = [8, 2, 11, 0, 5, 5, 9, 1, 0, 11, 4, 8, 8, 3];
         let mut env = DbsEnv::new(&config, beta_reference).unwrap();
-        env.reset(Some(5));
+        env.reset(Some(5)).unwrap();
         let seed = env.episode_seed();
         let expected = expected_episode(&config, beta_reference, seed, &actions);
         for (step_index, (&action, (reward, observation, ei))) in
@@ -1244,12 +1244,12 @@ mod tests {
         let first = run(&mut env, 9, &actions);
         let first_seed = env.episode_seed();
         assert_eq!(run(&mut env, 9, &actions), first);
-        env.reset(None);
+        env.reset(None).unwrap();
         let second_seed = env.episode_seed();
         assert_ne!(second_seed, first_seed);
         let mut other = DbsEnv::new(&config(4), 1.0).unwrap();
-        other.reset(Some(9));
-        other.reset(None);
+        other.reset(Some(9)).unwrap();
+        other.reset(None).unwrap();
         assert_eq!(other.episode_seed(), second_seed);
         assert_ne!(run(&mut env, 10, &actions), first);
     }
@@ -1260,11 +1260,13 @@ mod tests {
         // lanes' networks are at different samples.
         let steps_per_episode = 4;
         let mut batch = DbsVecEnv::new(&config(steps_per_episode), 2e-3, 3).unwrap();
-        batch.reset(&[(0, Some(5)), (1, Some(6)), (2, Some(7))]);
+        batch
+            .reset(&[(0, Some(5)), (1, Some(6)), (2, Some(7))])
+            .unwrap();
         let mut alone: Vec<DbsEnv> = (5..8)
             .map(|seed| {
                 let mut env = DbsEnv::new(&config(steps_per_episode), 2e-3).unwrap();
-                env.reset(Some(seed));
+                env.reset(Some(seed)).unwrap();
                 env
             })
             .collect();
@@ -1272,8 +1274,8 @@ mod tests {
         for t in 0..steps_per_episode {
             let actions = [Some(t), (t != 1).then_some(8), Some(11 - t)];
             if t == 2 {
-                batch.reset(&[(2, None)]);
-                alone[2].reset(None);
+                batch.reset(&[(2, None)]).unwrap();
+                alone[2].reset(None).unwrap();
             }
             batch.step(&actions, &mut steps).unwrap();
             for (lane, env) in alone.iter_mut().enumerate() {
@@ -1302,11 +1304,11 @@ mod tests {
         let steps_per_episode = env.config().steps_per_episode;
         let mut seen = Vec::new();
         let mut steps = [LaneStep::default(); 2];
-        env.reset(&[(0, Some(3)), (1, Some(4))]);
+        env.reset(&[(0, Some(3)), (1, Some(4))]).unwrap();
         for episode in 0..2 {
             if episode == 1 {
-                env.reset(&[(1, None)]);
-                env.reset(&[(0, None)]);
+                env.reset(&[(1, None)]).unwrap();
+                env.reset(&[(0, None)]).unwrap();
             }
             for t in 0..steps_per_episode {
                 env.step(&[Some(t), Some(11 - t)], &mut steps).unwrap();
@@ -1325,6 +1327,37 @@ mod tests {
         let fast = simulator_fingerprint(ExpKind::Fast);
         assert_eq!(simulator_fingerprint(ExpKind::Fast), fast);
         assert_ne!(simulator_fingerprint(ExpKind::Libm), fast);
+    }
+
+    #[test]
+    fn a_warm_up_cache_that_cannot_be_written_or_read_is_an_error_naming_the_file() {
+        let root = std::env::temp_dir().join(format!("real-warmup-io-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        // The cache folder's parent is a file: nothing can be written under it.
+        let blocker = root.join("blocker");
+        std::fs::write(&blocker, b"a file").unwrap();
+        let mut env = DbsVecEnv::new(&config(3), 2e-3, 1).unwrap();
+        env.set_warmup_cache(Some(WarmupCache::new(blocker.join("warmups"))));
+        let err = env.reset(&[(0, Some(1))]).unwrap_err();
+        assert!(matches!(err, EnvError::WriteFile { .. }), "{err}");
+        assert!(err.to_string().contains("blocker"), "{err}");
+        // A cache entry that is a folder cannot be read: an error naming it, not a miss.
+        let cache = WarmupCache::new(root.join("warmups"));
+        let total = env.timing.episode_samples(env.config.steps_per_episode);
+        let key = warmup_key(
+            &env.config,
+            env.config.condition,
+            episode_seed(1, 0),
+            env.timing,
+            total,
+        );
+        std::fs::create_dir_all(cache.file(&key)).unwrap();
+        env.set_warmup_cache(Some(cache));
+        let err = env.reset(&[(0, Some(1))]).unwrap_err();
+        assert!(matches!(err, EnvError::ReadFile { .. }), "{err}");
+        assert!(err.to_string().contains("dbs-warmup-"), "{err}");
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]
@@ -1384,14 +1417,14 @@ mod tests {
             two_episodes_each(&mut env_with(Some(cache.clone()))),
             uncached
         );
-        assert!(cache.load(&key(first_seed)).is_some());
+        assert!(cache.load(&key(first_seed)).unwrap().is_some());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn a_checkpointed_env_continues_identically() {
         let mut env = DbsEnv::new(&config(8), 3e-3).unwrap();
-        env.reset(Some(21));
+        env.reset(Some(21)).unwrap();
         for action in [8, 3, 11] {
             env.step(action).unwrap();
         }
@@ -1414,7 +1447,7 @@ mod tests {
     fn stepping_outside_an_episode_or_the_action_space_is_an_error() {
         let mut env = DbsEnv::new(&config(2), 1.0).unwrap();
         assert_eq!(env.step(0).unwrap_err(), EnvError::EpisodeOver);
-        env.reset(Some(1));
+        env.reset(Some(1)).unwrap();
         assert_eq!(
             env.step(N_FREQUENCIES).unwrap_err(),
             EnvError::InvalidAction {
