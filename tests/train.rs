@@ -284,3 +284,46 @@ fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     }
     files
 }
+
+/// `REAL_PORTABLE_KERNELS=1` runs every CPU-specific kernel's portable version (the matrix
+/// products, the element-wise loops, the Langevin normals; the simulator's loops below): the
+/// same bits. Ten seeds of Adam LMCDQN (the eight-lane normals) and of NoisyNet DQN (the
+/// noisy layers' products), each both ways.
+#[test]
+fn the_portable_kernels_compute_the_same_bits() {
+    let tmp = tempfile::tempdir().unwrap();
+    for algo in ["lmcdqn", "noisynet"] {
+        let run = |portable: &str| {
+            let out = tmp.path().join(format!("{algo}-{portable}"));
+            let status = crate::common::train_command(
+                &format!("nchain/{algo}.toml"),
+                &out,
+                &[
+                    "--seeds",
+                    "1..10",
+                    "--set",
+                    "env.n=10",
+                    "--set",
+                    "train.env_steps=1500",
+                    "--set",
+                    "train.eval_every=500",
+                ],
+            )
+            .env(real_results::stable::PORTABLE_KERNELS, portable)
+            .output()
+            .unwrap();
+            assert!(
+                status.status.success(),
+                "{}",
+                String::from_utf8_lossy(&status.stderr)
+            );
+            let name = format!("nchain-{algo}");
+            (1..=10)
+                .map(|seed| {
+                    std::fs::read(out.join(format!("{name}-seed{seed}/evals.csv"))).unwrap()
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(run("0"), run("1"), "{algo}");
+    }
+}

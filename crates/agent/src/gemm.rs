@@ -109,8 +109,13 @@ fn matmul_with(kernel: Kernel, a: Strided, b: Strided, out: &mut Vec<f32>, scrat
     unsafe { out.set_len(len + m * n) };
 }
 
-/// Picks the loop compiled for the CPU's features, fused exactly when matrixmultiply fuses.
+/// Picks the loop compiled for the CPU's features, fused exactly when matrixmultiply fuses;
+/// with the portable kernels forced ([`real_results::stable::portable_kernels`]), the
+/// portable loop that computes the same bits.
 fn dispatch(a: Strided, b: &[f32], n: usize, out: &mut [MaybeUninit<f32>]) {
+    if real_results::stable::portable_kernels() {
+        return portable(a, b, n, out);
+    }
     #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
     {
         if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
@@ -122,11 +127,19 @@ fn dispatch(a: Strided, b: &[f32], n: usize, out: &mut [MaybeUninit<f32>]) {
             return unsafe { x86::separate(a, b, n, out) };
         }
     }
+    portable(a, b, n, out)
+}
+
+/// The portable loop, fused exactly where matrixmultiply fuses on this CPU, so the same bits
+/// as the vector loops.
+fn portable(a: Strided, b: &[f32], n: usize, out: &mut [MaybeUninit<f32>]) {
+    #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+    if std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2") {
+        return columns::<Fused>(a, b, n, 0, out);
+    }
     #[cfg(target_arch = "aarch64")]
-    {
-        if std::arch::is_aarch64_feature_detected!("neon") {
-            return columns::<Fused>(a, b, n, 0, out);
-        }
+    if std::arch::is_aarch64_feature_detected!("neon") {
+        return columns::<Fused>(a, b, n, 0, out);
     }
     columns::<Separate>(a, b, n, 0, out)
 }
@@ -325,11 +338,10 @@ trait MultiplyAdd {
     fn multiply_add(a: f32, b: f32, acc: f32) -> f32;
 }
 
-/// One rounding: `a * b + acc` exactly, then rounded.
-#[cfg(any(target_arch = "aarch64", test))]
+/// One rounding: `a * b + acc` exactly, then rounded (`mul_add` is correctly rounded on
+/// every target, in hardware or by libm's `fmaf`).
 struct Fused;
 
-#[cfg(any(target_arch = "aarch64", test))]
 impl MultiplyAdd for Fused {
     #[inline(always)]
     fn multiply_add(a: f32, b: f32, acc: f32) -> f32 {
@@ -444,17 +456,14 @@ mod tests {
         every_shape_equals_matrixmultiply(dispatch);
     }
 
-    /// The portable loop, which aarch64 runs fused: where matrixmultiply fuses here too, the
-    /// same bits (x86 runs its vector loops instead, so only this test reaches it there).
+    /// The portable loop, which `REAL_PORTABLE_KERNELS=1` forces (and aarch64 runs): the same
+    /// bits as matrixmultiply, on every CPU.
     #[test]
-    fn the_portable_fused_loop_equals_matrixmultiply() {
-        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
-        if !(std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2")) {
-            return;
-        }
-        #[cfg(not(any(target_arch = "x86", target_arch = "x86_64", target_arch = "aarch64")))]
-        return;
-        every_shape_equals_matrixmultiply(|a, b, n, out| columns::<Fused>(a, b, n, 0, out));
+    fn the_portable_loop_equals_matrixmultiply() {
+        every_shape_equals_matrixmultiply(portable);
+        real_results::stable::with_portable_kernels(true, || {
+            every_shape_equals_matrixmultiply(dispatch)
+        });
     }
 
     /// Every shape a Q-network product takes (forward, x's and W's gradients, 1 and 25

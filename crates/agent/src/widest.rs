@@ -9,7 +9,7 @@
 //! both versions compute the same bits.
 
 /// `fn name(args) { body }`, with `body` compiled once for the build's baseline and once for
-/// AVX-512F, run where the CPU has it.
+/// AVX-512F, run where the CPU has it (and the portable kernels are not forced).
 macro_rules! widest {
     ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
         $(#[$meta])*
@@ -24,7 +24,7 @@ macro_rules! widest {
             }
 
             #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx512f") {
+            if !real_results::stable::portable_kernels() && std::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the feature `avx512` is compiled for was just detected.
                 return unsafe { avx512($($arg),*) };
             }

@@ -1,5 +1,8 @@
-//! Small things several crates need one definition of: a stable hash and the process's CPU
-//! time.
+//! Small things several crates need one definition of: a stable hash, the process's CPU
+//! time, and the switch that forces the portable kernels.
+
+use std::cell::Cell;
+use std::sync::OnceLock;
 
 /// FNV-1a's offset basis: the hash of no bytes.
 pub const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
@@ -35,6 +38,34 @@ pub fn usage(who: libc::c_int) -> (f64, f64) {
     )
 }
 
+/// The environment variable that, set to `1`, makes every kernel with a CPU-specific version
+/// (the simulator's nucleus loops, the agent's matrix products, element-wise loops and
+/// Langevin normals) run its portable one: the same bits, only slower. It exists so that the
+/// portable code is tested on machines whose CPU would never select it.
+pub const PORTABLE_KERNELS: &str = "REAL_PORTABLE_KERNELS";
+
+thread_local! {
+    static FORCED: Cell<Option<bool>> = const { Cell::new(None) };
+}
+
+/// Whether the kernels must take their portable versions: [`with_portable_kernels`] on this
+/// thread, else [`PORTABLE_KERNELS`] set to `1`.
+pub fn portable_kernels() -> bool {
+    static FROM_ENV: OnceLock<bool> = OnceLock::new();
+    FORCED.with(Cell::get).unwrap_or_else(|| {
+        *FROM_ENV.get_or_init(|| std::env::var(PORTABLE_KERNELS).is_ok_and(|v| v == "1"))
+    })
+}
+
+/// Runs `f` with the portable kernels forced (`portable`) or not on this thread, whatever
+/// [`PORTABLE_KERNELS`] says: the tests run every bit-identity check both ways.
+pub fn with_portable_kernels<T>(portable: bool, f: impl FnOnce() -> T) -> T {
+    let before = FORCED.with(|c| c.replace(Some(portable)));
+    let out = f();
+    FORCED.with(|c| c.set(before));
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -47,6 +78,14 @@ mod tests {
         assert_eq!(fnv1a(*b"a"), 0xaf63_dc4c_8601_ec8c);
         assert_eq!(fnv1a(*b"foobar"), 0x8594_4171_f739_67e8);
         assert_eq!(fnv1a_from(fnv1a(*b"foo"), *b"bar"), fnv1a(*b"foobar"));
+    }
+
+    #[test]
+    fn the_portable_switch_holds_for_its_closure_only() {
+        let outside = portable_kernels();
+        assert!(with_portable_kernels(true, portable_kernels));
+        assert!(!with_portable_kernels(false, portable_kernels));
+        assert_eq!(portable_kernels(), outside);
     }
 
     #[test]

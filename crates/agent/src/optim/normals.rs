@@ -217,7 +217,10 @@ impl Ziggurat {
     /// where the CPU has them, one lane at a time otherwise (and for a group of one).
     fn add_scaled_normals(&self, streams: &mut [StreamRng], w: &mut [f32], scale: f32) {
         #[cfg(target_arch = "x86_64")]
-        if streams.len() > 1 && std::is_x86_feature_detected!("avx512f") {
+        if streams.len() > 1
+            && !real_results::stable::portable_kernels()
+            && std::is_x86_feature_detected!("avx512f")
+        {
             let per_lane = w.len() / streams.len();
             assert_eq!(
                 per_lane * streams.len(),
@@ -545,9 +548,15 @@ mod tests {
 
     /// One to ten lanes, many seeds, two calls in a row (the streams carry over), blocks
     /// longer than a chunk: the same f32 bits and the same stream states as rand_distr one
-    /// normal at a time, with every kind of draw occurring.
+    /// normal at a time, with every kind of draw occurring; once with the lanes side by side
+    /// where the CPU allows, once one at a time (the portable kernels forced).
     #[test]
     fn the_fast_path_draws_what_rand_distr_draws() {
+        fast_path_draws_what_rand_distr_draws();
+        real_results::stable::with_portable_kernels(true, fast_path_draws_what_rand_distr_draws);
+    }
+
+    fn fast_path_draws_what_rand_distr_draws() {
         assert!(Ziggurat::verified().is_some(), "the table is recovered");
         let per_lane = 1500;
         let mut kinds = Kinds::default();

@@ -1001,7 +1001,9 @@ impl From<Kernel> for ExpKind {
 impl Kernel {
     fn detect(exp: ExpKind) -> Self {
         #[cfg(target_arch = "x86_64")]
-        let isa = if std::arch::is_x86_feature_detected!("avx512f") {
+        let isa = if real_results::stable::portable_kernels() {
+            Isa::Baseline
+        } else if std::arch::is_x86_feature_detected!("avx512f") {
             Isa::Avx512
         } else if std::arch::is_x86_feature_detected!("avx2") {
             Isa::Avx2
@@ -1254,6 +1256,13 @@ mod tests {
     /// issue 15; a change of any operation's rounding anywhere changes them. The libm cases
     /// depend on the platform's `exp` as well, so they are checked for being the same on every
     /// instruction set, not against a constant (the clone must pass on any machine).
+    #[test]
+    fn forcing_the_portable_kernels_picks_the_baseline_loops() {
+        let forced =
+            real_results::stable::with_portable_kernels(true, || Kernel::detect(ExpKind::Fast));
+        assert_eq!(forced.isa, Isa::Baseline);
+    }
+
     #[test]
     fn every_bit_is_as_recorded_on_every_instruction_set() {
         use Condition::{Healthy, Parkinsonian};
