@@ -1,4 +1,5 @@
-//! The DBS environment's P_beta calibration, cached on disk, and `real calibrate-dbs`.
+//! The DBS environment as the `real` command builds it: its P_beta calibration and its
+//! warm-ups, cached on disk (`real calibrate-dbs`, `calibrate.rs`, recomputes the first).
 //!
 //! The DBS gym normalises P_beta by the mean of untreated Parkinsonian (or healthy) runs of
 //! the same model configuration and reading. Computing it takes a few seconds, so it is done
@@ -9,41 +10,15 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use real_env::{BetaReferenceCache, DbsConfig, DbsVecEnv, WarmupCache};
 
-use crate::config::{EnvConfig, RunConfig};
-
 /// Where calibrations are cached, relative to the working folder like `results/runs`.
-const CACHE_DIR: &str = "results/cache";
+pub(crate) const CACHE_DIR: &str = "results/cache";
 /// The subfolder of [`CACHE_DIR`] where warm-ups are cached: about 12 kB per episode of a
 /// seed's streams (some 500 per seed of the Fig. 3 runs); deleting it costs only their
 /// simulation.
 const WARMUP_SUBDIR: &str = "warmups";
-
-#[derive(clap::Args)]
-pub struct CalibrateArgs {
-    /// A run config with a `[env] kind = "dbs"` section.
-    #[arg(long)]
-    config: PathBuf,
-    /// Override a config key, e.g. `--set env.step_ms=50`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    set: Vec<String>,
-}
-
-/// Recomputes the calibration of a config's DBS model and replaces the cached value.
-pub fn run(args: CalibrateArgs) -> Result<()> {
-    let config = RunConfig::load(&args.config, &args.set)?;
-    let EnvConfig::Dbs(dbs) = &config.env else {
-        bail!(
-            "`env.kind`: `real calibrate-dbs` needs a DBS config, got {}",
-            config.env.label()
-        );
-    };
-    let value = calibrate(dbs, &BetaReferenceCache::new(CACHE_DIR))?;
-    println!("{value:e}");
-    Ok(())
-}
 
 /// A `DbsVecEnv` of `lanes` lanes for `config`, its P_beta reference read from the cache or
 /// computed and cached, its warm-ups cached (a checkpoint keeps the cache's folder).
@@ -65,7 +40,7 @@ pub fn beta_reference(config: &DbsConfig) -> Result<f64> {
 }
 
 /// Computes and caches `config`'s reference, saying so on stderr (it takes a few seconds).
-fn calibrate(config: &DbsConfig, cache: &BetaReferenceCache) -> Result<f64> {
+pub(crate) fn calibrate(config: &DbsConfig, cache: &BetaReferenceCache) -> Result<f64> {
     let calibration = cache.calibration();
     eprintln!(
         "calibrating P_beta ({} / {}): {} episodes of {} steps...",

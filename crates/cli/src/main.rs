@@ -1,6 +1,7 @@
 //! `real`: train, evaluate and sweep REAL agents from TOML configs.
 
 mod bgm;
+mod calibrate;
 mod checkpoint;
 mod config;
 mod dbs;
@@ -43,7 +44,7 @@ enum Command {
     /// Recompute and cache the P_beta normalisation of a DBS config's model (untreated
     /// Parkinsonian or healthy runs, as `env.beta_normalisation` says); `real train`
     /// computes it on first use.
-    CalibrateDbs(dbs::CalibrateArgs),
+    CalibrateDbs(calibrate::CalibrateArgs),
     /// Simulate the basal-ganglia model open loop and print EI, beta power and firing rates.
     Bgm(bgm::BgmArgs),
     /// Map the DBS reward: P_beta and EI of every constant frequency and the reward-optimal
@@ -57,7 +58,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Sweep(args) => sweep::run(args),
-        Command::CalibrateDbs(args) => dbs::run(args),
+        Command::CalibrateDbs(args) => calibrate::run(args),
         Command::Bgm(args) => bgm::run(args),
         Command::DbsLandscape(args) => landscape::run(args),
     };
