@@ -1,14 +1,31 @@
-//! Bootstrapped DQN, NoisyNet DQN and PHE end to end: each solves a short chain, a seed in a
-//! batch equals the seed alone, and a killed run resumes to the same evaluations.
+//! Every strategy of the registry (`Algo::ALL`) end to end: a seed in a batch equals the
+//! seed alone, and a killed run resumes to the same evaluations; a strategy added to the
+//! registry is tested here with no edit. And the ensembles solve a short chain.
+
+use real_agent::Algo;
 
 use crate::common::{
-    alone_evals, assert_solves_short_chain, batched_evals, uninterrupted_and_resumed,
+    alone_evals, assert_solves_short_chain, batched_evals, repo, uninterrupted_and_resumed,
 };
 
-const STRATEGIES: [&str; 3] = ["bootstrapped", "noisynet", "phe"];
+/// A strategy's config and the overrides that select it: its own `configs/nchain/<algo>.toml`
+/// where it has one, else DQN's with `agent.algo` set to it (its sub-table's defaults).
+fn config(algo: Algo) -> (String, Vec<String>) {
+    let own = format!("nchain/{}.toml", algo.name());
+    match repo().join("configs").join(&own).is_file() {
+        true => (own, Vec::new()),
+        false => (
+            "nchain/dqn.toml".into(),
+            vec!["--set".into(), format!("agent.algo={}", algo.name())],
+        ),
+    }
+}
 
-fn config(algo: &str) -> String {
-    format!("nchain/{algo}.toml")
+/// The run name of `config`'s runs (its `name`, as it names the seed folders).
+fn run_name(config: &str) -> String {
+    let text = std::fs::read_to_string(repo().join("configs").join(config)).unwrap();
+    let table: toml::Table = toml::from_str(&text).unwrap();
+    table["name"].as_str().unwrap().to_string()
 }
 
 /// Each strategy solves N = 10 with its config defaults on three fixed seeds (see
@@ -38,15 +55,24 @@ fn a_seed_in_a_batch_equals_the_seed_alone() {
         "agent.learning_starts=200",
     ];
     let tmp = tempfile::tempdir().unwrap();
-    for algo in STRATEGIES {
-        let name = format!("nchain-{algo}");
-        let dir = tmp.path().join(algo);
-        let batched = batched_evals(&config(algo), &name, &dir.join("group"), &args, 1..=3);
-        let alone = alone_evals(&config(algo), &dir.join("alone"), &args, 2);
-        assert_eq!(alone, batched[1], "{algo}: seed 2");
+    for &algo in Algo::ALL {
+        let (config, select) = config(algo);
+        let mut args: Vec<&str> = args.to_vec();
+        args.extend(select.iter().map(String::as_str));
+        let dir = tmp.path().join(algo.name());
+        let batched = batched_evals(
+            &config,
+            &run_name(&config),
+            &dir.join("group"),
+            &args,
+            1..=3,
+        );
+        let alone = alone_evals(&config, &dir.join("alone"), &args, 2);
+        assert_eq!(alone, batched[1], "{}: seed 2", algo.name());
         assert!(
             batched[0] != batched[1] || batched[1] != batched[2],
-            "{algo}: seeds should explore differently"
+            "{}: seeds should explore differently",
+            algo.name()
         );
     }
 }
@@ -62,9 +88,12 @@ fn a_killed_run_resumes_to_the_same_evals() {
         "train.checkpoint_every=2000",
     ];
     let tmp = tempfile::tempdir().unwrap();
-    for algo in STRATEGIES {
+    for &algo in Algo::ALL {
+        let (config, select) = config(algo);
+        let mut args: Vec<&str> = args.to_vec();
+        args.extend(select.iter().map(String::as_str));
         let (full, resumed) =
-            uninterrupted_and_resumed(&config(algo), &tmp.path().join(algo), &args);
-        assert_eq!(full, resumed, "{algo}");
+            uninterrupted_and_resumed(&config, &tmp.path().join(algo.name()), &args);
+        assert_eq!(full, resumed, "{}", algo.name());
     }
 }

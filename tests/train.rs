@@ -1,8 +1,7 @@
-//! `real train` end to end: determinism, resume, config errors, and learning on N = 10.
+//! `real train` end to end: determinism, config errors, failures, and learning on N = 10
+//! (every strategy's lane invariance and resume: `strategies.rs`).
 
-use crate::common::{
-    alone_evals, assert_solves_short_chain, batched_evals, real, train, uninterrupted_and_resumed,
-};
+use crate::common::{assert_solves_short_chain, real, train};
 
 /// Short N = 10 runs used by several tests.
 const SHORT: &[&str] = &[
@@ -32,56 +31,6 @@ fn same_config_and_seed_give_identical_evals() {
             "header + 4 evaluations"
         );
     }
-}
-
-#[test]
-fn a_seed_in_a_batch_equals_the_seed_alone() {
-    // N = 25 and early evaluations, so that seeds are still exploring and their curves differ.
-    let args = [
-        "--set",
-        "env.n=25",
-        "--set",
-        "train.env_steps=3000",
-        "--set",
-        "train.eval_every=500",
-    ];
-    let tmp = tempfile::tempdir().unwrap();
-    let config = "nchain/lmcdqn.toml";
-    let batched = batched_evals(
-        config,
-        "nchain-lmcdqn",
-        &tmp.path().join("group"),
-        &args,
-        1..=3,
-    );
-    for seed in [2, 3] {
-        let alone = alone_evals(
-            config,
-            &tmp.path().join(format!("alone{seed}")),
-            &args,
-            seed,
-        );
-        assert_eq!(alone, batched[seed as usize - 1], "seed {seed}");
-    }
-    assert!(
-        batched[0] != batched[1] || batched[1] != batched[2],
-        "seeds should explore differently"
-    );
-}
-
-#[test]
-fn a_killed_run_resumes_to_the_same_evals() {
-    let tmp = tempfile::tempdir().unwrap();
-    let args = [
-        "--set",
-        "env.n=10",
-        "--set",
-        "train.env_steps=12000",
-        "--set",
-        "train.checkpoint_every=2000",
-    ];
-    let (full, resumed) = uninterrupted_and_resumed("nchain/lmcdqn.toml", tmp.path(), &args);
-    assert_eq!(full, resumed);
 }
 
 #[test]

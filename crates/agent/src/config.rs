@@ -28,6 +28,8 @@ macro_rules! with_strategies {
             /// DQN with perturbed-history exploration: M reward-perturbed copies (Ishfaq et
             /// al. 2021).
             Phe phe: Phe(PheConfig),
+            /// DQN with Boltzmann (softmax) exploration: `docs/extending.md`'s example.
+            Boltzmann boltzmann: BoltzmannDqn(BoltzmannConfig),
         }
     };
 }
@@ -47,14 +49,15 @@ pub trait StrategyConfig:
 
 /// [`Algo`] and [`AgentConfig`] from the strategy registry ([`with_strategies`]): a variant
 /// and a sub-table per strategy; the fields every value-based strategy shares are written
-/// here. The expansion is, for the registry's five strategies:
+/// here. The expansion is, for the registry's strategies:
 ///
 /// ```text
-/// pub enum Algo { Dqn, Lmcdqn, Bootstrapped, Noisynet, Phe }
+/// pub enum Algo { Dqn, Lmcdqn, Bootstrapped, Noisynet, Phe, Boltzmann }
+/// impl Algo { pub const ALL: &[Algo]; pub fn name(self) -> &str; ... }
 /// pub struct AgentConfig {
 ///     pub algo: Algo, pub hidden: Vec<usize>, pub lr: f64, ... (the shared fields),
 ///     pub dqn: DqnConfig, pub lmcdqn: LmcdqnConfig, pub bootstrapped: BootstrappedConfig,
-///     pub noisynet: NoisyNetConfig, pub phe: PheConfig,
+///     pub noisynet: NoisyNetConfig, pub phe: PheConfig, pub boltzmann: BoltzmannConfig,
 /// }
 /// ```
 macro_rules! agent_config {
@@ -67,6 +70,9 @@ macro_rules! agent_config {
         }
 
         impl Algo {
+            /// Every strategy of the registry, in its order.
+            pub const ALL: &'static [Algo] = &[$( Algo::$variant, )*];
+
             /// The strategy as in configs (`"dqn"`, `"lmcdqn"`, ...).
             pub fn name(self) -> &'static str {
                 match self {
@@ -266,6 +272,28 @@ impl StrategyConfig for NoisyNetConfig {
             ">= 0",
             sigma0,
         )
+    }
+}
+
+/// The `[agent.boltzmann]` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BoltzmannConfig {
+    /// The softmax temperature over Q-values: near 0 greedy, large uniform (in units of the
+    /// return, so it depends on the reward scale).
+    pub temperature: f64,
+}
+
+impl Default for BoltzmannConfig {
+    fn default() -> Self {
+        Self { temperature: 0.1 }
+    }
+}
+
+impl StrategyConfig for BoltzmannConfig {
+    fn validate(&self) -> Result<(), AgentError> {
+        let t = self.temperature;
+        require(t > 0.0 && t.is_finite(), "temperature", "> 0", t)
     }
 }
 
