@@ -276,3 +276,17 @@ fn the_portable_kernels_compute_the_same_bits() {
         assert_eq!(run("0"), run("1"), "{algo}");
     }
 }
+
+/// The example environment of `docs/extending.md` (its file in `crates/env` and one line in
+/// the command's list): `real train` on its config finds the shortest path, 0.93, on five
+/// seeds trained together.
+#[test]
+fn the_gridworld_example_is_learned() {
+    let tmp = tempfile::tempdir().unwrap();
+    train("gridworld/dqn.toml", tmp.path(), &["--seeds", "1..5"]);
+    for seed in 1..=5 {
+        let dir = tmp.path().join(format!("gridworld-dqn-seed{seed}"));
+        let ret = crate::common::final_return(&dir);
+        assert!((ret - 0.93).abs() < 1e-9, "seed {seed}: {ret}");
+    }
+}

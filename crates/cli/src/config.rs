@@ -118,6 +118,8 @@ macro_rules! lane_envs {
 lane_envs! {
     /// N-Chain (Osband et al. 2016; `kind = "nchain"`).
     Nchain(NChainConfig),
+    /// A gridworld (`kind = "gridworld"`): `docs/extending.md`'s example.
+    Gridworld(real_env::GridworldConfig),
 }
 
 /// Work on a run's vector env, whichever environment it is: [`EnvConfig::with_env`] calls
@@ -457,7 +459,7 @@ algo = "lmcdqn"
         let c = RunConfig::parse(&dbs, &["env.beta_source=\"potential\"".into()]).unwrap();
         match c.env {
             EnvConfig::Dbs(dbs) => assert_eq!(dbs.beta_source, real_env::BetaSource::Potential),
-            EnvConfig::Nchain(_) => panic!("a DBS config"),
+            other => panic!("a DBS config, got {other:?}"),
         }
         let typed = err(&dbs, &["env.history_len=-1"]);
         assert!(typed.contains("`env.history_len`"), "{typed}");

@@ -16,6 +16,7 @@ pub mod bgm;
 mod dbs;
 mod error;
 mod files;
+mod gridworld;
 mod nchain;
 mod prmdp;
 mod vec_env;
@@ -26,6 +27,7 @@ pub use dbs::{
 };
 pub use error::{CsvProblem, EnvError};
 pub use files::{write_atomic, write_atomic_with};
+pub use gridworld::{Gridworld, GridworldConfig};
 pub use nchain::oracle as nchain_oracle;
 pub use nchain::{NChain, NChainConfig};
 pub use prmdp::{Actor, CoinRng, MixedStep, PrMdp};

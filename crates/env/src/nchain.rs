@@ -122,7 +122,7 @@ impl NChain {
             done: false,
             obs: vec![0.0; config.n],
         };
-        env.reset(None).unwrap();
+        env.reset(None)?;
         Ok(env)
     }
 
