@@ -41,11 +41,32 @@ pub fn seed_dir_name(name: &str, seed: u64) -> String {
     format!("{name}-seed{seed}")
 }
 
-/// Folder of the shared config and checkpoint of seeds trained together.
+/// Folder of the shared config and checkpoint of seeds trained together: `<name>-seeds1_2_5`,
+/// or, where that would pass [`GROUP_NAME_MAX`] bytes (file systems allow 255), the range
+/// `<name>-seeds1001-1050` of consecutive seeds, else the first, last, count and a stable
+/// hash of the list.
 pub fn group_dir_name(name: &str, seeds: &[u64]) -> String {
     let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
-    format!("{name}-seeds{}", list.join("_"))
+    let listed = format!("{name}-seeds{}", list.join("_"));
+    let (Some(first), Some(last)) = (seeds.first(), seeds.last()) else {
+        return listed;
+    };
+    if listed.len() <= GROUP_NAME_MAX {
+        return listed;
+    }
+    let consecutive = seeds.windows(2).all(|w| w[1] == w[0] + 1);
+    match consecutive {
+        true => format!("{name}-seeds{first}-{last}"),
+        false => format!(
+            "{name}-seeds{first}-{last}-n{}-{:016x}",
+            seeds.len(),
+            crate::stable::fnv1a(list.join("_").bytes())
+        ),
+    }
 }
+
+/// The longest group folder name written as the list of its seeds.
+pub const GROUP_NAME_MAX: usize = 200;
 
 /// The label of a sweep combination, `key=value,key=value` in axis order (`base` for a sweep
 /// without axes).
@@ -193,6 +214,18 @@ mod tests {
     fn names_are_the_ones_results_were_written_with() {
         assert_eq!(seed_dir_name("nchain-dqn", 3), "nchain-dqn-seed3");
         assert_eq!(group_dir_name("dbs", &[1, 2, 5]), "dbs-seeds1_2_5");
+        // Fifty seeds from 1001 would make a name of 274 bytes: their range instead.
+        let many: Vec<u64> = (1001..=1050).collect();
+        assert_eq!(
+            group_dir_name("nchain-real-lmcdqn", &many),
+            "nchain-real-lmcdqn-seeds1001-1050"
+        );
+        let gaps: Vec<u64> = (1001..=1100).step_by(2).collect();
+        let name = group_dir_name("nchain-real-lmcdqn", &gaps);
+        assert!(
+            name.starts_with("nchain-real-lmcdqn-seeds1001-1099-n50-") && name.len() < 80,
+            "{name}"
+        );
         let label = combination_label(&[("env.n", "25"), ("algo", "\"x y\"")]);
         assert_eq!(label, "env.n=25,algo=\"x y\"");
         assert_eq!(combination_dir_name(&label), "env.n=25_algo=_x_y_");
