@@ -1,0 +1,151 @@
+//! The delay claims: REAL with delays against REAL without, standard against standard.
+
+use super::*;
+
+/// Each seed's last greedy evaluation (`evals.csv`) in a sweep combination folder.
+fn last_evaluations(combination: &Path) -> Result<Vec<f64>> {
+    let mut out = Vec::new();
+    for dir in dirs_with(combination, EVALS) {
+        if !dir.join(SUMMARY).is_file() {
+            continue;
+        }
+        let path = dir.join(EVALS);
+        let text = std::fs::read_to_string(&path)?;
+        let mut lines = text.lines();
+        let header = split_csv_line(lines.next().unwrap_or_default());
+        let column = header.iter().position(|h| h == "mean_return");
+        if let (Some(k), Some(last)) = (column, lines.last())
+            && let Ok(v) = split_csv_line(last)[k].parse()
+        {
+            out.push(v);
+        }
+    }
+    Ok(out)
+}
+
+/// The delay claims: with delay against without, standard against standard and REAL
+/// against REAL, by the solve rate of each run's last evaluation.
+pub(super) fn delay_sentences(
+    results: &Path,
+    delay_n: usize,
+    protocol: &Protocol,
+) -> Result<Vec<Sentence>> {
+    let sweeps = results.join("sweeps");
+    let mut out = Vec::new();
+    let solved = |returns: &[f64]| {
+        Count::of(
+            returns
+                .iter()
+                .map(|&r| r >= protocol.nchain.optimum - protocol.nchain.solved_tolerance),
+        )
+    };
+    let n = delay_n.to_string();
+    for (id, delayed, undelayed, what, other) in [
+        (
+            "delay-real-no-harm",
+            "delay-real-lmcdqn",
+            "fig1c-lmcdqn",
+            "REAL",
+            "REAL",
+        ),
+        (
+            "delay-standard-no-harm",
+            "delay-lmcdqn",
+            "fig1b-lmcdqn",
+            "Standard training",
+            "standard training",
+        ),
+    ] {
+        let claim = protocol.claim(id, "solve_rate", "newcombe", Rule::NoHarm)?;
+        let without = solved(&last_evaluations(&combination_dir(
+            &sweeps.join(undelayed),
+            CHAIN_LENGTH,
+            &n,
+        ))?);
+        let mut lambdas: Vec<(f64, String)> = std::fs::read_dir(sweeps.join(delayed).join(RUNS))
+            .map(|entries| {
+                entries
+                    .flatten()
+                    .filter_map(|e| {
+                        let name = e.file_name().to_string_lossy().to_string();
+                        let value = name.strip_prefix(&format!("{DELAY_LAMBDA}="))?.to_string();
+                        Some((value.parse().ok()?, value))
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        lambdas.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let arms: Vec<(String, Count)> = lambdas
+            .iter()
+            .map(|(_, v)| {
+                Ok((
+                    v.clone(),
+                    solved(&last_evaluations(&combination_dir(
+                        &sweeps.join(delayed),
+                        DELAY_LAMBDA,
+                        v,
+                    ))?),
+                ))
+            })
+            .collect::<Result<Vec<_>>>()?
+            .into_iter()
+            .filter(|(_, c)| c.trials > 0)
+            .collect();
+        if arms.is_empty() || without.trials == 0 {
+            if id == "delay-real-no-harm" {
+                out.push(Sentence::plain(
+                    "Delayed feedback: not run in this results folder yet (`cargo xtask reproduce-figures --only delay`).".into(),
+                ));
+            }
+            continue;
+        }
+        let margin = protocol.delay.solve_rate_margin;
+        let strict = 1.0 - protocol.alpha / arms.len() as f64;
+        let mut lows = Vec::new();
+        let mut strict_highs = Vec::new();
+        let mut shown = Vec::new();
+        let mut half_widths = Vec::new();
+        for (lambda, delayed) in &arms {
+            let stratum = Stratum::new(*delayed, without);
+            let (Some(d), Some(s)) = (
+                newcombe_difference(stratum, 1.0 - protocol.alpha),
+                newcombe_difference(stratum, strict),
+            ) else {
+                continue;
+            };
+            lows.push(d.low);
+            strict_highs.push(s.high);
+            half_widths.push((d.high - d.low) / 2.0);
+            shown.push(format!(
+                "lambda {lambda}: {} ({})",
+                count(*delayed),
+                signed(d.value, d.low, d.high)
+            ));
+        }
+        let verdict = verdict::no_harm(&lows, &strict_highs, margin);
+        let width = half_widths.iter().copied().fold(0.0, f64::max);
+        out.push(Sentence::judged(
+            claim,
+            &format!("N = {delay_n}"),
+            &Judgement {
+                verdict,
+                could_detect: Some(format!(
+                    "with these seeds an interval reaches up to {width:.2} below its estimate, so no harm beyond {margin} could be shown unless the delayed runs' solve rate were at least {:+.2} against the undelayed",
+                    width - margin
+                )),
+            },
+            format!(
+                "Delayed feedback [`{}`]: the paper finds that training with episodic delays handles \
+                 them. {what} of Adam LMCDQN at N = {delay_n} under Poisson delays of mean lambda \
+                 episodes against {} without delay (`sweeps/{undelayed}`, {}), by the solve \
+                 rate of each run's last greedy evaluation, with - without (Newcombe's 95% \
+                 interval): {}. No harm means every interval above -{margin}",
+                claim.id,
+                other,
+                count(without),
+                shown.join("; ")
+            ),
+        ));
+    }
+    Ok(out)
+}
