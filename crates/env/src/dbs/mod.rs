@@ -1333,17 +1333,7 @@ mod tests {
     fn a_warm_up_cache_that_cannot_be_written_or_read_is_an_error_naming_the_file() {
         let root = std::env::temp_dir().join(format!("real-warmup-io-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
-        std::fs::create_dir_all(&root).unwrap();
-        // The cache folder's parent is a file: nothing can be written under it.
-        let blocker = root.join("blocker");
-        std::fs::write(&blocker, b"a file").unwrap();
         let mut env = DbsVecEnv::new(&config(3), 2e-3, 1).unwrap();
-        env.set_warmup_cache(Some(WarmupCache::new(blocker.join("warmups"))));
-        let err = env.reset(&[(0, Some(1))]).unwrap_err();
-        assert!(matches!(err, EnvError::WriteFile { .. }), "{err}");
-        assert!(err.to_string().contains("blocker"), "{err}");
-        // A cache entry that is a folder cannot be read: an error naming it, not a miss.
-        let cache = WarmupCache::new(root.join("warmups"));
         let total = env.timing.episode_samples(env.config.steps_per_episode);
         let key = warmup_key(
             &env.config,
@@ -1352,11 +1342,25 @@ mod tests {
             env.timing,
             total,
         );
-        std::fs::create_dir_all(cache.file(&key)).unwrap();
-        env.set_warmup_cache(Some(cache));
+        let cache = WarmupCache::new(&root);
+        // The warm-up is not cached, and its temporary file's name is taken by a folder:
+        // the write fails, naming the file.
+        let file = cache.file(&key);
+        let name = file.file_name().unwrap().to_str().unwrap().to_string();
+        std::fs::create_dir_all(
+            root.join(format!(".{name}.tmp-{}", std::process::id()))
+                .join("x"),
+        )
+        .unwrap();
+        env.set_warmup_cache(Some(cache.clone()));
+        let err = env.reset(&[(0, Some(1))]).unwrap_err();
+        assert!(matches!(err, EnvError::WriteFile { .. }), "{err}");
+        assert!(err.to_string().contains(&name), "{err}");
+        // A cache entry that is a folder cannot be read: an error naming it, not a miss.
+        std::fs::create_dir_all(&file).unwrap();
         let err = env.reset(&[(0, Some(1))]).unwrap_err();
         assert!(matches!(err, EnvError::ReadFile { .. }), "{err}");
-        assert!(err.to_string().contains("dbs-warmup-"), "{err}");
+        assert!(err.to_string().contains(&name), "{err}");
         std::fs::remove_dir_all(&root).unwrap();
     }
 
