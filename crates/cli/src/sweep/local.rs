@@ -10,7 +10,7 @@ use std::time::Instant;
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{Executor, PER_JOB, Report, Tail, Task, Ui};
+use super::queue::{Executor, PER_JOB, Report, Tail, Task, Ui};
 
 pub(super) struct Local {
     /// The `real` binary.

@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 
-use super::{Executor, Report, Tail, Task, Ui};
+use super::queue::{Executor, Report, Tail, Task, Ui};
 use crate::output::write_atomic;
 
 /// The folder of the arrays' scripts, logs and exit statuses, in a sweep's folder (or beside
