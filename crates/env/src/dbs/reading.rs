@@ -5,8 +5,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::config::{DbsConfig, Timing};
 use crate::EnvError;
-use crate::bgm::{BatchedNetwork, Nucleus, SAMPLES_PER_MS};
+use crate::bgm::{BatchedNetwork, BetaPowerEstimator, DT_MS, Nucleus, SAMPLES_PER_MS};
 
 /// What P_beta is the beta-band power of.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -189,5 +190,60 @@ impl PotentialBins {
             bins.drain(..n_old);
         }
         self.first_ms += n_old as u64;
+    }
+}
+
+/// P_beta of one control step, raw: the trailing-window estimate at evenly spaced ends inside
+/// the step, averaged (see the module documentation), from the configured source.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct StepBetaReadout {
+    pub(super) estimator: BetaPowerEstimator,
+    pub(super) source: BetaSource,
+    pub(super) step_samples: u64,
+    pub(super) evaluations: u64,
+}
+
+impl StepBetaReadout {
+    pub(super) fn new(config: &DbsConfig, timing: Timing) -> Result<Self, EnvError> {
+        Ok(Self {
+            estimator: BetaPowerEstimator::new(config.beta_window_ms)?,
+            source: config.beta_source,
+            step_samples: timing.step_samples,
+            evaluations: config.beta_evaluations_per_step as u64,
+        })
+    }
+
+    /// The raw P_beta, in the source's units, of the step of `lane` that ends at
+    /// `end_sample`.
+    pub(super) fn step_beta(
+        &mut self,
+        measured: &MeasuredNetwork,
+        lane: usize,
+        end_sample: u64,
+    ) -> f64 {
+        let stride = self.step_samples / self.evaluations;
+        let window_ms = self.estimator.window_ms();
+        let total: f64 = (0..self.evaluations)
+            .map(|k| {
+                let window_end_sample = end_sample - k * stride;
+                match self.source {
+                    BetaSource::Spikes => {
+                        let gpi = measured.network.nucleus_spike_samples(lane, Nucleus::Gpi);
+                        let window_end_ms = window_end_sample as f64 * DT_MS;
+                        self.estimator.beta_power(gpi, window_end_ms - window_ms)
+                    }
+                    BetaSource::Potential => {
+                        // Evaluation ends fall on whole ms (checked with the config).
+                        let start_ms = window_end_sample / SAMPLES_PER_MS - window_ms as u64;
+                        let signals = measured
+                            .potential_window(lane, start_ms, window_ms as usize)
+                            .expect("the trailing window is recorded");
+                        self.estimator.beta_power_of_binned(&signals)
+                    }
+                }
+                .expect("a validated network has at least one GPi neuron")
+            })
+            .sum();
+        total / self.evaluations as f64
     }
 }
