@@ -230,6 +230,22 @@ pub fn iso8601(time: SystemTime) -> String {
     )
 }
 
+/// The machine this runs on: its CPU model and core count, without commas (it goes into CSV
+/// cells too), e.g. `AMD EPYC 7B13 x2`.
+pub fn machine() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{model} x{cores}").replace(',', " ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -84,7 +84,7 @@ pub fn speed(args: &SpeedArgs) -> Result<()> {
         bail!("--against-jax {}: no such file", script.display());
     }
     let real = real_binary(&root, features)?;
-    let machine = machine();
+    let machine = crate::ledger::machine();
     let mut rows = vec![
         "machine,algo,backend,lanes,env_steps,cpu_s,env_steps_per_cpu_s,peak_rss_mb,\
          final_return,jax_env_steps_per_cpu_s,jax_peak_rss_mb,jax_mean_score,ratio_to_jax"
@@ -303,22 +303,6 @@ fn parse_peer(text: &str) -> Result<(f64, f64)> {
         })
         .with_context(|| format!("no `mean score` line in:\n{text}"))?;
     Ok((rate, score))
-}
-
-/// The machine the table was measured on: its CPU model and core count (commas removed, it
-/// is a CSV cell).
-fn machine() -> String {
-    let model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| {
-            c.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, m)| m.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!("{model} x{cores}").replace(',', " ")
 }
 
 #[cfg(test)]
