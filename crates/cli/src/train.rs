@@ -11,8 +11,8 @@ use real_results::layout::{
     ATTACK, ATTACKER, ATTACKER_EVALS, CHECKPOINT, CONFIG, DELAYS, EVALS, SUMMARY,
 };
 use real_robust::{
-    AdversarySetup, Event, FinalTestSetup, RobustError, RunEnv, Trainer, TrainerState, agent_seeds,
-    final_tests,
+    AdversarySetup, Event, FinalTestSetup, FinalTests, RobustError, RunEnv, Trainer, TrainerState,
+    agent_seeds, final_tests,
 };
 
 use crate::checkpoint::{Checkpoint, RunLayout};
@@ -240,6 +240,7 @@ fn drive<E: RunEnv>(
     )
 }
 
+/// Trains, keeps the final state, runs the final tests and writes every seed's results.
 fn train_and_test<E: RunEnv>(
     config: &RunConfig,
     mut trainer: Trainer<E>,
@@ -247,19 +248,70 @@ fn train_and_test<E: RunEnv>(
     wall_before: f64,
     cpu_before: f64,
 ) -> Result<()> {
-    let started = Instant::now();
-    let (cpu_start, _) = process_usage();
-    let spent = |started: &Instant| {
-        let (cpu_now, _) = process_usage();
-        (
-            wall_before + started.elapsed().as_secs_f64(),
-            cpu_before + cpu_now - cpu_start,
-        )
+    let clock = RunClock::start(wall_before, cpu_before);
+    train(config, &mut trainer, layout, &clock)?;
+    // Wall and CPU time of training only: the tests that follow are not counted.
+    let (wall_s, cpu_s) = clock.spent();
+    let tests = test(config, &mut trainer, layout)?;
+    let (_, peak_rss_mb) = process_usage();
+    let cost = RunCost {
+        wall_s,
+        cpu_s,
+        peak_rss_mb,
     };
+    for lane in 0..layout.seeds.len() {
+        write_lane(config, &trainer, layout, &tests, lane, &cost)?;
+    }
+    Ok(())
+}
+
+/// Wall and CPU time of a run, counting what it spent before it was resumed.
+struct RunClock {
+    started: Instant,
+    cpu_start: f64,
+    wall_before: f64,
+    cpu_before: f64,
+}
+
+impl RunClock {
+    fn start(wall_before: f64, cpu_before: f64) -> Self {
+        Self {
+            started: Instant::now(),
+            cpu_start: process_usage().0,
+            wall_before,
+            cpu_before,
+        }
+    }
+
+    /// (wall, CPU) seconds so far.
+    fn spent(&self) -> (f64, f64) {
+        (
+            self.wall_before + self.started.elapsed().as_secs_f64(),
+            self.cpu_before + process_usage().0 - self.cpu_start,
+        )
+    }
+}
+
+/// What a run cost: training's wall and CPU time, and the process's peak memory.
+struct RunCost {
+    wall_s: f64,
+    cpu_s: f64,
+    peak_rss_mb: f64,
+}
+
+/// The training loop: progress lines, every evaluation's `evals.csv`, every checkpoint, and
+/// the final state kept as the last checkpoint (`real eval` and adversary training start from
+/// it).
+fn train<E: RunEnv>(
+    config: &RunConfig,
+    trainer: &mut Trainer<E>,
+    layout: &RunLayout,
+    clock: &RunClock,
+) -> Result<()> {
     let total = config.train.env_steps;
     let progress = Progress::new(total, trainer.env_step(), &config.name, layout.seeds.len());
-    let save_checkpoint = |state: &TrainerState<E>, started: &Instant| -> Result<()> {
-        let (wall_s, cpu_s) = spent(started);
+    let save_checkpoint = |state: &TrainerState<E>| -> Result<()> {
+        let (wall_s, cpu_s) = clock.spent();
         let ckpt = Checkpoint {
             seeds: layout.seeds.clone(),
             seed_dirs: layout.seed_dirs.clone(),
@@ -284,21 +336,23 @@ fn train_and_test<E: RunEnv>(
                     .collect();
                 progress.eval(evals[0].last().map_or(0, |r| r.env_step), &latest);
             }
-            Event::Checkpoint(state) => {
-                save_checkpoint(state, &started).map_err(|e| format!("{e:#}"))?
-            }
+            Event::Checkpoint(state) => save_checkpoint(state).map_err(|e| format!("{e:#}"))?,
         }
         Ok(())
     };
     trainer.run(&mut on_event)?;
     progress.finish();
-
-    // The final state is kept too: `real eval` and adversary training start from it.
     trainer.check_finite()?;
-    let state = trainer.state()?;
-    save_checkpoint(&state, &started)?;
-    // Wall and CPU time of training only: the tests that follow are not counted.
-    let (wall_s, cpu_s) = spent(&started);
+    save_checkpoint(&trainer.state()?)
+}
+
+/// The final tests of the trained protagonists; the trained attacker and the attack test of
+/// all lanes go beside the checkpoint.
+fn test<E: RunEnv>(
+    config: &RunConfig,
+    trainer: &mut Trainer<E>,
+    layout: &RunLayout,
+) -> Result<FinalTests> {
     let env = trainer.env().clone();
     let adversary = config.adversary_config();
     let setup = FinalTestSetup {
@@ -327,76 +381,80 @@ fn train_and_test<E: RunEnv>(
             attack_csv(&layout.seeds, &tests.attack, tests.exact.as_deref()).as_bytes(),
         )?;
     }
-    let (_, peak_rss_mb) = process_usage();
-    let counters = trainer.agent().counters();
-    for (lane, ((dir, &seed), evals)) in layout
-        .seed_dirs
-        .iter()
-        .zip(&layout.seeds)
-        .zip(trainer.evals())
-        .enumerate()
-    {
-        let lane_attack = tests.attack.get(lane).cloned().unwrap_or_default();
-        let lane_exact = tests.exact.as_ref().map(|e| e[lane]);
-        if !lane_attack.is_empty() {
-            let csv = attack_csv(
-                &[seed],
-                std::slice::from_ref(&lane_attack),
-                lane_exact.as_ref().map(std::slice::from_ref),
-            );
-            write_atomic(&dir.join(ATTACK), csv.as_bytes())?;
-        }
-        let attacker_training = tests.attacker.as_ref().map(|a| &a.training[lane]);
-        if let Some(training) = attacker_training {
-            write_atomic(
-                &dir.join(ATTACKER_EVALS),
-                attacker_evals_csv(training).as_bytes(),
-            )?;
-        }
-        let mut timeline = Vec::new();
-        for test in tests.env_tests.get(lane).into_iter().flatten() {
-            eprintln!("seed {seed}: {}", test.report.line());
-            write_timelines(
-                dir,
-                &test.report,
-                &[seed],
-                std::slice::from_ref(&test.steps),
-            )?;
-            timeline.push(test.report.brief());
-        }
-        let delay_log = trainer.delay_log(lane);
-        if !delay_log.is_empty() {
-            write_atomic(&dir.join(DELAYS), delays_csv(&delay_log).as_bytes())?;
-        }
-        let summary = Summary {
-            run: RunIdentity::of(config, seed),
-            backend: backend_name(config.backend),
-            lanes: layout.seeds.len(),
-            env_steps: trainer.env_step(),
-            grad_steps: counters.grad_steps,
-            wall_s,
-            cpu_s,
-            env_steps_per_s: trainer.env_step() as f64 / wall_s,
-            env_steps_per_cpu_s: (trainer.env_step() * layout.seeds.len() as u64) as f64 / cpu_s,
-            final_return: final_return(evals, config.train.final_window),
-            peak_rss_mb,
-            training: trainer.lane_report(lane),
-            attack: lane_attack.iter().map(Into::into).collect(),
-            attacker: attacker_training.map(Into::into),
-            exact: lane_exact,
-            timeline,
-        };
-        let json = serde_json::to_string_pretty(&summary)? + "\n";
-        write_atomic(&dir.join(SUMMARY), json.as_bytes())?;
-        if layout.seeds.len() == 1 {
-            println!("{json}");
-        } else {
-            println!(
-                "seed {seed}: final_return {:.4}  ({})",
-                summary.final_return,
-                dir.display()
-            );
-        }
+    Ok(tests)
+}
+
+/// Lane `lane`'s files: its attack test, its attacker's training, its time lines, its
+/// delays, and last its `summary.json` (whose presence marks the seed done).
+fn write_lane<E: RunEnv>(
+    config: &RunConfig,
+    trainer: &Trainer<E>,
+    layout: &RunLayout,
+    tests: &FinalTests,
+    lane: usize,
+    cost: &RunCost,
+) -> Result<()> {
+    let (dir, seed) = (&layout.seed_dirs[lane], layout.seeds[lane]);
+    let lane_attack = tests.attack.get(lane).cloned().unwrap_or_default();
+    let lane_exact = tests.exact.as_ref().map(|e| e[lane]);
+    if !lane_attack.is_empty() {
+        let csv = attack_csv(
+            &[seed],
+            std::slice::from_ref(&lane_attack),
+            lane_exact.as_ref().map(std::slice::from_ref),
+        );
+        write_atomic(&dir.join(ATTACK), csv.as_bytes())?;
+    }
+    let attacker_training = tests.attacker.as_ref().map(|a| &a.training[lane]);
+    if let Some(training) = attacker_training {
+        write_atomic(
+            &dir.join(ATTACKER_EVALS),
+            attacker_evals_csv(training).as_bytes(),
+        )?;
+    }
+    let mut timeline = Vec::new();
+    for test in tests.env_tests.get(lane).into_iter().flatten() {
+        eprintln!("seed {seed}: {}", test.report.line());
+        write_timelines(
+            dir,
+            &test.report,
+            &[seed],
+            std::slice::from_ref(&test.steps),
+        )?;
+        timeline.push(test.report.brief());
+    }
+    let delay_log = trainer.delay_log(lane);
+    if !delay_log.is_empty() {
+        write_atomic(&dir.join(DELAYS), delays_csv(&delay_log).as_bytes())?;
+    }
+    let lanes = layout.seeds.len();
+    let summary = Summary {
+        run: RunIdentity::of(config, seed),
+        backend: backend_name(config.backend),
+        lanes,
+        env_steps: trainer.env_step(),
+        grad_steps: trainer.agent().counters().grad_steps,
+        wall_s: cost.wall_s,
+        cpu_s: cost.cpu_s,
+        env_steps_per_s: trainer.env_step() as f64 / cost.wall_s,
+        env_steps_per_cpu_s: (trainer.env_step() * lanes as u64) as f64 / cost.cpu_s,
+        final_return: final_return(&trainer.evals()[lane], config.train.final_window),
+        peak_rss_mb: cost.peak_rss_mb,
+        training: trainer.lane_report(lane),
+        attack: lane_attack.iter().map(Into::into).collect(),
+        attacker: attacker_training.map(Into::into),
+        exact: lane_exact,
+        timeline,
+    };
+    let json = serde_json::to_string_pretty(&summary)? + "\n";
+    write_atomic(&dir.join(SUMMARY), json.as_bytes())?;
+    match lanes {
+        1 => println!("{json}"),
+        _ => println!(
+            "seed {seed}: final_return {:.4}  ({})",
+            summary.final_return,
+            dir.display()
+        ),
     }
     Ok(())
 }
