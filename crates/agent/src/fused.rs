@@ -13,6 +13,12 @@
 //! single passes instead of allocating ops. Every step computes what the composed ops
 //! compute, the same operations in the same order, so results are bit for bit those of the
 //! composed ops (tested below): fusing changes the cost of a run, never its numbers.
+//!
+//! The file is long (about 900 lines) on purpose: each op's forward, backward and NdArray
+//! kernels are written against one another and must agree bit for bit with the composed
+//! ops. rustc partitions a crate into codegen units by module; kept in one module, the
+//! inlining of the kernels into the autodiff nodes (this file's whole point) does not depend
+//! on how the release build splits the crate.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;

@@ -35,6 +35,12 @@
 //! once per time constant (`1/tau = (1+e)/(101+e)` for `tau = 1 + 100/(1+e)`). These are
 //! rounding-level changes; the golden tests check that the traces and spike counts still
 //! match the published code.
+//!
+//! The file is long (about a thousand lines) on purpose: the state layout, the gating
+//! functions, the four nucleus loops and the per-instruction-set compiled step are one
+//! kernel. rustc partitions a crate into codegen units by module; kept in one module, what
+//! LLVM inlines and vectorises (the `objdump` check above, the speed recorded in
+//! `docs/performance-log.md`) does not depend on how the release build splits the crate.
 
 use serde::{Deserialize, Serialize};
 
