@@ -356,40 +356,16 @@ fn seed_dirs(
 /// The seeds of the controllers a chosen strategy shows, by training (`standard`, `real`).
 type Controllers = [(&'static str, Vec<SeedTests>); 2];
 
+/// Per strategy, every completed C of its tuning sweep.
+type TuningRows = Vec<(String, Tuned)>;
+
 /// Writes `<results>/tables/dbs-c.csv`, `fig3.csv` and `fig3-seeds.csv` from
 /// `<results>/sweeps`, recording the baselines on the first chosen run if they are missing;
 /// returns the chosen runs. Without any C-tuning run it writes nothing (so tables committed
 /// from another machine's runs stay).
 pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Result<Vec<DbsChoice>> {
     let sweeps = results.join("sweeps");
-    let mut tuning_rows: Vec<(String, Tuned)> = Vec::new();
-    let mut chosen: Vec<(DbsChoice, Controllers)> = Vec::new();
-    for algo in algos {
-        let sweep = tuning_sweep(&sweeps, algo);
-        let tuned = tuned(&sweep)?;
-        if let Some(cost) =
-            choose_cost(&candidates(&tuned), protocol.dbs.effective_ei).map(str::to_string)
-        {
-            println!("{algo}: chosen C = {cost}");
-            let standard = tuned
-                .iter()
-                .find(|t| t.cost == cost)
-                .map(|t| t.seeds.clone())
-                .unwrap_or_default();
-            let real_dir = real_sweep(&sweeps, algo);
-            let real = seed_tests(&combination_dir(&real_dir, ADVERSARIAL_TRAINING, "true"))?;
-            let choice = DbsChoice {
-                algo: algo.clone(),
-                standard: seed_dirs(&sweep, STIMULATION_COST, &cost, algo, &standard),
-                real: seed_dirs(&real_dir, ADVERSARIAL_TRAINING, "true", algo, &real),
-                checkpoint: checkpoint_dir(&combination_dir(&sweep, STIMULATION_COST, &cost))?,
-                cost,
-            };
-            chosen.push((choice, [("standard", standard), ("real", real)]));
-        }
-        tuning_rows.extend(tuned.into_iter().map(|t| (algo.clone(), t)));
-    }
-
+    let (tuning_rows, chosen) = choose_runs(&sweeps, algos, protocol)?;
     if tuning_rows.is_empty() {
         println!(
             "no DBS runs under {}: the Fig. 3 tables stay as they are",
@@ -398,45 +374,17 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
         return Ok(Vec::new());
     }
     let reference = Reference::find(results)?;
-    let seeds = all_seeds(tuning_rows.iter().map(|(_, t)| t.seeds.as_slice()));
-    let mut header = format!(
-        "algo,{STIMULATION_COST_COLUMN},n_seeds,final_return_mean,final_return_se,\
-         best_constant_hz,best_constant_reward,open_loop_reward"
-    );
-    for test in TESTS {
-        for name in METRICS.map(|(m, _)| m).iter().chain(&REGRETS) {
-            header += &format!(",{}", block_header(&format!("{test}_{name}"), &seeds));
-        }
-    }
-    let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
-    let mut tuning = vec![header];
-    for (algo, t) in &tuning_rows {
-        let yardstick = Yardstick::of(reference.as_ref(), t.reading.as_ref(), &t.cost);
-        let mut line = format!(
-            "{algo},{},{},{},{},{},{}",
-            t.cost,
-            t.seeds.len(),
-            t.final_return,
-            cell(yardstick.best.map(|b| b.0)),
-            cell(yardstick.best.map(|b| b.1)),
-            cell(yardstick.open_loop)
-        );
-        for test in TESTS {
-            for m in 0..METRICS.len() {
-                line += &format!(",{}", over_seeds(&seed_values(&t.seeds, test, m), &seeds));
-            }
-            let rewards = seed_values(&t.seeds, test, REWARD);
-            for which in 0..REGRETS.len() {
-                line += &format!(
-                    ",{}",
-                    over_seeds(&yardstick.regrets(&rewards, which), &seeds)
-                );
-            }
-        }
-        tuning.push(line);
-    }
-    write_table(&results.join("tables/dbs-c.csv"), &tuning)?;
-
+    let yardstick = |algo: &str, cost: &str| {
+        let reading = tuning_rows
+            .iter()
+            .find(|(a, t)| a == algo && t.cost == cost)
+            .and_then(|(_, t)| t.reading.clone());
+        Yardstick::of(reference.as_ref(), reading.as_ref(), cost)
+    };
+    write_table(
+        &results.join("tables/dbs-c.csv"),
+        &dbs_c_rows(&tuning_rows, reference.as_ref()),
+    )?;
     let seeds = all_seeds(
         chosen
             .iter()
@@ -450,91 +398,24 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
     let mut fig3 = vec![header];
     let mut per_seed = vec![FIG3_SEEDS_HEADER.to_string()];
     for (choice, groups) in &chosen {
-        let reading = tuning_rows
-            .iter()
-            .find(|(a, t)| a == &choice.algo && t.cost == choice.cost)
-            .and_then(|(_, t)| t.reading.clone());
-        let yardstick = Yardstick::of(reference.as_ref(), reading.as_ref(), &choice.cost);
+        let yardstick = yardstick(&choice.algo, &choice.cost);
         for (training, group) in groups {
             for test in TESTS {
-                let with_test: Vec<(&SeedTests, &TestMeans)> = group
-                    .iter()
-                    .filter_map(|s| Some((s, s.tests.get(test)?)))
-                    .collect();
-                if with_test.is_empty() {
-                    continue;
-                }
                 let key = format!("{},{training},{},{test}", choice.algo, choice.cost);
-                let timelines = with_test
-                    .iter()
-                    .map(|(_, t)| t.timelines)
-                    .max()
-                    .unwrap_or(0);
-                let mut line = format!("{key},{},{timelines}", with_test.len());
-                for m in 0..METRICS.len() {
-                    line += &format!(",{}", over_seeds(&seed_values(group, test, m), &seeds));
-                }
-                let rewards = seed_values(group, test, REWARD);
-                for which in 0..REGRETS.len() {
-                    line += &format!(
-                        ",{}",
-                        over_seeds(&yardstick.regrets(&rewards, which), &seeds)
-                    );
-                }
-                fig3.push(line);
-                for (s, t) in with_test {
-                    let values: Vec<String> = t.metrics.iter().map(|&v| cell(v)).collect();
-                    let reward = t.metrics[REWARD];
-                    let best = yardstick.best;
-                    per_seed.push(format!(
-                        "{key},{},{},{},{},{},{},{},{}",
-                        s.seed,
-                        t.timelines,
-                        values.join(","),
-                        cell(best.map(|b| b.0)),
-                        cell(best.map(|b| b.1)),
-                        cell(best.zip(reward).map(|(b, r)| b.1 - r)),
-                        cell(yardstick.open_loop),
-                        cell(yardstick.open_loop.zip(reward).map(|(o, r)| o - r)),
-                    ));
+                if let Some(line) = fig3_row(&key, group, test, &yardstick, &seeds) {
+                    fig3.push(line);
+                    per_seed.extend(fig3_seed_rows(&key, group, test, &yardstick));
                 }
             }
         }
     }
     let choices: Vec<DbsChoice> = chosen.into_iter().map(|(c, _)| c).collect();
-    if let Some(dir) = choices.first().and_then(|c| c.checkpoint.as_ref()) {
-        record_baselines(dir)?;
-        for (stimulation, _) in BASELINES {
-            let file = dir.join(format!("{}.json", baseline_stem(stimulation)));
-            let networks = network_values(&file)?;
-            let mut line = format!("{stimulation},none,,{UNATTACKED},0,{}", networks.len());
-            for m in 0..METRICS.len() {
-                let samples: Vec<f64> = networks.iter().filter_map(|n| n[m]).collect();
-                line += &format!(",{}", block_cells(&samples, &[], &seeds));
-            }
-            // Against the landscape at the first chosen run's C, per network.
-            let first = &choices[0];
-            let reading = tuning_rows
-                .iter()
-                .find(|(a, t)| a == &first.algo && t.cost == first.cost)
-                .and_then(|(_, t)| t.reading.clone());
-            let yardstick = Yardstick::of(reference.as_ref(), reading.as_ref(), &first.cost);
-            let rewards: Vec<(u64, f64)> = networks
-                .iter()
-                .filter_map(|n| n[REWARD])
-                .enumerate()
-                .map(|(i, r)| (i as u64, r))
-                .collect();
-            for which in 0..REGRETS.len() {
-                let samples: Vec<f64> = yardstick
-                    .regrets(&rewards, which)
-                    .into_iter()
-                    .map(|(_, v)| v)
-                    .collect();
-                line += &format!(",{}", block_cells(&samples, &[], &seeds));
-            }
-            fig3.push(line);
-        }
+    if let Some(first) = choices.first()
+        && let Some(dir) = &first.checkpoint
+    {
+        // Against the landscape at the first chosen run's C, per network.
+        let yardstick = yardstick(&first.algo, &first.cost);
+        fig3.extend(baseline_rows(dir, &yardstick, &seeds)?);
     }
     write_table(&results.join("tables/fig3.csv"), &fig3)?;
     write_table(&results.join("tables/fig3-seeds.csv"), &per_seed)?;
@@ -543,6 +424,176 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
         &attack_rows(&choices)?,
     )?;
     Ok(choices)
+}
+
+/// Every strategy's completed C values, and for each strategy whose tuning chose a C, the
+/// chosen runs and their controllers' tests.
+fn choose_runs(
+    sweeps: &Path,
+    algos: &[String],
+    protocol: &Protocol,
+) -> Result<(TuningRows, Vec<(DbsChoice, Controllers)>)> {
+    let mut tuning_rows: TuningRows = Vec::new();
+    let mut chosen: Vec<(DbsChoice, Controllers)> = Vec::new();
+    for algo in algos {
+        let sweep = tuning_sweep(sweeps, algo);
+        let tuned = tuned(&sweep)?;
+        if let Some(cost) =
+            choose_cost(&candidates(&tuned), protocol.dbs.effective_ei).map(str::to_string)
+        {
+            println!("{algo}: chosen C = {cost}");
+            let standard = tuned
+                .iter()
+                .find(|t| t.cost == cost)
+                .map(|t| t.seeds.clone())
+                .unwrap_or_default();
+            let real_dir = real_sweep(sweeps, algo);
+            let real = seed_tests(&combination_dir(&real_dir, ADVERSARIAL_TRAINING, "true"))?;
+            let choice = DbsChoice {
+                algo: algo.clone(),
+                standard: seed_dirs(&sweep, STIMULATION_COST, &cost, algo, &standard),
+                real: seed_dirs(&real_dir, ADVERSARIAL_TRAINING, "true", algo, &real),
+                checkpoint: checkpoint_dir(&combination_dir(&sweep, STIMULATION_COST, &cost))?,
+                cost,
+            };
+            chosen.push((choice, [("standard", standard), ("real", real)]));
+        }
+        tuning_rows.extend(tuned.into_iter().map(|t| (algo.clone(), t)));
+    }
+    Ok((tuning_rows, chosen))
+}
+
+/// A number as a cell, empty for none.
+fn cell(v: Option<f64>) -> String {
+    v.map_or(String::new(), |v| v.to_string())
+}
+
+/// The cells of every metric and regret of `test` over the seeds of `group`.
+fn metric_cells(group: &[SeedTests], test: &str, yardstick: &Yardstick, seeds: &[u64]) -> String {
+    let mut out = String::new();
+    for m in 0..METRICS.len() {
+        out += &format!(",{}", over_seeds(&seed_values(group, test, m), seeds));
+    }
+    let rewards = seed_values(group, test, REWARD);
+    for which in 0..REGRETS.len() {
+        out += &format!(
+            ",{}",
+            over_seeds(&yardstick.regrets(&rewards, which), seeds)
+        );
+    }
+    out
+}
+
+/// `dbs-c.csv`: one row per strategy and C of the tuning, every test's metrics and regrets.
+fn dbs_c_rows(tuning_rows: &TuningRows, reference: Option<&Reference>) -> Vec<String> {
+    let seeds = all_seeds(tuning_rows.iter().map(|(_, t)| t.seeds.as_slice()));
+    let mut header = format!(
+        "algo,{STIMULATION_COST_COLUMN},n_seeds,final_return_mean,final_return_se,\
+         best_constant_hz,best_constant_reward,open_loop_reward"
+    );
+    for test in TESTS {
+        for name in METRICS.map(|(m, _)| m).iter().chain(&REGRETS) {
+            header += &format!(",{}", block_header(&format!("{test}_{name}"), &seeds));
+        }
+    }
+    let mut rows = vec![header];
+    for (algo, t) in tuning_rows {
+        let yardstick = Yardstick::of(reference, t.reading.as_ref(), &t.cost);
+        let mut line = format!(
+            "{algo},{},{},{},{},{},{}",
+            t.cost,
+            t.seeds.len(),
+            t.final_return,
+            cell(yardstick.best.map(|b| b.0)),
+            cell(yardstick.best.map(|b| b.1)),
+            cell(yardstick.open_loop)
+        );
+        for test in TESTS {
+            line += &metric_cells(&t.seeds, test, &yardstick, &seeds);
+        }
+        rows.push(line);
+    }
+    rows
+}
+
+/// The `fig3.csv` row of `test` over the controllers of `group` (`key`: its first four
+/// cells), none if no controller has that test.
+fn fig3_row(
+    key: &str,
+    group: &[SeedTests],
+    test: &str,
+    yardstick: &Yardstick,
+    seeds: &[u64],
+) -> Option<String> {
+    let with_test: Vec<&TestMeans> = group.iter().filter_map(|s| s.tests.get(test)).collect();
+    let timelines = with_test.iter().map(|t| t.timelines).max()?;
+    Some(format!(
+        "{key},{},{timelines}{}",
+        with_test.len(),
+        metric_cells(group, test, yardstick, seeds)
+    ))
+}
+
+/// The `fig3-seeds.csv` rows of `test`, one per controller of `group` that has it.
+fn fig3_seed_rows(
+    key: &str,
+    group: &[SeedTests],
+    test: &str,
+    yardstick: &Yardstick,
+) -> Vec<String> {
+    let best = yardstick.best;
+    let open_loop = yardstick.open_loop;
+    group
+        .iter()
+        .filter_map(|s| Some((s, s.tests.get(test)?)))
+        .map(|(s, t)| {
+            let values: Vec<String> = t.metrics.iter().map(|&v| cell(v)).collect();
+            let reward = t.metrics[REWARD];
+            format!(
+                "{key},{},{},{},{},{},{},{},{}",
+                s.seed,
+                t.timelines,
+                values.join(","),
+                cell(best.map(|b| b.0)),
+                cell(best.map(|b| b.1)),
+                cell(best.zip(reward).map(|(b, r)| b.1 - r)),
+                cell(open_loop),
+                cell(open_loop.zip(reward).map(|(o, r)| o - r)),
+            )
+        })
+        .collect()
+}
+
+/// The `fig3.csv` rows of the open-loop baselines, recorded (if missing) on the test
+/// networks of the checkpoint in `dir`: statistics over networks.
+fn baseline_rows(dir: &Path, yardstick: &Yardstick, seeds: &[u64]) -> Result<Vec<String>> {
+    record_baselines(dir)?;
+    let mut rows = Vec::new();
+    for (stimulation, _) in BASELINES {
+        let file = dir.join(format!("{}.json", baseline_stem(stimulation)));
+        let networks = network_values(&file)?;
+        let mut line = format!("{stimulation},none,,{UNATTACKED},0,{}", networks.len());
+        for m in 0..METRICS.len() {
+            let samples: Vec<f64> = networks.iter().filter_map(|n| n[m]).collect();
+            line += &format!(",{}", block_cells(&samples, &[], seeds));
+        }
+        let rewards: Vec<(u64, f64)> = networks
+            .iter()
+            .filter_map(|n| n[REWARD])
+            .enumerate()
+            .map(|(i, r)| (i as u64, r))
+            .collect();
+        for which in 0..REGRETS.len() {
+            let samples: Vec<f64> = yardstick
+                .regrets(&rewards, which)
+                .into_iter()
+                .map(|(_, v)| v)
+                .collect();
+            line += &format!(",{}", block_cells(&samples, &[], seeds));
+        }
+        rows.push(line);
+    }
+    Ok(rows)
 }
 
 /// `tables/fig3-attack.csv`: per Fig. 3 controller and seed, its attack test (mean return
