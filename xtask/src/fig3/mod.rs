@@ -14,18 +14,24 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
-use real_results::layout::{CHECKPOINT, CONFIG, SEEDS, TABLE, columns};
+use real_results::layout::{CHECKPOINT, CONFIG, SEEDS, columns};
 use real_results::stats::SeedStats;
 
 use crate::landscape::Reference;
 use crate::protocol::Protocol;
 
 use crate::tables::{
-    ADVERSARIAL_TRAINING, STIMULATION_COST, STRONGEST, SweepTable, TRAINED, UNATTACKED,
-    baseline_stem, combination_dir, dbs_run_name, dirs_with, final_return, seed_dir,
-    seed_summaries, timeline_stem_of, write_table,
+    ADVERSARIAL_TRAINING, STIMULATION_COST, STRONGEST, TRAINED, UNATTACKED, baseline_stem,
+    combination_dir, dbs_run_name, dirs_with, seed_dir, seed_summaries, timeline_stem_of,
+    write_table,
 };
 use crate::{real_binary, repo};
+
+mod attack;
+mod tuning;
+
+use attack::attack_rows;
+pub use tuning::{Tuned, candidates, choose_cost, chosen_cost, real_sweep, tuned, tuning_sweep};
 
 /// The metrics of a Fig. 3 test: column name, and the field of the time-line report (and of
 /// each time line's summary in it).
@@ -226,86 +232,6 @@ fn all_seeds<'a>(groups: impl IntoIterator<Item = &'a [SeedTests]>) -> Vec<u64> 
     seeds.sort_unstable();
     seeds.dedup();
     seeds
-}
-
-/// One completed C of a strategy's C-tuning sweep: its final return (`mean,se` cells of the
-/// sweep table) and its seeds' tests.
-pub struct Tuned {
-    pub cost: String,
-    pub final_return: String,
-    pub seeds: Vec<SeedTests>,
-    /// The reading of P_beta its runs were trained with.
-    pub reading: Option<(String, String)>,
-}
-
-/// The completed C values of the C-tuning sweep in `sweep` (none if it has no table yet).
-pub fn tuned(sweep: &Path) -> Result<Vec<Tuned>> {
-    let Some(table) = SweepTable::read(&sweep.join(TABLE))? else {
-        return Ok(Vec::new());
-    };
-    let (Some(k), Some(status)) = (table.col(STIMULATION_COST), table.col(columns::STATUS)) else {
-        bail!(
-            "{}/{TABLE} has no {STIMULATION_COST} or {} column",
-            sweep.display(),
-            columns::STATUS
-        );
-    };
-    let mut out = Vec::new();
-    for row in table.rows.iter().filter(|r| r[status] == "ok") {
-        let cost = row[k].clone();
-        let combination = combination_dir(sweep, STIMULATION_COST, &cost);
-        out.push(Tuned {
-            seeds: seed_tests(&combination)?,
-            reading: reading_of(&combination)?,
-            final_return: table.mean_se(row, final_return),
-            cost,
-        });
-    }
-    Ok(out)
-}
-
-/// `(C, mean EI, mean frequency)` of the unattacked controllers at each tuned C: means over
-/// seeds of each seed's mean over its test networks.
-pub fn candidates(tuned: &[Tuned]) -> Vec<(String, f64, f64)> {
-    let mean_of = |t: &Tuned, metric: usize| {
-        let values: Vec<f64> = seed_values(&t.seeds, UNATTACKED, metric)
-            .into_iter()
-            .map(|(_, v)| v)
-            .collect();
-        (!values.is_empty()).then(|| real_results::stats::mean(&values))
-    };
-    tuned
-        .iter()
-        .filter_map(|t| Some((t.cost.clone(), mean_of(t, 0)?, mean_of(t, 1)?)))
-        .collect()
-}
-
-/// The paper's choice of C from `(C, mean EI, mean frequency)`: the lowest mean frequency
-/// among the C that keep EI below `effective_ei` (the protocol's, after Gao et al. 2020); if
-/// none does, the lowest EI.
-pub fn choose_cost(candidates: &[(String, f64, f64)], effective_ei: f64) -> Option<&str> {
-    let below: Vec<_> = candidates.iter().filter(|c| c.1 < effective_ei).collect();
-    let chosen = match below.is_empty() {
-        false => below.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)),
-        true => candidates.iter().min_by(|a, b| a.1.total_cmp(&b.1)),
-    };
-    chosen.map(|c| c.0.as_str())
-}
-
-/// The C-tuning sweep of `algo` under `sweeps`.
-pub fn tuning_sweep(sweeps: &Path, algo: &str) -> PathBuf {
-    sweeps.join(format!("dbs-c-{algo}"))
-}
-
-/// The sweep of `algo`'s REAL controller at its chosen C under `sweeps`.
-pub fn real_sweep(sweeps: &Path, algo: &str) -> PathBuf {
-    sweeps.join(format!("fig3-{algo}"))
-}
-
-/// `algo`'s chosen C from its C-tuning sweep, if it has a completed C.
-pub fn chosen_cost(sweeps: &Path, algo: &str, protocol: &Protocol) -> Result<Option<String>> {
-    let tuned = tuned(&tuning_sweep(sweeps, algo))?;
-    Ok(choose_cost(&candidates(&tuned), protocol.dbs.effective_ei).map(str::to_string))
 }
 
 /// Per strategy, the DBS runs Fig. 3 shows: the seed folders of the standard runs at the
@@ -591,96 +517,6 @@ fn baseline_rows(dir: &Path, yardstick: &Yardstick, seeds: &[u64]) -> Result<Vec
                 .collect();
             line += &format!(",{}", block_cells(&samples, &[], seeds));
         }
-        rows.push(line);
-    }
-    Ok(rows)
-}
-
-/// `tables/fig3-attack.csv`: per Fig. 3 controller and seed, its attack test (mean return
-/// per test episode) under every attacker it faced (none, random, each constant action,
-/// trained, strongest), the best constant attacker and its frequency, the damage (unattacked
-/// minus attacked return) of the random, the best constant and the trained attacker, and
-/// whether the trained one reached the best constant one's damage while it trained.
-fn attack_rows(choices: &[DbsChoice]) -> Result<Vec<String>> {
-    use real_results::layout::attackers;
-    let mut seeds: Vec<(String, &str, String, u64, serde_json::Value)> = Vec::new();
-    for choice in choices {
-        for (training, dirs) in [("standard", &choice.standard), ("real", &choice.real)] {
-            for dir in dirs {
-                let path = dir.join(real_results::layout::SUMMARY);
-                let Ok(text) = std::fs::read_to_string(&path) else {
-                    continue;
-                };
-                let json: serde_json::Value = serde_json::from_str(&text)
-                    .with_context(|| format!("{} is not a run summary", path.display()))?;
-                let Some(seed) = json["seed"].as_u64() else {
-                    continue;
-                };
-                seeds.push((
-                    choice.algo.clone(),
-                    training,
-                    choice.cost.clone(),
-                    seed,
-                    json,
-                ));
-            }
-        }
-    }
-    // Every attacker any seed faced, in the order of the first that faced the most.
-    let names: Vec<String> = seeds
-        .iter()
-        .map(|s| {
-            s.4["attack"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|e| e["attacker"].as_str().map(String::from))
-                        .collect::<Vec<_>>()
-                })
-                .unwrap_or_default()
-        })
-        .max_by_key(Vec::len)
-        .unwrap_or_default();
-    let mut header = format!("stimulation,training,{STIMULATION_COST_COLUMN},seed");
-    for name in &names {
-        header += &format!(",{name}_return");
-    }
-    header += ",best_constant_action,best_constant_hz,damage_random,damage_best_constant,\
-               damage_trained,trained_reached_best_constant";
-    let mut rows = vec![header];
-    let cell = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
-    for (algo, training, cost, seed, json) in &seeds {
-        let returns: BTreeMap<String, f64> = json["attack"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter_map(|e| {
-                Some((
-                    e["attacker"].as_str()?.to_string(),
-                    e["mean_return"].as_f64()?,
-                ))
-            })
-            .collect();
-        let mut line = format!("{algo},{training},{cost},{seed}");
-        for name in &names {
-            line += &format!(",{}", cell(returns.get(name).copied()));
-        }
-        let best = returns
-            .iter()
-            .filter_map(|(name, r)| Some((attackers::constant_action(name)?, *r)))
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        let unattacked = returns.get(attackers::NONE).copied();
-        let damage = |attacked: Option<f64>| unattacked.zip(attacked).map(|(u, a)| u - a);
-        let reached = json["attacker"]["reached_target"].as_bool();
-        line += &format!(
-            ",{},{},{},{},{},{}",
-            best.map_or(String::new(), |b| b.0.to_string()),
-            cell(best.map(|b| crate::landscape::action_hz(b.0))),
-            cell(damage(returns.get(attackers::RANDOM).copied())),
-            cell(damage(best.map(|b| b.1))),
-            cell(damage(returns.get(attackers::TRAINED).copied())),
-            reached.map_or(String::new(), |r| r.to_string()),
-        );
         rows.push(line);
     }
     Ok(rows)
