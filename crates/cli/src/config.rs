@@ -120,6 +120,12 @@ lane_envs! {
     Nchain(NChainConfig),
     /// A gridworld (`kind = "gridworld"`): `docs/extending.md`'s example.
     Gridworld(real_env::GridworldConfig),
+    /// Gymnasium's CartPole-v1 (`kind = "cartpole"`).
+    Cartpole(real_env::CartPoleConfig),
+    /// Gymnasium's Acrobot-v1 (`kind = "acrobot"`).
+    Acrobot(real_env::AcrobotConfig),
+    /// Gymnasium's MountainCar-v0 (`kind = "mountaincar"`).
+    Mountaincar(real_env::MountainCarConfig),
 }
 
 /// Work on a run's vector env, whichever environment it is: [`EnvConfig::with_env`] calls

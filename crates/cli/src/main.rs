@@ -3,6 +3,7 @@
 mod bgm;
 mod calibrate;
 mod checkpoint;
+mod classic_trace;
 mod config;
 mod dbs;
 mod eval;
@@ -50,6 +51,9 @@ enum Command {
     /// Map the DBS reward: P_beta and EI of every constant frequency and the reward-optimal
     /// one for each C, under every reading of P_beta (source x normalisation).
     DbsLandscape(landscape::LandscapeArgs),
+    /// Write a random-action trajectory of a Gymnasium classic control environment with its
+    /// exact state before every step, for replay in Gymnasium.
+    ClassicTrace(classic_trace::ClassicTraceArgs),
 }
 
 fn main() -> ExitCode {
@@ -61,6 +65,7 @@ fn main() -> ExitCode {
         Command::CalibrateDbs(args) => calibrate::run(args),
         Command::Bgm(args) => bgm::run(args),
         Command::DbsLandscape(args) => landscape::run(args),
+        Command::ClassicTrace(args) => classic_trace::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

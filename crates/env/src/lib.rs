@@ -13,6 +13,7 @@
 //! Architecture invariant: this crate knows nothing of agents or Burn.
 
 pub mod bgm;
+mod classic;
 mod dbs;
 mod error;
 mod files;
@@ -21,6 +22,9 @@ mod nchain;
 mod prmdp;
 mod vec_env;
 
+pub use classic::{
+    Acrobot, AcrobotConfig, CartPole, CartPoleConfig, MountainCar, MountainCarConfig, PhysicalState,
+};
 pub use dbs::{
     BetaCalibration, BetaNormalisation, BetaReferenceCache, BetaSource, DbsConfig, DbsEnv,
     DbsStepInfo, DbsVecEnv, FREQUENCY_STEP_HZ, N_FREQUENCIES, WarmupCache, action_frequency_hz,
