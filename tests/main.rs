@@ -5,6 +5,7 @@
 mod common;
 
 mod bgm;
+mod classic;
 mod dbs;
 mod robust;
 mod slurm;
