@@ -9,7 +9,7 @@ use real_env::Actor;
 use real_results::layout::{SUMMARY, attack_columns};
 use real_robust::{
     Attacker, AttackerTraining, DelayRecord, EvalRecord, ExactAttack, LaneReport, TestOutcome,
-    TimelineReport, TimelineStep,
+    TimelineReport, TimelineStep, TrainingEpisode,
 };
 use serde::{Deserialize, Serialize};
 
@@ -311,6 +311,15 @@ pub fn delays_csv(log: &[(Actor, DelayRecord)]) -> String {
     let mut out = String::from("learner,episode,delay\n");
     for (actor, record) in log {
         let _ = writeln!(out, "{},{},{}", actor.name(), record.episode, record.delay);
+    }
+    out
+}
+
+/// `episodes.csv`: one row per training episode of the protagonist.
+pub fn episodes_csv(episodes: &[TrainingEpisode]) -> String {
+    let mut out = String::from("env_step,return,length\n");
+    for e in episodes {
+        let _ = writeln!(out, "{},{},{}", e.env_step, e.episode_return, e.length);
     }
     out
 }

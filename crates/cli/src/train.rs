@@ -8,7 +8,7 @@ use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use real_agent::{BackendKind, build_agent, flush_denormals};
 use real_results::layout::{
-    ATTACK, ATTACKER, ATTACKER_EVALS, CHECKPOINT, CONFIG, DELAYS, EVALS, SUMMARY,
+    ATTACK, ATTACKER, ATTACKER_EVALS, CHECKPOINT, CONFIG, DELAYS, EPISODES, EVALS, SUMMARY,
 };
 use real_robust::{
     AdversarySetup, Event, FinalTestSetup, FinalTests, RobustError, RunEnv, Trainer, TrainerState,
@@ -19,7 +19,8 @@ use crate::checkpoint::{Checkpoint, RunLayout};
 use crate::config::{EnvTask, RunConfig};
 use crate::output::{
     FailedSummary, RunFailure, RunIdentity, Summary, attack_csv, attacker_evals_csv, delays_csv,
-    evals_csv, final_return, process_usage, write_atomic, write_postcard, write_timelines,
+    episodes_csv, evals_csv, final_return, process_usage, write_atomic, write_postcard,
+    write_timelines,
 };
 
 #[derive(clap::Args)]
@@ -423,6 +424,10 @@ fn write_lane<E: RunEnv>(
         )?;
         timeline.push(test.report.brief());
     }
+    write_atomic(
+        &dir.join(EPISODES),
+        episodes_csv(trainer.training_episodes(lane)).as_bytes(),
+    )?;
     let delay_log = trainer.delay_log(lane);
     if !delay_log.is_empty() {
         write_atomic(&dir.join(DELAYS), delays_csv(&delay_log).as_bytes())?;

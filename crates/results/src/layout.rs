@@ -1,6 +1,6 @@
 //! The names of a run's files and folders and of a sweep table's columns.
 //!
-//! A run folder (one seed) holds [`CONFIG`], [`EVALS`], [`SUMMARY`], and as they apply
+//! A run folder (one seed) holds [`CONFIG`], [`EVALS`], [`EPISODES`], [`SUMMARY`], and as they apply
 //! [`ATTACK`], [`DELAYS`] and the time lines [`timeline_stem`]`.{csv,json}`; the folder with
 //! the checkpoint ([`CHECKPOINT`], [`ATTACKER`]) is the seed's own for one seed and a group
 //! folder ([`group_dir_name`]) for seeds trained together. A sweep writes [`TABLE`] and
@@ -25,6 +25,8 @@ pub const ATTACK: &str = "attack.csv";
 pub const ATTACKER_EVALS: &str = "attacker-evals.csv";
 /// The realised episode delays.
 pub const DELAYS: &str = "delays.csv";
+/// Every training episode of the protagonist: env step at its end, return, length.
+pub const EPISODES: &str = "episodes.csv";
 /// A sweep's table: one row per combination.
 pub const TABLE: &str = "table.csv";
 /// A sweep's record of its grid.

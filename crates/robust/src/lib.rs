@@ -28,7 +28,10 @@ pub use final_test::{
     Adversaries, ExactAttack, FinalTestSetup, FinalTests, LaneTimelines, RunEnv, TrainedAttacker,
     attack_outcomes, final_tests, train_fresh_attacker,
 };
-pub use rollout::{LearningRule, Opponent, Side, StepOptions, agent_seeds, play_episodes};
+pub use rollout::{
+    EpisodeLog, LearningRule, Opponent, Side, StepOptions, TrainingEpisode, agent_seeds,
+    play_episodes,
+};
 pub use timeline::{
     LabelledSummary, Stimulation, TimelineReport, TimelineSpec, TimelineStep, TimelineSummary,
     dbs_timelines,

@@ -94,6 +94,43 @@ pub struct Side<V> {
     pub env_steps: u64,
     /// Per lane: steps at which the adversary's action was executed.
     pub adversary_actions: Vec<u64>,
+    /// Per lane: the training episodes, by the learner's own reward.
+    pub episodes: Vec<EpisodeLog>,
+}
+
+/// One lane's training episodes: the running one and those that ended.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct EpisodeLog {
+    running_return: f64,
+    running_length: u64,
+    /// Every ended episode, in order.
+    pub ended: Vec<TrainingEpisode>,
+}
+
+/// A training episode that ended (terminated or truncated).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrainingEpisode {
+    /// The learner's env steps when it ended, its last step included.
+    pub env_step: u64,
+    /// Its undiscounted return.
+    pub episode_return: f64,
+    /// Its steps.
+    pub length: u64,
+}
+
+impl EpisodeLog {
+    /// Counts a step with `reward`; `ended` closes the episode at `env_step`.
+    fn step(&mut self, reward: f64, ended: bool, env_step: u64) {
+        self.running_return += reward;
+        self.running_length += 1;
+        if ended {
+            self.ended.push(TrainingEpisode {
+                env_step,
+                episode_return: std::mem::take(&mut self.running_return),
+                length: std::mem::take(&mut self.running_length),
+            });
+        }
+    }
 }
 
 impl<V: VecEnv + Clone> Side<V> {
@@ -125,6 +162,7 @@ impl<V: VecEnv + Clone> Side<V> {
             feedback: Vec::with_capacity(seeds.len()),
             env_steps: 0,
             adversary_actions: vec![0; seeds.len()],
+            episodes: vec![EpisodeLog::default(); seeds.len()],
         };
         for (lane, &seed) in seeds.iter().enumerate() {
             side.obs.extend_from_slice(side.env.observation(lane));
@@ -238,11 +276,13 @@ pub fn learning_step<V: VecEnv>(
             side.adversary_actions[lane] += 1;
         }
         scratch.executed[lane] = mixed.executed_action;
-        scratch.rewards[lane] = match role {
+        let reward = match role {
             Actor::Protagonist => mixed.protagonist_reward(),
             Actor::Adversary => mixed.adversary_reward(),
-        } as f32;
+        };
+        scratch.rewards[lane] = reward as f32;
         let step = mixed.step;
+        side.episodes[lane].step(reward, step.done(), side.env_steps + 1);
         scratch.next_obs[lane * d..(lane + 1) * d].copy_from_slice(side.env.observation(lane));
         scratch.terminal[lane] =
             step.terminated || (step.truncated && !options.bootstrap_on_truncation);

@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::delay::{DelayRecord, DelayedFeedback};
 use crate::rollout::{
-    LearningRule, Opponent, Scratch, Side, SideStreams, StepOptions, learning_step, play_episodes,
+    LearningRule, Opponent, Scratch, Side, SideStreams, StepOptions, TrainingEpisode,
+    learning_step, play_episodes,
 };
 use crate::{DelayConfig, RobustConfig, RobustError, TrainConfig};
 
@@ -454,6 +455,11 @@ impl<E: VecEnv + Clone + Serialize> Trainer<E> {
             released_trajectories: feedback.iter().map(|f| f.released_trajectories).sum(),
             pending_trajectories: feedback.iter().map(|f| f.pending_trajectories()).sum(),
         }
+    }
+
+    /// The protagonist's training episodes on lane `lane` so far.
+    pub fn training_episodes(&self, lane: usize) -> &[TrainingEpisode] {
+        &self.side.episodes[lane].ended
     }
 
     /// The realised delays of lane `lane`, per learner (empty without delayed feedback).
