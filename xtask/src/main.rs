@@ -1,5 +1,6 @@
 //! `cargo xtask`: repository tasks that drive the `real` binary.
 
+mod benchmark;
 mod claims;
 mod dbs_study;
 mod experiments;
@@ -76,6 +77,9 @@ enum Task {
     /// replay sizes and histories, each controller's final reward against the best constant
     /// stimulation; writes results/tables/dbs-study.csv and results/figures/dbs-study.png.
     DbsStudy(dbs_study::StudyArgs),
+    /// Every strategy with a `configs/classic/<algo>-<env>.toml` on Gymnasium's classic
+    /// control, over 10 seeds, against published numbers (`results/benchmarks/`).
+    Benchmark(benchmark::BenchmarkArgs),
     /// Run every experiment of the paper through the `real` binary (finished runs are
     /// skipped, interrupted ones resume), then write the tables, the figures and the results
     /// README: `full` into results/, `quick` (the same pipeline, reduced) into results/quick/.
@@ -98,6 +102,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Task::Speed(args) => speed::speed(&args),
         Task::DbsStudy(args) => dbs_study::study(&args),
+        Task::Benchmark(args) => benchmark::benchmark(&args),
         Task::Fig1Table { algos } => {
             let results = repo().join("results");
             let protocol = protocol::Protocol::load(&repo())?;
