@@ -62,35 +62,7 @@ pub(super) fn delay_sentences(
             CHAIN_LENGTH,
             &n,
         ))?);
-        let mut lambdas: Vec<(f64, String)> = std::fs::read_dir(sweeps.join(delayed).join(RUNS))
-            .map(|entries| {
-                entries
-                    .flatten()
-                    .filter_map(|e| {
-                        let name = e.file_name().to_string_lossy().to_string();
-                        let value = name.strip_prefix(&format!("{DELAY_LAMBDA}="))?.to_string();
-                        Some((value.parse().ok()?, value))
-                    })
-                    .collect()
-            })
-            .unwrap_or_default();
-        lambdas.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let arms: Vec<(String, Count)> = lambdas
-            .iter()
-            .map(|(_, v)| {
-                Ok((
-                    v.clone(),
-                    solved(&last_evaluations(&combination_dir(
-                        &sweeps.join(delayed),
-                        DELAY_LAMBDA,
-                        v,
-                    ))?),
-                ))
-            })
-            .collect::<Result<Vec<_>>>()?
-            .into_iter()
-            .filter(|(_, c)| c.trials > 0)
-            .collect();
+        let arms = lambda_arms(&sweeps.join(delayed), &solved)?;
         if arms.is_empty() || without.trials == 0 {
             if id == "delay-real-no-harm" {
                 out.push(Sentence::plain(
@@ -148,4 +120,34 @@ pub(super) fn delay_sentences(
         ));
     }
     Ok(out)
+}
+
+/// Per mean delay lambda of the delay sweep `sweep` (in increasing order), the solve count of
+/// its runs' last evaluations (`solved`); lambdas with no finished run are left out.
+fn lambda_arms(sweep: &Path, solved: &dyn Fn(&[f64]) -> Count) -> Result<Vec<(String, Count)>> {
+    let mut lambdas: Vec<(f64, String)> = std::fs::read_dir(sweep.join(RUNS))
+        .map(|entries| {
+            entries
+                .flatten()
+                .filter_map(|e| {
+                    let name = e.file_name().to_string_lossy().to_string();
+                    let value = name.strip_prefix(&format!("{DELAY_LAMBDA}="))?.to_string();
+                    Some((value.parse().ok()?, value))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    lambdas.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut arms = Vec::new();
+    for (_, v) in lambdas {
+        let count = solved(&last_evaluations(&combination_dir(
+            sweep,
+            DELAY_LAMBDA,
+            &v,
+        ))?);
+        if count.trials > 0 {
+            arms.push((v, count));
+        }
+    }
+    Ok(arms)
 }
