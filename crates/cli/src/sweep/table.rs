@@ -207,74 +207,91 @@ pub(super) fn table_columns<'a>(
         }),
     ));
     for name in attackers {
-        let attacker = name.clone();
-        let returns = move |row: &RowData| -> Vec<f64> {
-            row.sums
-                .iter()
-                .flatten()
-                .filter_map(|s| s.attack.iter().find(|a| a.attacker == attacker))
-                .map(|a| a.mean_return)
-                .collect()
-        };
-        out.extend(seed_stat_columns(
-            &stats[..4],
-            |stat| columns::attack(&name, stat),
-            returns,
-        ));
+        out.extend(attack_test_columns(name, &stats[..4]));
     }
     if exact {
-        let exact_of = |row: &RowData| -> Vec<ExactAttack> {
-            row.sums.iter().flatten().filter_map(|s| s.exact).collect()
-        };
-        for (name, value) in EXACT_VALUES {
-            out.extend(mean_se_columns(
-                |stat| columns::exact(name, stat),
-                move |row| {
-                    let xs: Vec<f64> = exact_of(row).iter().filter_map(value).collect();
-                    (!xs.is_empty()).then(|| MeanSe::of(&xs))
-                },
-            ));
-        }
-        let ratios = move |row: &RowData| -> Vec<f64> {
-            exact_of(row)
-                .iter()
-                .filter_map(|e| e.damage_ratio())
-                .collect()
-        };
-        out.push((
-            columns::exact(attack_columns::DAMAGE_RATIO, columns::MEAN),
-            Box::new(move |row| {
-                let r = ratios(row);
-                cell((!r.is_empty()).then(|| real_results::stats::mean(&r)))
-            }),
-        ));
-        out.push((
-            columns::exact(attack_columns::DAMAGE_RATIO, columns::MIN),
-            Box::new(move |row| cell(ratios(row).into_iter().reduce(f64::min))),
-        ));
+        out.extend(exact_columns());
     }
     for name in timelines {
-        for (metric, value) in TIMELINE_METRICS {
-            let adversary = name.clone();
-            out.extend(mean_se_columns(
-                |stat| columns::timeline(&name, metric, stat),
-                move |row| {
-                    let groups: Vec<(usize, MeanSe)> = row
-                        .sums
-                        .iter()
-                        .flatten()
-                        .filter_map(|s| s.timeline.iter().find(|t| t.adversary == adversary))
-                        .filter_map(|r| value(r).map(|m| (r.timelines, m)))
-                        .collect();
-                    (!groups.is_empty()).then(|| MeanSe::pooled(&groups))
-                },
-            ));
-        }
+        out.extend(timeline_columns(name));
     }
     for (i, &seed) in seeds.iter().enumerate() {
         out.push((
             columns::seed(seed),
             Box::new(move |row| cell(row.sums[i].map(|s| s.final_return))),
+        ));
+    }
+    out
+}
+
+/// The statistics `stats` over seeds of the attack test's return under `attacker`.
+fn attack_test_columns<'a>(attacker: String, stats: &[&'static str]) -> Vec<Column<'a>> {
+    let name = attacker.clone();
+    let returns = move |row: &RowData| -> Vec<f64> {
+        row.sums
+            .iter()
+            .flatten()
+            .filter_map(|s| s.attack.iter().find(|a| a.attacker == attacker))
+            .map(|a| a.mean_return)
+            .collect()
+    };
+    seed_stat_columns(stats, |stat| columns::attack(&name, stat), returns)
+}
+
+/// N-Chain's oracle values of the attack test (mean and standard error over seeds), then the
+/// trained attacker's share of the best response's damage (mean and minimum).
+fn exact_columns<'a>() -> Vec<Column<'a>> {
+    let exact_of = |row: &RowData| -> Vec<ExactAttack> {
+        row.sums.iter().flatten().filter_map(|s| s.exact).collect()
+    };
+    let mut out: Vec<Column<'a>> = Vec::new();
+    for (name, value) in EXACT_VALUES {
+        out.extend(mean_se_columns(
+            |stat| columns::exact(name, stat),
+            move |row| {
+                let xs: Vec<f64> = exact_of(row).iter().filter_map(value).collect();
+                (!xs.is_empty()).then(|| MeanSe::of(&xs))
+            },
+        ));
+    }
+    let ratios = move |row: &RowData| -> Vec<f64> {
+        exact_of(row)
+            .iter()
+            .filter_map(|e| e.damage_ratio())
+            .collect()
+    };
+    out.push((
+        columns::exact(attack_columns::DAMAGE_RATIO, columns::MEAN),
+        Box::new(move |row| {
+            let r = ratios(row);
+            cell((!r.is_empty()).then(|| real_results::stats::mean(&r)))
+        }),
+    ));
+    out.push((
+        columns::exact(attack_columns::DAMAGE_RATIO, columns::MIN),
+        Box::new(move |row| cell(ratios(row).into_iter().reduce(f64::min))),
+    ));
+    out
+}
+
+/// The DBS time lines' metrics under `adversary`: mean and standard error over every time
+/// line of every seed.
+fn timeline_columns<'a>(adversary: String) -> Vec<Column<'a>> {
+    let mut out: Vec<Column<'a>> = Vec::new();
+    for (metric, value) in TIMELINE_METRICS {
+        let name = adversary.clone();
+        out.extend(mean_se_columns(
+            |stat| columns::timeline(&adversary, metric, stat),
+            move |row| {
+                let groups: Vec<(usize, MeanSe)> = row
+                    .sums
+                    .iter()
+                    .flatten()
+                    .filter_map(|s| s.timeline.iter().find(|t| t.adversary == name))
+                    .filter_map(|r| value(r).map(|m| (r.timelines, m)))
+                    .collect();
+                (!groups.is_empty()).then(|| MeanSe::pooled(&groups))
+            },
         ));
     }
     out
