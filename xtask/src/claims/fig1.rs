@@ -216,33 +216,7 @@ pub(super) fn leads(
         return Ok(vec![]);
     }
     let (verdict, adjusted) = verdict::all_members(&members, claim.direction, protocol);
-    let level = 1.0 - protocol.alpha;
-    let level_m = holm_level(protocol, members.len());
-    let mut shown = Vec::new();
-    let mut detect = Vec::new();
-    for ((n, other, stratum), holm_p) in rows.iter().zip(&adjusted) {
-        let d = newcombe_difference(*stratum, level);
-        shown.push(format!(
-            "N = {n}: {} {} against {} {}, {} (p = {}, Holm p = {})",
-            strategy_label(headline),
-            count(stratum.arm),
-            strategy_label(other),
-            count(stratum.comparison),
-            d.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
-            p(fisher_exact(*stratum)),
-            p(*holm_p)
-        ));
-        detect.push(format!(
-            "{} at N = {n}",
-            could_detect_gain(
-                (stratum.arm.trials, stratum.comparison.trials),
-                stratum.comparison.rate(),
-                level_m,
-                protocol,
-                claim.direction
-            )
-        ));
-    }
+    let (shown, detect) = leads_rows(&rows, &adjusted, headline, claim.direction, protocol);
     let what = match training {
         Training::Standard => {
             "ahead of the others under attack (the attacked return of a protagonist follows whether it solves the chain)"
@@ -276,6 +250,45 @@ pub(super) fn leads(
             shown.join("; ")
         ),
     )])
+}
+
+/// Per N of `leads`: the sentence's comparison with the runner-up, and what its test could
+/// detect at the Holm level.
+fn leads_rows(
+    rows: &[(usize, String, Stratum)],
+    adjusted: &[f64],
+    headline: &str,
+    direction: Direction,
+    protocol: &Protocol,
+) -> (Vec<String>, Vec<String>) {
+    let level = 1.0 - protocol.alpha;
+    let level_m = holm_level(protocol, rows.len());
+    let mut shown = Vec::new();
+    let mut detect = Vec::new();
+    for ((n, other, stratum), holm_p) in rows.iter().zip(adjusted) {
+        let d = newcombe_difference(*stratum, level);
+        shown.push(format!(
+            "N = {n}: {} {} against {} {}, {} (p = {}, Holm p = {})",
+            strategy_label(headline),
+            count(stratum.arm),
+            strategy_label(other),
+            count(stratum.comparison),
+            d.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
+            p(fisher_exact(*stratum)),
+            p(*holm_p)
+        ));
+        detect.push(format!(
+            "{} at N = {n}",
+            could_detect_gain(
+                (stratum.arm.trials, stratum.comparison.trials),
+                stratum.comparison.rate(),
+                level_m,
+                protocol,
+                direction
+            )
+        ));
+    }
+    (shown, detect)
 }
 
 /// `fig1c-real-improves`: REAL against standard training by solve rate, every cell a
