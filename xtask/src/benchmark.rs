@@ -19,7 +19,6 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use real_results::layout::{EPISODES, EVALS, SUMMARY};
@@ -28,7 +27,7 @@ use real_results::stats::{mean_ci, pooled_iqm};
 use crate::figures::{Panel, Style};
 use crate::plots::{OrderedX, line_of, strategy_label};
 use crate::tables::{dirs_with, split_csv_line, write_table};
-use crate::{real_binary, repo};
+use crate::{repo, run_plan};
 
 /// A classic control task: `kind` in configs, Gymnasium's id, the return a solved run
 /// reaches (Gymnasium's `reward_threshold` for CartPole and Acrobot; MountainCar's -110 is
@@ -195,19 +194,8 @@ pub fn benchmark(args: &BenchmarkArgs) -> Result<()> {
                 results.join("sweeps").join(e.name()).display().to_string()
             );
         }
-        let path = results.join("sweeps/plan.toml");
-        std::fs::create_dir_all(path.parent().expect("a folder"))?;
-        std::fs::write(&path, plan).with_context(|| format!("cannot write {}", path.display()))?;
-        let jobs = args
-            .jobs
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        let status = Command::new(real_binary(&root, &[])?)
-            .args(["sweep", "--jobs", &jobs.to_string(), "--plan"])
-            .arg(&path)
-            .current_dir(&root)
-            .status()
-            .context("cannot start `real sweep`")?;
-        if !status.success() {
+        let complete = run_plan(&root, &results.join("sweeps/plan.toml"), &plan, args.jobs)?;
+        if !complete {
             bail!(
                 "some benchmark runs did not complete: see the tables under {}",
                 results.join("sweeps").display()

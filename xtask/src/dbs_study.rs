@@ -15,7 +15,6 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use real_results::layout::EVALS;
@@ -30,7 +29,7 @@ use crate::protocol::Protocol;
 use crate::tables::{
     STIMULATION_COST, UNATTACKED, combination_dir, dirs_with, split_csv_line, write_table,
 };
-use crate::{real_binary, repo};
+use crate::{repo, run_plan};
 
 /// The strategies of the study and the stimulation cost it is run at.
 const ALGOS: [&str; 2] = ["dqn", "lmcdqn"];
@@ -199,18 +198,8 @@ pub fn study(args: &StudyArgs) -> Result<()> {
             }
         }
         let path = results.join("sweeps/dbs-study/plan.toml");
-        std::fs::create_dir_all(path.parent().expect("a folder"))?;
-        std::fs::write(&path, plan).with_context(|| format!("cannot write {}", path.display()))?;
-        let jobs = args
-            .jobs
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        let status = Command::new(real_binary(&root, &[])?)
-            .args(["sweep", "--jobs", &jobs.to_string(), "--plan"])
-            .arg(&path)
-            .current_dir(&root)
-            .status()
-            .context("cannot start `real sweep`")?;
-        if !status.success() {
+        let complete = run_plan(&root, &path, &plan, args.jobs)?;
+        if !complete {
             bail!(
                 "some study runs did not complete: see the tables under {}",
                 path.parent().unwrap().display()

@@ -210,6 +210,21 @@ pub fn repo() -> PathBuf {
 
 /// Builds the `real` binary (release, with the cargo `features` of real-cli) and returns its
 /// path.
+/// Writes `plan` (a `real sweep --plan` file) to `path` and runs it with `jobs` processes at
+/// once (default: the number of cores); true if every combination completed.
+pub fn run_plan(root: &Path, path: &Path, plan: &str, jobs: Option<usize>) -> Result<bool> {
+    std::fs::create_dir_all(path.parent().unwrap_or(root))?;
+    std::fs::write(path, plan).with_context(|| format!("cannot write {}", path.display()))?;
+    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let status = Command::new(real_binary(root, &[])?)
+        .args(["sweep", "--jobs", &jobs.to_string(), "--plan"])
+        .arg(path)
+        .current_dir(root)
+        .status()
+        .context("cannot start `real sweep`")?;
+    Ok(status.success())
+}
+
 pub fn real_binary(root: &Path, features: &[&str]) -> Result<PathBuf> {
     let mut cargo = Command::new("cargo");
     cargo.args(["build", "--release", "-p", "real-cli"]);
