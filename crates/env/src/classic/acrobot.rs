@@ -8,44 +8,12 @@ use std::f64::consts::PI;
 
 use serde::{Deserialize, Serialize};
 
-use super::{Episode, PhysicalState, check_max_steps};
+use super::{Episode, PhysicalState};
 use crate::{Env, EnvError, EnvSpec, Step};
 
-/// The `[env]` table of `kind = "acrobot"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct AcrobotConfig {
-    /// Gymnasium's `TimeLimit` of Acrobot-v1.
-    pub max_episode_steps: usize,
-}
-
-impl Default for AcrobotConfig {
-    fn default() -> Self {
-        Self {
-            max_episode_steps: 500,
-        }
-    }
-}
-
-impl EnvSpec for AcrobotConfig {
-    type Env = Acrobot;
-
-    fn validate(&self) -> Result<(), EnvError> {
-        check_max_steps(self.max_episode_steps)
-    }
-
-    fn build(&self) -> Result<Acrobot, EnvError> {
-        self.validate()?;
-        Ok(Acrobot {
-            state: [0.0; 4],
-            obs: [0.0; 6],
-            episode: Episode::new(self.max_episode_steps),
-        })
-    }
-
-    fn label(&self) -> String {
-        "acrobot".into()
-    }
+classic_config! {
+    /// The `[env]` table of `kind = "acrobot"`.
+    AcrobotConfig => Acrobot, "acrobot", 500
 }
 
 const DT: f64 = 0.2;
@@ -121,6 +89,14 @@ fn bound(x: f64, limit: f64) -> f64 {
 }
 
 impl Acrobot {
+    fn new(episode: Episode) -> Self {
+        Self {
+            state: [0.0; 4],
+            obs: [0.0; 6],
+            episode,
+        }
+    }
+
     fn observe(&mut self) {
         let [t1, t2, v1, v2] = self.state;
         self.obs = [t1.cos(), t1.sin(), t2.cos(), t2.sin(), v1, v2].map(|x| x as f32);

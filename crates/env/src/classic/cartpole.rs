@@ -4,44 +4,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Episode, PhysicalState, check_max_steps};
+use super::{Episode, PhysicalState};
 use crate::{Env, EnvError, EnvSpec, Step};
 
-/// The `[env]` table of `kind = "cartpole"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CartPoleConfig {
-    /// Gymnasium's `TimeLimit` of CartPole-v1.
-    pub max_episode_steps: usize,
-}
-
-impl Default for CartPoleConfig {
-    fn default() -> Self {
-        Self {
-            max_episode_steps: 500,
-        }
-    }
-}
-
-impl EnvSpec for CartPoleConfig {
-    type Env = CartPole;
-
-    fn validate(&self) -> Result<(), EnvError> {
-        check_max_steps(self.max_episode_steps)
-    }
-
-    fn build(&self) -> Result<CartPole, EnvError> {
-        self.validate()?;
-        Ok(CartPole {
-            state: [0.0; 4],
-            obs: [0.0; 4],
-            episode: Episode::new(self.max_episode_steps),
-        })
-    }
-
-    fn label(&self) -> String {
-        "cartpole".into()
-    }
+classic_config! {
+    /// The `[env]` table of `kind = "cartpole"`.
+    CartPoleConfig => CartPole, "cartpole", 500
 }
 
 const GRAVITY: f64 = 9.8;
@@ -68,6 +36,16 @@ pub struct CartPole {
     state: [f64; 4],
     obs: [f32; 4],
     episode: Episode,
+}
+
+impl CartPole {
+    fn new(episode: Episode) -> Self {
+        Self {
+            state: [0.0; 4],
+            obs: [0.0; 4],
+            episode,
+        }
+    }
 }
 
 impl Env for CartPole {

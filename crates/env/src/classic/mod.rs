@@ -18,6 +18,45 @@ use serde::{Deserialize, Serialize};
 
 use crate::EnvError;
 
+/// The `[env]` table of a classic task, `$config`, building `$env` (through its
+/// `new(Episode)`): its one key is Gymnasium's time limit, `$max_steps` by default.
+macro_rules! classic_config {
+    ($(#[$doc:meta])* $config:ident => $env:ident, $label:literal, $max_steps:literal) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct $config {
+            /// Gymnasium's `TimeLimit` of the task.
+            pub max_episode_steps: usize,
+        }
+
+        impl Default for $config {
+            fn default() -> Self {
+                Self {
+                    max_episode_steps: $max_steps,
+                }
+            }
+        }
+
+        impl EnvSpec for $config {
+            type Env = $env;
+
+            fn validate(&self) -> Result<(), EnvError> {
+                super::check_max_steps(self.max_episode_steps)
+            }
+
+            fn build(&self) -> Result<$env, EnvError> {
+                self.validate()?;
+                Ok($env::new(super::Episode::new(self.max_episode_steps)))
+            }
+
+            fn label(&self) -> String {
+                $label.into()
+            }
+        }
+    };
+}
+
 mod acrobot;
 mod cartpole;
 mod mountain_car;

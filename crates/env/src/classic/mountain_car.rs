@@ -5,44 +5,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Episode, PhysicalState, check_max_steps};
+use super::{Episode, PhysicalState};
 use crate::{Env, EnvError, EnvSpec, Step};
 
-/// The `[env]` table of `kind = "mountaincar"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MountainCarConfig {
-    /// Gymnasium's `TimeLimit` of MountainCar-v0.
-    pub max_episode_steps: usize,
-}
-
-impl Default for MountainCarConfig {
-    fn default() -> Self {
-        Self {
-            max_episode_steps: 200,
-        }
-    }
-}
-
-impl EnvSpec for MountainCarConfig {
-    type Env = MountainCar;
-
-    fn validate(&self) -> Result<(), EnvError> {
-        check_max_steps(self.max_episode_steps)
-    }
-
-    fn build(&self) -> Result<MountainCar, EnvError> {
-        self.validate()?;
-        Ok(MountainCar {
-            state: [0.0; 2],
-            obs: [0.0; 2],
-            episode: Episode::new(self.max_episode_steps),
-        })
-    }
-
-    fn label(&self) -> String {
-        "mountaincar".into()
-    }
+classic_config! {
+    /// The `[env]` table of `kind = "mountaincar"`.
+    MountainCarConfig => MountainCar, "mountaincar", 200
 }
 
 const MIN_POSITION: f64 = -1.2;
@@ -60,6 +28,16 @@ pub struct MountainCar {
     state: [f64; 2],
     obs: [f32; 2],
     episode: Episode,
+}
+
+impl MountainCar {
+    fn new(episode: Episode) -> Self {
+        Self {
+            state: [0.0; 2],
+            obs: [0.0; 2],
+            episode,
+        }
+    }
 }
 
 impl Env for MountainCar {
