@@ -26,7 +26,7 @@ use real_results::stats::{mean_ci, pooled_iqm};
 
 use crate::figures::{Panel, Style};
 use crate::plots::{OrderedX, line_of, strategy_label};
-use crate::tables::{dirs_with, split_csv_line, write_table};
+use crate::tables::{column_pairs, dirs_with, write_table};
 use crate::{repo, run_plan};
 
 /// A classic control task: `kind` in configs, Gymnasium's id, the return a solved run
@@ -216,27 +216,6 @@ struct SeedRun {
     episodes: Vec<(f64, f64)>,
 }
 
-/// The numbers of column `column` (by header name) of a CSV file, with column 0.
-fn csv_columns(path: &Path, column: &str) -> Result<Vec<(f64, f64)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines();
-    let header = split_csv_line(lines.next().unwrap_or_default());
-    let k = header
-        .iter()
-        .position(|h| h == column)
-        .with_context(|| format!("{}: no column {column}", path.display()))?;
-    lines
-        .map(|line| {
-            let row = split_csv_line(line);
-            let value = |i: usize| row.get(i).and_then(|v| v.parse::<f64>().ok());
-            value(0)
-                .zip(value(k))
-                .with_context(|| format!("{}: bad row {line:?}", path.display()))
-        })
-        .collect()
-}
-
 /// Every finished seed under `runs`.
 fn seed_runs(runs: &Path) -> Result<Vec<SeedRun>> {
     let mut out = Vec::new();
@@ -252,7 +231,7 @@ fn seed_runs(runs: &Path) -> Result<Vec<SeedRun>> {
         ) else {
             continue; // a failed run's summary
         };
-        let episodes = csv_columns(&dir.join(EPISODES), "return")?;
+        let episodes = column_pairs(&dir.join(EPISODES), "return")?;
         let last: Vec<f64> = episodes
             .iter()
             .filter(|(step, _)| *step > 0.9 * env_steps)
@@ -262,7 +241,7 @@ fn seed_runs(runs: &Path) -> Result<Vec<SeedRun>> {
             seed,
             greedy,
             training: real_results::stats::mean(&last),
-            evals: csv_columns(&dir.join(EVALS), "mean_return")?,
+            evals: column_pairs(&dir.join(EVALS), "mean_return")?,
             episodes,
         });
     }

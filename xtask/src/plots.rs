@@ -14,8 +14,8 @@ use real_results::stats::mean_ci;
 
 use crate::figures::{Line, Panel, Style};
 use crate::tables::{
-    CHAIN_LENGTH, Columns, DELAY_LAMBDA, SweepTable, combination_dir, dirs_with, split_csv_line,
-    sweep_table, trained_attack, unattacked_test,
+    CHAIN_LENGTH, Columns, DELAY_LAMBDA, SweepTable, column_pairs, combination_dir, dirs_with,
+    split_csv_line, sweep_table, trained_attack, unattacked_test,
 };
 
 /// A line through `(x, samples)` points: the mean and interval of each point's samples.
@@ -66,24 +66,6 @@ pub fn strategy_label(algo: &str) -> &str {
         "phe" => "PHE",
         other => other,
     }
-}
-
-/// `(env_step, mean test return)` rows of an `evals.csv`.
-fn read_evals(path: &Path) -> Result<Vec<(f64, f64)>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut rows = Vec::new();
-    for line in text.lines().skip(1) {
-        let fields = split_csv_line(line);
-        let parse = |i: usize| -> Result<f64> {
-            fields
-                .get(i)
-                .and_then(|f| f.parse().ok())
-                .with_context(|| format!("{}: bad row {line:?}", path.display()))
-        };
-        rows.push((parse(0)?, parse(2)?));
-    }
-    Ok(rows)
 }
 
 /// Fig. 1: per setting, the return vs N of each strategy (10 seeds, 95% CI), and the
@@ -174,7 +156,7 @@ pub fn fig1(
                     let dir = combination_dir(&sweep_dir, CHAIN_LENGTH, &n.to_string());
                     let mut points: BTreeMap<OrderedX, Vec<f64>> = BTreeMap::new();
                     for run in dirs_with(&dir, EVALS) {
-                        for (step, value) in read_evals(&run.join(EVALS))? {
+                        for (step, value) in column_pairs(&run.join(EVALS), "mean_return")? {
                             points.entry(OrderedX(step)).or_default().push(value);
                         }
                     }

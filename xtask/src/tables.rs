@@ -203,6 +203,28 @@ pub struct SeedAttack {
     pub exact: Option<[f64; 4]>,
 }
 
+/// `(first column, column `column`)` of every row of a CSV file, `column` found by its header
+/// name.
+pub fn column_pairs(path: &Path, column: &str) -> Result<Vec<(f64, f64)>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    let header = split_csv_line(lines.next().unwrap_or_default());
+    let k = header
+        .iter()
+        .position(|h| h == column)
+        .with_context(|| format!("{}: no column {column}", path.display()))?;
+    lines
+        .map(|line| {
+            let row = split_csv_line(line);
+            let value = |i: usize| row.get(i).and_then(|v| v.parse::<f64>().ok());
+            value(0)
+                .zip(value(k))
+                .with_context(|| format!("{}: bad row {line:?}", path.display()))
+        })
+        .collect()
+}
+
 /// The folders under `dir` that hold a file `name` (one level down), sorted.
 pub fn dirs_with(dir: &Path, name: &str) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(dir) else {
