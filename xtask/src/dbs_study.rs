@@ -147,6 +147,10 @@ pub struct StudyArgs {
     /// configuration that has runs.
     #[arg(long)]
     stage: Option<u8>,
+    /// Run only this configuration (repeatable, e.g. `--variant gamma0.5`), so that a study
+    /// on few cores can run its likeliest configurations first.
+    #[arg(long = "variant", value_name = "NAME")]
+    variants: Vec<String>,
     /// Only write the table and figure from the runs that exist.
     #[arg(long)]
     no_run: bool,
@@ -169,11 +173,23 @@ pub fn study(args: &StudyArgs) -> Result<()> {
     let root = repo();
     let results = root.join(&args.results);
     let protocol = Protocol::load(&root)?;
+    if let Some(unknown) = args
+        .variants
+        .iter()
+        .find(|n| !VARIANTS.iter().any(|v| v.name == n.as_str()))
+    {
+        let names: Vec<&str> = VARIANTS.iter().map(|v| v.name).collect();
+        bail!(
+            "--variant {unknown:?}: no such configuration (one of {})",
+            names.join(", ")
+        );
+    }
     if !args.no_run {
         let mut plan = String::new();
         for v in VARIANTS
             .iter()
             .filter(|v| args.stage.is_none_or(|s| s == v.stage))
+            .filter(|v| args.variants.is_empty() || args.variants.iter().any(|n| n == v.name))
         {
             for algo in ALGOS {
                 let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
