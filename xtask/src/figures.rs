@@ -9,6 +9,8 @@ use std::path::Path;
 use std::sync::Once;
 
 use anyhow::{Result, anyhow, bail};
+use plotters::chart::DualCoordChartContext;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
@@ -170,12 +172,20 @@ fn ranges(panel: &Panel) -> [std::ops::Range<f64>; 3] {
     [x, room(y_span(&panel.lines)), secondary]
 }
 
+/// A panel's chart: the lines on the left axis, the secondary lines on the right.
+type Chart<'a, 'b> = DualCoordChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<RangedCoordf64, RangedCoordf64>,
+    Cartesian2d<RangedCoordf64, RangedCoordf64>,
+>;
+
 fn draw_panel(
     area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
     panel: &Panel,
 ) -> Result<()> {
     let [x_range, y_range, secondary_range] = ranges(panel);
-    let (y0, y1) = (y_range.start, y_range.end);
+    let y_span = y_range.clone();
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 20))
         .margin(12)
@@ -200,95 +210,25 @@ fn draw_panel(
     let (x0, x1) = (chart.x_range().start, chart.x_range().end);
     let n_lines = panel.lines.len() as f64;
     for (i, line) in panel.lines.iter().enumerate() {
-        let colour = COLOURS[i % COLOURS.len()];
         let dodge = match panel.style {
             Style::ErrorBars => (i as f64 - (n_lines - 1.0) / 2.0) * 0.012 * (x1 - x0),
             Style::Band => 0.0,
         };
-        let points = || {
-            line.x
-                .iter()
-                .zip(&line.mean)
-                .map(move |(&x, &y)| (x + dodge, y))
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-        };
-        if panel.style == Style::Band {
-            let upper = line.x.iter().zip(&line.high).map(|(&x, &y)| (x, y));
-            let lower = line.x.iter().zip(&line.low).rev().map(|(&x, &y)| (x, y));
-            let outline: Vec<(f64, f64)> = upper
-                .chain(lower)
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .collect();
-            chart
-                .draw_series(std::iter::once(Polygon::new(
-                    outline,
-                    colour.mix(0.18).filled(),
-                )))
-                .map_err(plot_error)?;
-        }
-        let width = if panel.style == Style::Band { 2 } else { 1 };
-        chart
-            .draw_series(LineSeries::new(points(), colour.stroke_width(width)))
-            .map_err(plot_error)?
-            .label(&line.label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3))
-            });
-        if panel.style == Style::ErrorBars {
-            let bars = line
-                .x
-                .iter()
-                .zip(line.mean.iter().zip(line.low.iter().zip(&line.high)))
-                .filter(|(x, (m, (l, h)))| [**x, **m, **l, **h].iter().all(|v| v.is_finite()))
-                .map(|(&x, (&m, (&l, &h)))| {
-                    ErrorBar::new_vertical(x + dodge, l, m, h, colour.filled().stroke_width(2), 10)
-                });
-            chart.draw_series(bars).map_err(plot_error)?;
-        }
+        draw_line(
+            &mut chart,
+            panel.style,
+            line,
+            COLOURS[i % COLOURS.len()],
+            dodge,
+        )?;
     }
     if let Some(secondary) = &panel.secondary {
-        chart
-            .configure_secondary_axes()
-            .y_label_formatter(&|v| tick(*v))
-            .y_desc(&secondary.y_label)
-            .label_style(("sans-serif", 14))
-            .axis_desc_style(("sans-serif", 16))
-            .draw()
-            .map_err(plot_error)?;
-        for (i, line) in secondary.lines.iter().enumerate() {
-            let shade = SECONDARY_SHADES[i % SECONDARY_SHADES.len()];
-            let points: Vec<(f64, f64)> = line
-                .x
-                .iter()
-                .zip(&line.mean)
-                .map(|(&x, &y)| (x, y))
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .collect();
-            chart
-                .draw_secondary_series(DashedLineSeries::new(
-                    points.clone(),
-                    5,
-                    3,
-                    shade.stroke_width(2),
-                ))
-                .map_err(plot_error)?
-                .label(&line.label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], shade.stroke_width(2))
-                });
-            chart
-                .draw_secondary_series(
-                    points
-                        .into_iter()
-                        .map(|p| Cross::new(p, 4, shade.stroke_width(2))),
-                )
-                .map_err(plot_error)?;
-        }
+        draw_secondary(&mut chart, secondary)?;
     }
     if let Some((x, label)) = &panel.marker {
         chart
             .draw_series(DashedLineSeries::new(
-                vec![(*x, y0), (*x, y1)],
+                vec![(*x, y_span.start), (*x, y_span.end)],
                 6,
                 4,
                 BLACK.stroke_width(1),
@@ -305,6 +245,97 @@ fn draw_panel(
         .position(SeriesLabelPosition::UpperRight)
         .draw()
         .map_err(plot_error)?;
+    Ok(())
+}
+
+/// One line on the left axis, shifted right by `dodge`: its band or error bars, then the
+/// mean, which the legend names.
+fn draw_line(
+    chart: &mut Chart,
+    style: Style,
+    line: &Line,
+    colour: RGBColor,
+    dodge: f64,
+) -> Result<()> {
+    let points = line
+        .x
+        .iter()
+        .zip(&line.mean)
+        .map(|(&x, &y)| (x + dodge, y))
+        .filter(|(x, y)| x.is_finite() && y.is_finite());
+    if style == Style::Band {
+        let upper = line.x.iter().zip(&line.high).map(|(&x, &y)| (x, y));
+        let lower = line.x.iter().zip(&line.low).rev().map(|(&x, &y)| (x, y));
+        let outline: Vec<(f64, f64)> = upper
+            .chain(lower)
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                outline,
+                colour.mix(0.18).filled(),
+            )))
+            .map_err(plot_error)?;
+    }
+    let width = if style == Style::Band { 2 } else { 1 };
+    chart
+        .draw_series(LineSeries::new(points, colour.stroke_width(width)))
+        .map_err(plot_error)?
+        .label(&line.label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
+    if style == Style::ErrorBars {
+        let bars = line
+            .x
+            .iter()
+            .zip(line.mean.iter().zip(line.low.iter().zip(&line.high)))
+            .filter(|(x, (m, (l, h)))| [**x, **m, **l, **h].iter().all(|v| v.is_finite()))
+            .map(|(&x, (&m, (&l, &h)))| {
+                ErrorBar::new_vertical(x + dodge, l, m, h, colour.filled().stroke_width(2), 10)
+            });
+        chart.draw_series(bars).map_err(plot_error)?;
+    }
+    Ok(())
+}
+
+/// The right axis and its lines, dashed with crosses at the points.
+fn draw_secondary(chart: &mut Chart, secondary: &SecondaryAxis) -> Result<()> {
+    chart
+        .configure_secondary_axes()
+        .y_label_formatter(&|v| tick(*v))
+        .y_desc(&secondary.y_label)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(plot_error)?;
+    for (i, line) in secondary.lines.iter().enumerate() {
+        let shade = SECONDARY_SHADES[i % SECONDARY_SHADES.len()];
+        let points: Vec<(f64, f64)> = line
+            .x
+            .iter()
+            .zip(&line.mean)
+            .map(|(&x, &y)| (x, y))
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
+        chart
+            .draw_secondary_series(DashedLineSeries::new(
+                points.clone(),
+                5,
+                3,
+                shade.stroke_width(2),
+            ))
+            .map_err(plot_error)?
+            .label(&line.label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], shade.stroke_width(2))
+            });
+        chart
+            .draw_secondary_series(
+                points
+                    .into_iter()
+                    .map(|p| Cross::new(p, 4, shade.stroke_width(2))),
+            )
+            .map_err(plot_error)?;
+    }
     Ok(())
 }
 
