@@ -185,23 +185,14 @@ pub fn train_attacker<E: VecEnv + Clone>(
     attacker.set_bootstrap(options.rule.bootstrap(Actor::Adversary, p));
     let mut side = Side::new(env, seeds, p, DelayConfig::None, ATTACK_STREAMS, attacker)?;
     let mut scratch = Scratch::new(seeds.len(), env.observation_dim());
-    let target = |lane: usize| targets.get(lane).copied().flatten();
-    let mut training: Vec<AttackerTraining> = (0..seeds.len())
-        .map(|lane| AttackerTraining {
-            evals: Vec::new(),
-            best_env_step: 0,
-            env_steps: 0,
-            converged: false,
-            target_return: target(lane),
-        })
+    let mut lanes: Vec<LaneProgress> = (0..seeds.len())
+        .map(|lane| LaneProgress::new(targets.get(lane).copied().flatten()))
         .collect();
-    let mut best_returns: Vec<Option<Vec<f64>>> = vec![None; seeds.len()];
-    let mut since_best = vec![0; seeds.len()];
     // Each lane's networks from its best evaluation so far.
     let mut kept: Option<AgentSnapshot> = None;
     // A lane stops when it converges; it then keeps training with the others, but nothing
     // it learns afterwards is kept.
-    while side.env_steps < schedule.max_env_steps && !training.iter().all(|t| t.converged) {
+    while side.env_steps < schedule.max_env_steps && !lanes.iter().all(|l| l.training.converged) {
         learning_step(
             &mut side,
             Actor::Adversary,
@@ -227,33 +218,9 @@ pub fn train_attacker<E: VecEnv + Clone>(
             &EVAL_STREAMS,
         )?;
         let mut updated = Vec::new();
-        for (lane, returns) in returns.into_iter().enumerate() {
-            if training[lane].converged {
-                continue;
-            }
-            let improved = best_returns[lane]
-                .as_ref()
-                .is_none_or(|best| improves(best, &returns));
-            let lane_training = &mut training[lane];
-            lane_training.evals.push(AttackerEval {
-                env_step: step,
-                mean_return: real_results::stats::mean(&returns),
-                std_err: real_results::stats::standard_error(&returns),
-                improved,
-            });
-            lane_training.env_steps = step;
-            if improved {
-                best_returns[lane] = Some(returns);
-                lane_training.best_env_step = step;
-                since_best[lane] = 0;
+        for (lane, returns) in returns.iter().enumerate() {
+            if lanes[lane].record(step, returns, schedule.patience) {
                 updated.push(lane);
-            } else {
-                since_best[lane] += 1;
-                let best_mean = best_returns[lane]
-                    .as_deref()
-                    .map_or(f64::INFINITY, real_results::stats::mean);
-                let reached = target(lane).is_none_or(|t| best_mean <= t);
-                lane_training.converged = since_best[lane] >= schedule.patience && reached;
             }
         }
         if !updated.is_empty() {
@@ -271,7 +238,66 @@ pub fn train_attacker<E: VecEnv + Clone>(
     if let Some(kept) = kept {
         attacker.restore(kept)?;
     }
-    Ok(training)
+    Ok(lanes.into_iter().map(|l| l.training).collect())
+}
+
+/// One lane of an attacker's training: its evaluations so far, its best one's returns and
+/// how many evaluations ago that was.
+struct LaneProgress {
+    training: AttackerTraining,
+    best_returns: Option<Vec<f64>>,
+    since_best: usize,
+}
+
+impl LaneProgress {
+    fn new(target_return: Option<f64>) -> Self {
+        Self {
+            training: AttackerTraining {
+                evals: Vec::new(),
+                best_env_step: 0,
+                env_steps: 0,
+                converged: false,
+                target_return,
+            },
+            best_returns: None,
+            since_best: 0,
+        }
+    }
+
+    /// Records the evaluation at `step` (nothing once the lane has converged); true if it
+    /// improved on the best, whose networks are then to be kept. The lane converges after
+    /// `patience` evaluations without improvement, once its best reaches its target.
+    fn record(&mut self, step: u64, returns: &[f64], patience: usize) -> bool {
+        let training = &mut self.training;
+        if training.converged {
+            return false;
+        }
+        let improved = self
+            .best_returns
+            .as_ref()
+            .is_none_or(|best| improves(best, returns));
+        training.evals.push(AttackerEval {
+            env_step: step,
+            mean_return: real_results::stats::mean(returns),
+            std_err: real_results::stats::standard_error(returns),
+            improved,
+        });
+        training.env_steps = step;
+        if improved {
+            self.best_returns = Some(returns.to_vec());
+            training.best_env_step = step;
+            self.since_best = 0;
+        } else {
+            self.since_best += 1;
+            let best_mean = self
+                .best_returns
+                .as_deref()
+                .map_or(f64::INFINITY, real_results::stats::mean);
+            let reached = training.target_return.is_none_or(|t| best_mean <= t);
+            training.converged = self.since_best >= patience && reached;
+        }
+        improved
+    }
 }
 
 /// `episodes` greedy test episodes of `protagonist` per lane under `attacker` (`trained`

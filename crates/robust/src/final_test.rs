@@ -80,19 +80,7 @@ pub fn final_tests<E: RunEnv>(
         attackers.extend((0..env.n_actions()).map(Attacker::Constant));
     }
     let mut attack = attack_outcomes(protagonist, &attackers, None, env, seeds, p, episodes)?;
-    // Each lane's best constant attacker: the lowest mean return.
-    let best_constant: Vec<Option<(usize, f64)>> = attack
-        .iter()
-        .map(|outcomes| {
-            outcomes
-                .iter()
-                .filter_map(|o| match o.attacker {
-                    Attacker::Constant(a) => Some((a, o.mean_return())),
-                    _ => None,
-                })
-                .min_by(|x, y| x.1.total_cmp(&y.1))
-        })
-        .collect();
+    let best_constant = best_constants(&attack);
     let targets = match robust.constant_attackers && robust.attack_env_steps > 0 {
         true => {
             let actions: Vec<usize> = best_constant.iter().map(|b| b.map_or(0, |b| b.0)).collect();
@@ -126,35 +114,9 @@ pub fn final_tests<E: RunEnv>(
             attack[lane].extend(outcomes);
         }
     }
-    // The strongest attacker per lane: the best constant one where it beats the trained one.
-    let strongest: Vec<Option<usize>> = attack
-        .iter()
-        .zip(&best_constant)
-        .map(|(outcomes, best)| {
-            let trained = outcomes
-                .iter()
-                .find(|o| o.attacker == Attacker::Trained)
-                .map(TestOutcome::mean_return);
-            match (best, trained) {
-                (Some((action, c)), Some(t)) if *c < t => Some(*action),
-                (Some((action, _)), None) => Some(*action),
-                _ => None,
-            }
-        })
-        .collect();
+    let strongest = strongest_attackers(&attack, &best_constant);
     if robust.constant_attackers {
-        for (lane, outcomes) in attack.iter_mut().enumerate() {
-            let source = match strongest[lane] {
-                Some(action) => Attacker::Constant(action),
-                None => Attacker::Trained,
-            };
-            if let Some(o) = outcomes.iter().find(|o| o.attacker == source).cloned() {
-                outcomes.push(TestOutcome {
-                    attacker: Attacker::Strongest,
-                    ..o
-                });
-            }
-        }
+        push_strongest(&mut attack, &strongest);
     }
     let exact = env.exact_attack(robust.p, protagonist, trained_agent(&mut attacker))?;
     let adversaries = Adversaries {
@@ -168,6 +130,61 @@ pub fn final_tests<E: RunEnv>(
         exact,
         env_tests,
     })
+}
+
+/// Each lane's best constant attacker and its mean return: the lowest one.
+fn best_constants(attack: &[Vec<TestOutcome>]) -> Vec<Option<(usize, f64)>> {
+    attack
+        .iter()
+        .map(|outcomes| {
+            outcomes
+                .iter()
+                .filter_map(|o| match o.attacker {
+                    Attacker::Constant(a) => Some((a, o.mean_return())),
+                    _ => None,
+                })
+                .min_by(|x, y| x.1.total_cmp(&y.1))
+        })
+        .collect()
+}
+
+/// The strongest attacker per lane: `Some(action)` where the best constant attacker did
+/// more damage than the trained one (or there is no trained one), `None` for the trained one.
+fn strongest_attackers(
+    attack: &[Vec<TestOutcome>],
+    best_constant: &[Option<(usize, f64)>],
+) -> Vec<Option<usize>> {
+    attack
+        .iter()
+        .zip(best_constant)
+        .map(|(outcomes, best)| {
+            let trained = outcomes
+                .iter()
+                .find(|o| o.attacker == Attacker::Trained)
+                .map(TestOutcome::mean_return);
+            match (best, trained) {
+                (Some((action, c)), Some(t)) if *c < t => Some(*action),
+                (Some((action, _)), None) => Some(*action),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+/// Adds to each lane's outcomes a copy of its strongest attacker's, as [`Attacker::Strongest`].
+fn push_strongest(attack: &mut [Vec<TestOutcome>], strongest: &[Option<usize>]) {
+    for (outcomes, strongest) in attack.iter_mut().zip(strongest) {
+        let source = match strongest {
+            Some(action) => Attacker::Constant(*action),
+            None => Attacker::Trained,
+        };
+        if let Some(o) = outcomes.iter().find(|o| o.attacker == source).cloned() {
+            outcomes.push(TestOutcome {
+                attacker: Attacker::Strongest,
+                ..o
+            });
+        }
+    }
 }
 
 /// The adversaries an env's own test after training faces: the trained attacker (if any)

@@ -242,6 +242,36 @@ pub fn learning_step<V: VecEnv>(
     scratch: &mut Scratch,
     options: StepOptions,
 ) -> Result<(), RobustError> {
+    act_and_step(side, role, learner, opponent.as_deref_mut(), scratch)?;
+    read_step(side, role, scratch, options);
+    // The full-gap target needs the opponent's choice at every next state, unless the learner
+    // acts at every step (then it is the max target).
+    let p = side.env.p();
+    let next_actions = match opponent {
+        Some(opponent) if options.rule.bootstrap(role, p) != Bootstrap::Max => {
+            opponent.act_greedy(&scratch.next_obs, &mut scratch.next_other)?;
+            true
+        }
+        _ => false,
+    };
+    remember_step(side, learner, scratch, options.rule, next_actions);
+    start_next_episodes(side, learner, scratch)?;
+    side.env_steps += 1;
+    learner
+        .end_env_step()
+        .map_err(|e| RobustError::from_agent(e, role, side.env_steps))?;
+    Ok(())
+}
+
+/// The learner's actions, the coins, the opponent's actions where a coin gives it the
+/// step, and the env step of the active lanes.
+fn act_and_step<'o, V: VecEnv>(
+    side: &mut Side<V>,
+    role: Actor,
+    learner: &mut dyn Agent,
+    opponent: Option<&mut (dyn Agent + 'o)>,
+    scratch: &mut Scratch,
+) -> Result<(), RobustError> {
     learner.act(&side.obs, &mut scratch.own)?;
     // Coins first, so the frozen policy runs only on the steps where it can act.
     let mut opponent_acts = false;
@@ -251,7 +281,7 @@ pub fn learning_step<V: VecEnv>(
             opponent_acts = true;
         }
     }
-    match opponent.as_deref_mut() {
+    match opponent {
         Some(opponent) if opponent_acts => opponent.act_greedy(&side.obs, &mut scratch.other)?,
         _ => scratch.other.copy_from_slice(&scratch.own),
     }
@@ -265,6 +295,17 @@ pub fn learning_step<V: VecEnv>(
         &scratch.active,
         &mut scratch.mixed,
     )?;
+    Ok(())
+}
+
+/// Each active lane's step as the learner sees it: its reward, next observation and
+/// whether its episode ended, into `scratch`; the side's episode and adversary counts.
+fn read_step<V: VecEnv>(
+    side: &mut Side<V>,
+    role: Actor,
+    scratch: &mut Scratch,
+    options: StepOptions,
+) {
     let d = side.observation_dim();
     for lane in 0..side.lanes() {
         scratch.ended[lane] = false;
@@ -288,22 +329,25 @@ pub fn learning_step<V: VecEnv>(
             step.terminated || (step.truncated && !options.bootstrap_on_truncation);
         scratch.ended[lane] = step.done();
     }
-    // The full-gap target needs the opponent's choice at every next state, unless the learner
-    // acts at every step (then it is the max target).
-    let p = side.env.p();
-    let next_actions = match opponent {
-        Some(opponent) if options.rule.bootstrap(role, p) != Bootstrap::Max => {
-            opponent.act_greedy(&scratch.next_obs, &mut scratch.next_other)?;
-            true
-        }
-        _ => false,
-    };
+}
+
+/// Each active lane's transition, through its feedback (delays) to the learner's memory;
+/// the lanes whose episode went on move to the next observation, the others are queued
+/// for reset. `next_actions`: `scratch.next_other` holds the opponent's next choices.
+fn remember_step<V: VecEnv>(
+    side: &mut Side<V>,
+    learner: &mut dyn Agent,
+    scratch: &mut Scratch,
+    rule: LearningRule,
+    next_actions: bool,
+) {
+    let d = side.observation_dim();
     scratch.resets.clear();
     for lane in 0..side.lanes() {
         if !scratch.active[lane] {
             continue;
         }
-        let (action, next_action) = match options.rule {
+        let (action, next_action) = match rule {
             LearningRule::FullGap => (
                 scratch.executed[lane],
                 next_actions.then(|| scratch.next_other[lane]),
@@ -329,7 +373,16 @@ pub fn learning_step<V: VecEnv>(
             obs.copy_from_slice(next_obs);
         }
     }
-    // The lanes whose episode ended start the next one together.
+}
+
+/// The lanes whose episode ended start the next one together; trajectories their delays
+/// release at the episode boundary reach the learner.
+fn start_next_episodes<V: VecEnv>(
+    side: &mut Side<V>,
+    learner: &mut dyn Agent,
+    scratch: &Scratch,
+) -> Result<(), RobustError> {
+    let d = side.observation_dim();
     side.env.reset(&scratch.resets)?;
     for &(lane, _) in &scratch.resets {
         side.obs[lane * d..(lane + 1) * d].copy_from_slice(side.env.observation(lane));
@@ -340,10 +393,6 @@ pub fn learning_step<V: VecEnv>(
             }
         }
     }
-    side.env_steps += 1;
-    learner
-        .end_env_step()
-        .map_err(|e| RobustError::from_agent(e, role, side.env_steps))?;
     Ok(())
 }
 
