@@ -103,39 +103,9 @@ pub fn fig1(
     for (stem, sweep, column, title) in settings {
         let mut lines = Vec::new();
         for algo in algos {
-            let Some(table) = SweepTable::read(&sweep_table(sweeps, &format!("{sweep}-{algo}")))?
-            else {
-                continue;
-            };
-            let mut line = Line {
-                label: strategy_label(algo).into(),
-                x: Vec::new(),
-                mean: Vec::new(),
-                low: Vec::new(),
-                high: Vec::new(),
-            };
-            for n in ns {
-                let Some(row) = table.row(CHAIN_LENGTH, &n.to_string()) else {
-                    continue;
-                };
-                let get = |stat: &str| {
-                    table
-                        .col(&column(stat))
-                        .and_then(|c| row[c].parse::<f64>().ok())
-                };
-                if let (Some(m), Some(lo), Some(hi)) = (
-                    get(columns::MEAN),
-                    get(columns::CI95_LOW),
-                    get(columns::CI95_HIGH),
-                ) {
-                    line.x.push(*n as f64);
-                    line.mean.push(m);
-                    line.low.push(lo);
-                    line.high.push(hi);
-                }
-            }
-            if !line.x.is_empty() {
-                lines.push(line);
+            let path = sweep_table(sweeps, &format!("{sweep}-{algo}"));
+            if let Some(table) = SweepTable::read(&path)? {
+                lines.extend(return_line(&table, algo, column, ns));
             }
         }
         let mut panels = vec![Panel {
@@ -149,31 +119,9 @@ pub fn fig1(
         }];
         // Learning curves: (a) and (b) share standard training; (c) is REAL's.
         if stem != "fig1b" {
+            let training = if stem == "fig1c" { "REAL" } else { "standard" };
             for n in ns {
-                let mut lines = Vec::new();
-                for algo in algos {
-                    let sweep_dir = sweeps.join(format!("{sweep}-{algo}"));
-                    let dir = combination_dir(&sweep_dir, CHAIN_LENGTH, &n.to_string());
-                    let mut points: BTreeMap<OrderedX, Vec<f64>> = BTreeMap::new();
-                    for run in dirs_with(&dir, EVALS) {
-                        for (step, value) in column_pairs(&run.join(EVALS), "mean_return")? {
-                            points.entry(OrderedX(step)).or_default().push(value);
-                        }
-                    }
-                    if !points.is_empty() {
-                        lines.push(line_of(strategy_label(algo), &points));
-                    }
-                }
-                let training = if stem == "fig1c" { "REAL" } else { "standard" };
-                panels.push(Panel {
-                    title: format!("N = {n}: {training} training"),
-                    x_label: "env steps".into(),
-                    y_label: "greedy test return".into(),
-                    style: Style::Band,
-                    lines,
-                    marker: None,
-                    secondary: None,
-                });
+                panels.push(learning_curves(sweeps, sweep, algos, *n, training)?);
             }
         }
         if panels.iter().any(|p| !p.lines.is_empty()) {
@@ -182,6 +130,73 @@ pub fn fig1(
         }
     }
     Ok(figures)
+}
+
+/// One strategy's return against N from its sweep table (the statistic's mean and 95% CI
+/// columns, by `column`); `None` if no N has them.
+fn return_line(table: &SweepTable, algo: &str, column: Columns, ns: &[usize]) -> Option<Line> {
+    let mut line = Line {
+        label: strategy_label(algo).into(),
+        x: Vec::new(),
+        mean: Vec::new(),
+        low: Vec::new(),
+        high: Vec::new(),
+    };
+    for n in ns {
+        let Some(row) = table.row(CHAIN_LENGTH, &n.to_string()) else {
+            continue;
+        };
+        let get = |stat: &str| {
+            table
+                .col(&column(stat))
+                .and_then(|c| row[c].parse::<f64>().ok())
+        };
+        if let (Some(m), Some(lo), Some(hi)) = (
+            get(columns::MEAN),
+            get(columns::CI95_LOW),
+            get(columns::CI95_HIGH),
+        ) {
+            line.x.push(*n as f64);
+            line.mean.push(m);
+            line.low.push(lo);
+            line.high.push(hi);
+        }
+    }
+    (!line.x.is_empty()).then_some(line)
+}
+
+/// The greedy test return over training at chain length `n`, one band per strategy with
+/// runs in `<sweeps>/<sweep>-<algo>`.
+fn learning_curves(
+    sweeps: &Path,
+    sweep: &str,
+    algos: &[String],
+    n: usize,
+    training: &str,
+) -> Result<Panel> {
+    let mut lines = Vec::new();
+    for algo in algos {
+        let sweep_dir = sweeps.join(format!("{sweep}-{algo}"));
+        let dir = combination_dir(&sweep_dir, CHAIN_LENGTH, &n.to_string());
+        let mut points: BTreeMap<OrderedX, Vec<f64>> = BTreeMap::new();
+        for run in dirs_with(&dir, EVALS) {
+            for (step, value) in column_pairs(&run.join(EVALS), "mean_return")? {
+                points.entry(OrderedX(step)).or_default().push(value);
+            }
+        }
+        if !points.is_empty() {
+            lines.push(line_of(strategy_label(algo), &points));
+        }
+    }
+    Ok(Panel {
+        title: format!("N = {n}: {training} training"),
+        x_label: "env steps".into(),
+        y_label: "greedy test return".into(),
+        style: Style::Band,
+        lines,
+        marker: None,
+        secondary: None,
+    })
 }
 
 /// One time-line CSV: per metric (`beta_normalised`, `error_index`), the samples at each
