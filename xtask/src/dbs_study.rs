@@ -230,7 +230,6 @@ fn write(results: &Path, protocol: &Protocol) -> Result<()> {
     let reference = Reference::find(results)?.context(
         "the study needs the reward landscape (`cargo xtask reproduce-figures --only landscape`)",
     )?;
-    let level = 1.0 - protocol.alpha;
     let mut rows = vec![
         "algo,variant,stage,overrides,seeds,converged,converged_low,converged_high,reward_mean,\
          reward_low,reward_high,regret_mean,ei_mean,hz_mean,effective,best_constant_hz,\
@@ -243,83 +242,14 @@ fn write(results: &Path, protocol: &Protocol) -> Result<()> {
         let mut best_line = None;
         for v in VARIANTS.iter().filter(|v| v.stage == stage) {
             let dir = combination_dir(&sweep_dir(results, algo, v.name), STIMULATION_COST, COST);
-            let seeds = seed_tests(&dir)?;
-            if seeds.is_empty() {
-                continue;
+            if let Some((row, line, best)) = variant_result(&dir, &reference, protocol, algo, v)? {
+                rows.push(row);
+                lines.push(line);
+                best_line = Some(best);
             }
-            let reading = reading_of(&dir)?.context("a study run without its config.toml")?;
-            let best = reference
-                .best(&reading, COST.parse().expect("a number"))
-                .with_context(|| {
-                    format!("the landscape has no reading {reading:?} at C = {COST}")
-                })?;
-            let threshold = best.1 - protocol.dbs.converged_share * best.1.abs();
-            let metric = |m: usize| -> Vec<f64> {
-                seed_values(&seeds, UNATTACKED, m)
-                    .into_iter()
-                    .map(|(_, v)| v)
-                    .collect()
-            };
-            let (ei, hz, rewards) = (metric(0), metric(1), metric(3));
-            let converged = Count::of(rewards.iter().map(|&r| r >= threshold));
-            let effective = Count::of(ei.iter().map(|&e| e < protocol.dbs.effective_ei));
-            let (low, high) = wilson_cc(converged, level);
-            let reward = t_interval(&rewards, level);
-            let mean = |v: &[f64]| real_results::stats::mean(v);
-            let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
-            let overrides: Vec<&str> = v.set.iter().chain(own).copied().collect();
-            rows.push(format!(
-                "{algo},{},{},{},{},{},{low},{high},{},{},{},{},{},{},{},{},{},{}",
-                v.name,
-                v.stage,
-                overrides.join(" "),
-                rewards.len(),
-                converged.successes,
-                mean(&rewards),
-                reward.map_or(String::new(), |t| t.low.to_string()),
-                reward.map_or(String::new(), |t| t.high.to_string()),
-                best.1 - mean(&rewards),
-                mean(&ei),
-                mean(&hz),
-                effective.successes,
-                best.0,
-                best.1,
-                rewards
-                    .iter()
-                    .map(|r| format!("{r:.4}"))
-                    .collect::<Vec<_>>()
-                    .join(" "),
-            ));
-            lines.push(line_of(
-                &format!("{} ({}/{})", v.name, converged.successes, converged.trials),
-                &reward_curve(&dir)?,
-            ));
-            best_line = Some(best);
         }
-        if let Some((hz, reward)) = best_line {
-            let last = lines
-                .iter()
-                .flat_map(|l| l.x.last().copied())
-                .fold(0.0, f64::max);
-            lines.push(Line {
-                label: format!("best constant ({hz} Hz)"),
-                x: vec![0.0, last],
-                mean: vec![reward; 2],
-                low: vec![reward; 2],
-                high: vec![reward; 2],
-            });
-            panels.push(Panel {
-                title: format!(
-                    "{} at C = {COST}: learning curves (converged seeds)",
-                    strategy_label(algo)
-                ),
-                x_label: "env steps".into(),
-                y_label: "greedy test reward per step".into(),
-                style: Style::Band,
-                lines,
-                marker: None,
-                secondary: None,
-            });
+        if let Some(best) = best_line {
+            panels.push(learning_panel(algo, lines, best));
         }
     }
     write_table(&results.join("tables/dbs-study.csv"), &rows)?;
@@ -329,6 +259,96 @@ fn write(results: &Path, protocol: &Protocol) -> Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// One configuration's row of the study table, its learning-curve line and the best
+/// constant stimulation `(Hz, reward per step)` it is judged against; `None` without runs.
+fn variant_result(
+    dir: &Path,
+    reference: &Reference,
+    protocol: &Protocol,
+    algo: &str,
+    v: &Variant,
+) -> Result<Option<(String, Line, (f64, f64))>> {
+    let seeds = seed_tests(dir)?;
+    if seeds.is_empty() {
+        return Ok(None);
+    }
+    let reading = reading_of(dir)?.context("a study run without its config.toml")?;
+    let best = reference
+        .best(&reading, COST.parse().expect("a number"))
+        .with_context(|| format!("the landscape has no reading {reading:?} at C = {COST}"))?;
+    let threshold = best.1 - protocol.dbs.converged_share * best.1.abs();
+    let metric = |m: usize| -> Vec<f64> {
+        seed_values(&seeds, UNATTACKED, m)
+            .into_iter()
+            .map(|(_, v)| v)
+            .collect()
+    };
+    let (ei, hz, rewards) = (metric(0), metric(1), metric(3));
+    let converged = Count::of(rewards.iter().map(|&r| r >= threshold));
+    let effective = Count::of(ei.iter().map(|&e| e < protocol.dbs.effective_ei));
+    let level = 1.0 - protocol.alpha;
+    let (low, high) = wilson_cc(converged, level);
+    let reward = t_interval(&rewards, level);
+    let mean = |v: &[f64]| real_results::stats::mean(v);
+    let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
+    let overrides: Vec<&str> = v.set.iter().chain(own).copied().collect();
+    let row = format!(
+        "{algo},{},{},{},{},{},{low},{high},{},{},{},{},{},{},{},{},{},{}",
+        v.name,
+        v.stage,
+        overrides.join(" "),
+        rewards.len(),
+        converged.successes,
+        mean(&rewards),
+        reward.map_or(String::new(), |t| t.low.to_string()),
+        reward.map_or(String::new(), |t| t.high.to_string()),
+        best.1 - mean(&rewards),
+        mean(&ei),
+        mean(&hz),
+        effective.successes,
+        best.0,
+        best.1,
+        rewards
+            .iter()
+            .map(|r| format!("{r:.4}"))
+            .collect::<Vec<_>>()
+            .join(" "),
+    );
+    let line = line_of(
+        &format!("{} ({}/{})", v.name, converged.successes, converged.trials),
+        &reward_curve(dir)?,
+    );
+    Ok(Some((row, line, best)))
+}
+
+/// One strategy and stage's panel: each configuration's learning curve and the best
+/// constant stimulation's reward as a flat line.
+fn learning_panel(algo: &str, mut lines: Vec<Line>, (hz, reward): (f64, f64)) -> Panel {
+    let last = lines
+        .iter()
+        .flat_map(|l| l.x.last().copied())
+        .fold(0.0, f64::max);
+    lines.push(Line {
+        label: format!("best constant ({hz} Hz)"),
+        x: vec![0.0, last],
+        mean: vec![reward; 2],
+        low: vec![reward; 2],
+        high: vec![reward; 2],
+    });
+    Panel {
+        title: format!(
+            "{} at C = {COST}: learning curves (converged seeds)",
+            strategy_label(algo)
+        ),
+        x_label: "env steps".into(),
+        y_label: "greedy test reward per step".into(),
+        style: Style::Band,
+        lines,
+        marker: None,
+        secondary: None,
+    }
 }
 
 /// The greedy test reward per step of every seed's evaluations in a combination folder: the
