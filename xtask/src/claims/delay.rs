@@ -72,38 +72,16 @@ pub(super) fn delay_sentences(
             continue;
         }
         let margin = protocol.delay.solve_rate_margin;
-        let strict = 1.0 - protocol.alpha / arms.len() as f64;
-        let mut lows = Vec::new();
-        let mut strict_highs = Vec::new();
-        let mut shown = Vec::new();
-        let mut half_widths = Vec::new();
-        for (lambda, delayed) in &arms {
-            let stratum = Stratum::new(*delayed, without);
-            let (Some(d), Some(s)) = (
-                newcombe_difference(stratum, 1.0 - protocol.alpha),
-                newcombe_difference(stratum, strict),
-            ) else {
-                continue;
-            };
-            lows.push(d.low);
-            strict_highs.push(s.high);
-            half_widths.push((d.high - d.low) / 2.0);
-            shown.push(format!(
-                "lambda {lambda}: {} ({})",
-                count(*delayed),
-                signed(d.value, d.low, d.high)
-            ));
-        }
-        let verdict = verdict::no_harm(&lows, &strict_highs, margin);
-        let width = half_widths.iter().copied().fold(0.0, f64::max);
+        let d = differences(&arms, without, protocol);
         out.push(Sentence::judged(
             claim,
             &format!("N = {delay_n}"),
             &Judgement {
-                verdict,
+                verdict: verdict::no_harm(&d.lows, &d.strict_highs, margin),
                 could_detect: Some(format!(
-                    "with these seeds an interval reaches up to {width:.2} below its estimate, so no harm beyond {margin} could be shown unless the delayed runs' solve rate were at least {:+.2} against the undelayed",
-                    width - margin
+                    "with these seeds an interval reaches up to {:.2} below its estimate, so no harm beyond {margin} could be shown unless the delayed runs' solve rate were at least {:+.2} against the undelayed",
+                    d.width,
+                    d.width - margin
                 )),
             },
             format!(
@@ -115,11 +93,49 @@ pub(super) fn delay_sentences(
                 claim.id,
                 other,
                 count(without),
-                shown.join("; ")
+                d.shown.join("; ")
             ),
         ));
     }
     Ok(out)
+}
+
+/// Each delayed arm against the undelayed one: the lower ends of the 95% intervals of the
+/// solve-rate difference, the upper ends at the Bonferroni-strict level the no-harm rule
+/// reads, the shown text per arm, and the widest half-width (what the seeds could resolve).
+struct Differences {
+    lows: Vec<f64>,
+    strict_highs: Vec<f64>,
+    shown: Vec<String>,
+    width: f64,
+}
+
+fn differences(arms: &[(String, Count)], without: Count, protocol: &Protocol) -> Differences {
+    let strict = 1.0 - protocol.alpha / arms.len() as f64;
+    let mut d = Differences {
+        lows: Vec::new(),
+        strict_highs: Vec::new(),
+        shown: Vec::new(),
+        width: 0.0,
+    };
+    for (lambda, delayed) in arms {
+        let stratum = Stratum::new(*delayed, without);
+        let (Some(diff), Some(s)) = (
+            newcombe_difference(stratum, 1.0 - protocol.alpha),
+            newcombe_difference(stratum, strict),
+        ) else {
+            continue;
+        };
+        d.lows.push(diff.low);
+        d.strict_highs.push(s.high);
+        d.width = d.width.max((diff.high - diff.low) / 2.0);
+        d.shown.push(format!(
+            "lambda {lambda}: {} ({})",
+            count(*delayed),
+            signed(diff.value, diff.low, diff.high)
+        ));
+    }
+    d
 }
 
 /// Per mean delay lambda of the delay sweep `sweep` (in increasing order), the solve count of

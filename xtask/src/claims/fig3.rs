@@ -190,7 +190,6 @@ impl Fig3<'_> {
 
     /// `fig3-lmcdqn-lowest`: the headline strategy's effective share against the runner-up.
     fn lowest(&self) -> Result<Vec<Sentence>> {
-        let seeds = &self.seeds;
         let protocol = self.protocol;
         let results = self.results;
         let headline = self.headline;
@@ -220,30 +219,7 @@ impl Fig3<'_> {
                 effect: own.rate() - other.rate(),
             };
             let (verdict, _) = verdict::all_members(&[member], claim.direction, protocol);
-            let lowest_other = algos
-                .iter()
-                .filter(|a| *a != headline)
-                .filter_map(|a| {
-                    t_interval(&seeds.plain(a, "standard", UNATTACKED, "ei"), level)
-                        .map(|t| (a, t.value))
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1));
-            let ei_gap = lowest_other.and_then(|(a, _)| {
-                welch(
-                    &seeds.plain(a, "standard", UNATTACKED, "ei"),
-                    &seeds.plain(headline, "standard", UNATTACKED, "ei"),
-                    level,
-                )
-                .map(|w| {
-                    format!(
-                        "mean EI {} - {} {} (Welch, p = {})",
-                        strategy_label(headline),
-                        strategy_label(a),
-                        signed(w.value, w.low, w.high),
-                        p(w.p_value)
-                    )
-                })
-            });
+            let ei_gap = self.ei_gap(level);
             let listed: Vec<String> = algos
                 .iter()
                 .map(|a| controller(a, "standard", UNATTACKED))
@@ -283,6 +259,27 @@ impl Fig3<'_> {
             ));
         }
         Ok(out)
+    }
+
+    /// The secondary statistic of the lowest-EI claim: the headline strategy's mean EI
+    /// against the other strategy with the lowest mean EI (Welch's interval and p).
+    fn ei_gap(&self, level: f64) -> Option<String> {
+        let ei = |a: &str| self.seeds.plain(a, "standard", UNATTACKED, "ei");
+        let headline = self.headline;
+        let (lowest, _) = self
+            .algos
+            .iter()
+            .filter(|a| *a != headline)
+            .filter_map(|a| t_interval(&ei(a), level).map(|t| (a, t.value)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        let w = welch(&ei(lowest), &ei(headline), level)?;
+        Some(format!(
+            "mean EI {} - {} {} (Welch, p = {})",
+            strategy_label(headline),
+            strategy_label(lowest),
+            signed(w.value, w.low, w.high),
+            p(w.p_value)
+        ))
     }
 
     /// The attack test's adversaries against each other (described, not judged).
