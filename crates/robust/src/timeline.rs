@@ -12,7 +12,7 @@
 use rand::RngExt;
 use real_agent::Agent;
 use real_agent::rng::stream;
-use real_env::{DbsConfig, DbsVecEnv, LaneStep, VecEnv, action_frequency_hz};
+use real_env::{DbsConfig, DbsStepInfo, DbsVecEnv, LaneStep, VecEnv, action_frequency_hz};
 use real_results::layout;
 use real_results::stats::MeanSe;
 use serde::{Deserialize, Serialize};
@@ -115,6 +115,21 @@ pub struct TimelineStep {
     pub error_index: Option<f64>,
     /// The env's reward for the step (`-beta - C f / 15 Hz`).
     pub reward: f64,
+}
+
+impl TimelineStep {
+    /// The step the env reports in `info`, with whether stimulation was on and attacked.
+    fn of(info: &DbsStepInfo, on: bool, attacked: bool, reward: f64) -> Self {
+        Self {
+            time_ms: info.time_ms,
+            on,
+            attacked,
+            frequency_hz: info.frequency_hz,
+            beta_normalised: info.beta_normalised,
+            error_index: info.error_index,
+            reward,
+        }
+    }
 }
 
 /// One time line's means over its switched-on part.
@@ -273,6 +288,29 @@ fn whole_steps(duration_ms: f64, step_ms: f64) -> Option<usize> {
 
 /// Records `spec.episodes` time lines per seed of `env`'s model under `stimulation`, with
 /// `adversary` taking over with probability `p` while it is on. Returns the steps of every time line, per lane and episode.
+/// A controller must have a lane per seed, and only a controller can be attacked.
+fn check_stimulation(
+    stimulation: &Stimulation,
+    attacker: Attacker,
+    lanes: usize,
+) -> Result<(), RobustError> {
+    if let Stimulation::Controller(agent) = stimulation
+        && agent.lanes() != lanes
+    {
+        return Err(RobustError::LaneMismatch {
+            agent: agent.lanes(),
+            run: lanes,
+        });
+    }
+    if attacker != Attacker::None && !matches!(stimulation, Stimulation::Controller(_)) {
+        return Err(RobustError::InvalidConfig {
+            key: "adversary".into(),
+            message: "an attacker can only be tested against a trained controller".into(),
+        });
+    }
+    Ok(())
+}
+
 pub fn dbs_timelines(
     mut stimulation: Stimulation,
     adversary: Adversary,
@@ -284,20 +322,7 @@ pub fn dbs_timelines(
     let attacker = adversary.attacker;
     let base = env.config();
     let (off_steps, on_steps) = spec.steps(base)?;
-    if let Stimulation::Controller(agent) = &stimulation
-        && agent.lanes() != seeds.len()
-    {
-        return Err(RobustError::LaneMismatch {
-            agent: agent.lanes(),
-            run: seeds.len(),
-        });
-    }
-    if attacker != Attacker::None && !matches!(stimulation, Stimulation::Controller(_)) {
-        return Err(RobustError::InvalidConfig {
-            key: "adversary".into(),
-            message: "an attacker can only be tested against a trained controller".into(),
-        });
-    }
+    check_stimulation(&stimulation, attacker, seeds.len())?;
     let config = DbsConfig {
         steps_per_episode: off_steps + on_steps,
         ..base.clone()
@@ -349,18 +374,14 @@ pub fn dbs_timelines(
                 });
             }
             envs.step_hz(&frequencies_hz, &mut lane_steps)?;
-            for lane in 0..lanes {
+            for (lane, steps) in steps.iter_mut().enumerate() {
                 obs[lane * d..(lane + 1) * d].copy_from_slice(envs.observation(lane));
-                let info = envs.info(lane);
-                steps[lane].push(TimelineStep {
-                    time_ms: info.time_ms,
+                steps.push(TimelineStep::of(
+                    envs.info(lane),
                     on,
-                    attacked: on && attacked[lane],
-                    frequency_hz: info.frequency_hz,
-                    beta_normalised: info.beta_normalised,
-                    error_index: info.error_index,
-                    reward: lane_steps[lane].reward,
-                });
+                    on && attacked[lane],
+                    lane_steps[lane].reward,
+                ));
             }
         }
         for (lane, steps) in steps.into_iter().enumerate() {

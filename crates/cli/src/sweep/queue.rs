@@ -228,40 +228,15 @@ pub(super) fn execute(
         return Ok(());
     }
     let terminal = std::io::stderr().is_terminal();
-    let overall = terminal.then(|| {
-        let bar = scheduler
-            .multi
-            .add(ProgressBar::new(total as u64 * PER_JOB));
-        bar.set_style(
-            ProgressStyle::with_template(
-                "sweep [{elapsed_precise}] {wide_bar} {percent}% eta {eta} {msg}",
-            )
-            .expect("valid template"),
-        );
-        bar
-    });
     let ui = Ui {
         terminal,
         multi: scheduler.multi.clone(),
-        overall,
+        overall: terminal.then(|| overall_bar(&scheduler.multi, total)),
     };
     let (mut running, mut finished, mut failed) = (0, 0, 0);
     loop {
-        let mut tasks = Vec::new();
-        while running < executor.slots() {
-            let Some(job) = scheduler.next() else {
-                break;
-            };
-            let sweep = &scheduler.sweeps[job.sweep];
-            let combo = &sweep.combos[job.combo];
-            tasks.push(Task {
-                sweep: job.sweep,
-                combo: job.combo,
-                label: sweep.label(combo, scheduler.named),
-                args: train_args(sweep, combo, &job.work),
-            });
-            running += 1;
-        }
+        let tasks = next_tasks(scheduler, executor.slots().saturating_sub(running));
+        running += tasks.len();
         if !tasks.is_empty() {
             executor.start(tasks, tx, &ui)?;
         }
@@ -277,17 +252,8 @@ pub(super) fn execute(
             } => {
                 running -= 1;
                 finished += 1;
-                let label = scheduler.sweeps[sweep]
-                    .label(&scheduler.sweeps[sweep].combos[combo], scheduler.named);
-                match result {
-                    Ok(()) => ui.say(format!("{label}: done in {seconds:.0} s")),
-                    Err(e) => {
-                        failed += 1;
-                        ui.say(format!("{label}: FAILED: {e}"));
-                        scheduler.sweeps[sweep].combos[combo].failure = Some(e);
-                    }
-                }
-                scheduler.job_ended(sweep)?;
+                failed += usize::from(result.is_err());
+                job_done(scheduler, &ui, (sweep, combo), result, seconds)?;
             }
             Report::Plan(Ok(specs)) => {
                 let before = scheduler.queue.len();
@@ -318,6 +284,58 @@ pub(super) fn execute(
         bar.finish_and_clear();
     }
     Ok(())
+}
+
+/// The bar of the whole queue, `total` jobs long.
+fn overall_bar(multi: &MultiProgress, total: usize) -> ProgressBar {
+    let bar = multi.add(ProgressBar::new(total as u64 * PER_JOB));
+    bar.set_style(
+        ProgressStyle::with_template(
+            "sweep [{elapsed_precise}] {wide_bar} {percent}% eta {eta} {msg}",
+        )
+        .expect("valid template"),
+    );
+    bar
+}
+
+/// Up to `free` jobs from the queue, as tasks for the executor.
+fn next_tasks(scheduler: &mut Scheduler, free: usize) -> Vec<Task> {
+    let mut tasks = Vec::new();
+    while tasks.len() < free {
+        let Some(job) = scheduler.next() else {
+            break;
+        };
+        let sweep = &scheduler.sweeps[job.sweep];
+        let combo = &sweep.combos[job.combo];
+        tasks.push(Task {
+            sweep: job.sweep,
+            combo: job.combo,
+            label: sweep.label(combo, scheduler.named),
+            args: train_args(sweep, combo, &job.work),
+        });
+    }
+    tasks
+}
+
+/// A job has ended: says how, keeps its failure for the table, and lets its sweep
+/// finish once it was the last.
+fn job_done(
+    scheduler: &mut Scheduler,
+    ui: &Ui,
+    (sweep, combo): (usize, usize),
+    result: Result<(), String>,
+    seconds: f64,
+) -> Result<()> {
+    let label =
+        scheduler.sweeps[sweep].label(&scheduler.sweeps[sweep].combos[combo], scheduler.named);
+    match result {
+        Ok(()) => ui.say(format!("{label}: done in {seconds:.0} s")),
+        Err(e) => {
+            ui.say(format!("{label}: FAILED: {e}"));
+            scheduler.sweeps[sweep].combos[combo].failure = Some(e);
+        }
+    }
+    scheduler.job_ended(sweep)
 }
 
 /// Progress units per job on the overall bar.
