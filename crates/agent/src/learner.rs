@@ -357,16 +357,13 @@ impl QLearner {
         Ok(())
     }
 
-    /// `steps` gradient steps, each on a fresh minibatch per lane, with no target sync until
-    /// the last: the TD targets of all `steps` minibatches come from one target forward pass.
-    fn train_round(&mut self, steps: usize) -> Result<(), AgentError> {
+    /// The minibatches of a round of `steps` gradient steps: per step the online network's
+    /// batch of every lane, and the target network's rows of all of them together.
+    fn sample_round(
+        &mut self,
+        steps: usize,
+    ) -> Result<(Vec<OnlineBatch>, TargetBatch), AgentError> {
         let b = self.config.batch_size;
-        let shape = BatchShape {
-            lanes: self.lanes,
-            batch: b,
-            obs_dim: self.obs_dim,
-            ensemble: self.ensemble,
-        };
         let rows = self.lanes * b;
         let extras = self.ensemble.extras_per_transition();
         let mut online: Vec<OnlineBatch> = (0..steps)
@@ -386,6 +383,20 @@ impl QLearner {
                 replay.gather_into(&self.slots, batch, &mut target);
             }
         }
+        Ok((online, target))
+    }
+
+    /// `steps` gradient steps, each on a fresh minibatch per lane, with no target sync until
+    /// the last: the TD targets of all `steps` minibatches come from one target forward pass.
+    fn train_round(&mut self, steps: usize) -> Result<(), AgentError> {
+        let b = self.config.batch_size;
+        let shape = BatchShape {
+            lanes: self.lanes,
+            batch: b,
+            obs_dim: self.obs_dim,
+            ensemble: self.ensemble,
+        };
+        let (online, target) = self.sample_round(steps)?;
         let inner = self.device.clone().inner();
         // A noisy network draws independent noise for the target's view of every minibatch
         // and for the online network's, as NoisyNet-DQN does (Fortunato et al. 2018, eq. 8).
