@@ -100,6 +100,29 @@ impl SweepArgs {
     }
 }
 
+/// The executor `args` ask for: local processes, or SLURM jobs whose scripts go beside
+/// the plan file (xtask's results folder) or in the one sweep's folder.
+fn executor(args: &SweepArgs, scheduler: &Scheduler) -> Result<Box<dyn Executor>> {
+    let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
+    Ok(match args.executor {
+        ExecutorKind::Local => {
+            let jobs = args
+                .jobs
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+                .max(1);
+            Box::new(local::Local::new(exe, jobs))
+        }
+        ExecutorKind::Slurm => {
+            // Beside the plan file (xtask's results folder), or in the one sweep's folder.
+            let dir = match &args.plan {
+                Some(plan) => plan.parent().unwrap_or(Path::new("")).join(slurm::DIR),
+                None => scheduler.sweeps[0].root.join(slurm::DIR),
+            };
+            Box::new(slurm::Slurm::new(exe, args.slurm.clone(), args.jobs, &dir)?)
+        }
+    })
+}
+
 pub fn run(args: SweepArgs) -> Result<()> {
     if args.executor == ExecutorKind::Local
         && let Some(flag) = args.slurm.first_given()
@@ -118,24 +141,7 @@ pub fn run(args: SweepArgs) -> Result<()> {
     for spec in specs {
         scheduler.add(spec)?;
     }
-    let exe = std::env::current_exe().context("cannot find the running `real` binary")?;
-    let mut executor: Box<dyn Executor> = match args.executor {
-        ExecutorKind::Local => {
-            let jobs = args
-                .jobs
-                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-                .max(1);
-            Box::new(local::Local::new(exe, jobs))
-        }
-        ExecutorKind::Slurm => {
-            // Beside the plan file (xtask's results folder), or in the one sweep's folder.
-            let dir = match &args.plan {
-                Some(plan) => plan.parent().unwrap_or(Path::new("")).join(slurm::DIR),
-                None => scheduler.sweeps[0].root.join(slurm::DIR),
-            };
-            Box::new(slurm::Slurm::new(exe, args.slurm.clone(), args.jobs, &dir)?)
-        }
-    };
+    let mut executor = executor(&args, &scheduler)?;
     let (tx, rx) = mpsc::channel::<Report>();
     if args.plans_from_stdin {
         read_plans_from_stdin(tx.clone());

@@ -182,39 +182,8 @@ pub fn simulate_batch(specs: &[RunSpec]) -> Result<Vec<RunReport>, EnvError> {
     let Some(first) = specs.first() else {
         return Ok(Vec::new());
     };
-    for (index, spec) in specs.iter().enumerate() {
-        if spec.tmax_ms != first.tmax_ms
-            || spec.trace_every_ms != first.trace_every_ms
-            || spec.exp != first.exp
-        {
-            return Err(EnvError::InvalidConfig {
-                key: format!("specs[{index}]"),
-                message: "a batch shares tmax_ms, trace_every_ms and exp".into(),
-            });
-        }
-    }
-    if !(first.tmax_ms.is_finite() && first.tmax_ms >= DT_MS) {
-        return Err(EnvError::InvalidConfig {
-            key: "tmax_ms".into(),
-            message: format!("{} is not a positive duration", first.tmax_ms),
-        });
-    }
-    let n_samples = sample_of(first.tmax_ms);
+    let (n_samples, trace_every) = batch_timing(specs)?;
     let sim_ms = n_samples as f64 * DT_MS;
-    let trace_every = match first.trace_every_ms {
-        None => None,
-        Some(every_ms) => {
-            let every = sample_of(every_ms);
-            if every == 0 || (every as f64 * DT_MS - every_ms).abs() > 1e-9 {
-                return Err(EnvError::InvalidConfig {
-                    key: "trace_every_ms".into(),
-                    message: format!("{every_ms} is not a positive multiple of {DT_MS} ms"),
-                });
-            }
-            Some(every)
-        }
-    };
-
     let setups: Vec<LaneSetup> = specs
         .iter()
         .map(|spec| {
@@ -274,38 +243,86 @@ pub fn simulate_batch(specs: &[RunSpec]) -> Result<Vec<RunReport>, EnvError> {
         .into_iter()
         .zip(traces)
         .enumerate()
-        .map(|(lane, (setup, trace))| {
-            let spikes = SpikeTrains {
-                by_nucleus: Nucleus::ALL.map(|nucleus| {
-                    (0..n_neurons)
-                        .map(|neuron| network.spike_samples(lane, nucleus, neuron).to_vec())
-                        .collect()
-                }),
-            };
-            let rate = |nucleus| firing_rate_hz(spikes.samples(nucleus), sim_ms);
-            RunReport {
-                ei: error_index(
-                    spikes.samples(Nucleus::Thalamus),
-                    setup.smc.onsets_ms(),
-                    TimeWindow::after_transient(sim_ms),
-                ),
-                beta_power: beta.as_mut().and_then(|estimator| {
-                    estimator.beta_power(spikes.samples(Nucleus::Gpi), TRANSIENT_MS)
-                }),
-                sim_ms,
-                firing_rates_hz: FiringRates {
-                    th: rate(Nucleus::Thalamus),
-                    stn: rate(Nucleus::Stn),
-                    gpe: rate(Nucleus::Gpe),
-                    gpi: rate(Nucleus::Gpi),
-                },
-                smc_onsets_ms: setup.smc.onsets_ms().to_vec(),
-                spikes,
-                trace,
-            }
-        })
+        .map(|(lane, (setup, trace))| report(&network, lane, setup, trace, beta.as_mut(), sim_ms))
         .collect();
     Ok(reports)
+}
+
+/// A batch's shared length in samples and trace spacing (`None`: no trace), checked: every
+/// spec must share `tmax_ms`, `trace_every_ms` and `exp`.
+fn batch_timing(specs: &[RunSpec]) -> Result<(u64, Option<u64>), EnvError> {
+    let first = &specs[0];
+    for (index, spec) in specs.iter().enumerate() {
+        if spec.tmax_ms != first.tmax_ms
+            || spec.trace_every_ms != first.trace_every_ms
+            || spec.exp != first.exp
+        {
+            return Err(EnvError::InvalidConfig {
+                key: format!("specs[{index}]"),
+                message: "a batch shares tmax_ms, trace_every_ms and exp".into(),
+            });
+        }
+    }
+    if !(first.tmax_ms.is_finite() && first.tmax_ms >= DT_MS) {
+        return Err(EnvError::InvalidConfig {
+            key: "tmax_ms".into(),
+            message: format!("{} is not a positive duration", first.tmax_ms),
+        });
+    }
+    let trace_every = match first.trace_every_ms {
+        None => None,
+        Some(every_ms) => {
+            let every = sample_of(every_ms);
+            if every == 0 || (every as f64 * DT_MS - every_ms).abs() > 1e-9 {
+                return Err(EnvError::InvalidConfig {
+                    key: "trace_every_ms".into(),
+                    message: format!("{every_ms} is not a positive multiple of {DT_MS} ms"),
+                });
+            }
+            Some(every)
+        }
+    };
+    Ok((sample_of(first.tmax_ms), trace_every))
+}
+
+/// One lane's report at the end of its simulation: spikes, EI, beta power after the
+/// transient, firing rates, and its trace.
+fn report(
+    network: &BatchedNetwork,
+    lane: usize,
+    setup: LaneSetup,
+    trace: Option<Trace>,
+    beta: Option<&mut BetaPowerEstimator>,
+    sim_ms: f64,
+) -> RunReport {
+    let n_neurons = network.n_neurons();
+    let spikes = SpikeTrains {
+        by_nucleus: Nucleus::ALL.map(|nucleus| {
+            (0..n_neurons)
+                .map(|neuron| network.spike_samples(lane, nucleus, neuron).to_vec())
+                .collect()
+        }),
+    };
+    let rate = |nucleus| firing_rate_hz(spikes.samples(nucleus), sim_ms);
+    RunReport {
+        ei: error_index(
+            spikes.samples(Nucleus::Thalamus),
+            setup.smc.onsets_ms(),
+            TimeWindow::after_transient(sim_ms),
+        ),
+        beta_power: beta
+            .and_then(|estimator| estimator.beta_power(spikes.samples(Nucleus::Gpi), TRANSIENT_MS)),
+        sim_ms,
+        firing_rates_hz: FiringRates {
+            th: rate(Nucleus::Thalamus),
+            stn: rate(Nucleus::Stn),
+            gpe: rate(Nucleus::Gpe),
+            gpi: rate(Nucleus::Gpi),
+        },
+        smc_onsets_ms: setup.smc.onsets_ms().to_vec(),
+        spikes,
+        trace,
+    }
 }
 
 /// The mean raw beta power of the untreated Parkinsonian model over `seeds` (one batch): the

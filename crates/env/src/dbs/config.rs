@@ -126,6 +126,34 @@ impl DbsConfig {
         self.timing().map(|_| ())
     }
 
+    /// The reward's cost and the observation's shape.
+    fn check_reward_and_observation(&self) -> Result<(), EnvError> {
+        if !(self.stimulation_cost.is_finite() && self.stimulation_cost >= 0.0) {
+            return Err(invalid(
+                "stimulation_cost",
+                format!("must be finite and >= 0, got {}", self.stimulation_cost),
+            ));
+        }
+        if self.history_len == 0 {
+            return Err(invalid("history_len", "must be at least 1, got 0".into()));
+        }
+        if let Some(levels) = self.observation_levels
+            && levels < 2
+        {
+            return Err(invalid(
+                "observation_levels",
+                format!("must be at least 2, got {levels}"),
+            ));
+        }
+        if !(self.observation_max.is_finite() && self.observation_max > 0.0) {
+            return Err(invalid(
+                "observation_max",
+                format!("must be finite and > 0, got {}", self.observation_max),
+            ));
+        }
+        Ok(())
+    }
+
     /// Validates and derives the sample counts the environment runs on.
     pub(super) fn timing(&self) -> Result<Timing, EnvError> {
         if self.n_neurons == 0 {
@@ -152,29 +180,7 @@ impl DbsConfig {
                 ),
             ));
         }
-        if !(self.stimulation_cost.is_finite() && self.stimulation_cost >= 0.0) {
-            return Err(invalid(
-                "stimulation_cost",
-                format!("must be finite and >= 0, got {}", self.stimulation_cost),
-            ));
-        }
-        if self.history_len == 0 {
-            return Err(invalid("history_len", "must be at least 1, got 0".into()));
-        }
-        if let Some(levels) = self.observation_levels
-            && levels < 2
-        {
-            return Err(invalid(
-                "observation_levels",
-                format!("must be at least 2, got {levels}"),
-            ));
-        }
-        if !(self.observation_max.is_finite() && self.observation_max > 0.0) {
-            return Err(invalid(
-                "observation_max",
-                format!("must be finite and > 0, got {}", self.observation_max),
-            ));
-        }
+        self.check_reward_and_observation()?;
         let evaluations = self.beta_evaluations_per_step as u64;
         if evaluations == 0 || step_samples % evaluations != 0 {
             return Err(invalid(
