@@ -321,31 +321,7 @@ impl Fig1 {
                 "c_minus_b",
                 welch(&b, &real, level).map(|d| (d.value, d.low, d.high)),
             );
-            for (training, prefix) in [(Training::Standard, "b"), (Training::Real, "c")] {
-                let exact: Vec<[f64; 4]> = c.arm(training).iter().filter_map(|p| p.exact).collect();
-                let mean_of = |k: usize| {
-                    (!exact.is_empty()).then(|| {
-                        real_results::stats::mean(&exact.iter().map(|e| e[k]).collect::<Vec<_>>())
-                    })
-                };
-                row.maybe(&format!("{prefix}_exact_best_response_mean"), mean_of(1));
-                row.maybe(&format!("{prefix}_exact_trained_attacker_mean"), mean_of(2));
-                row.maybe(
-                    &format!("{prefix}_damage_ratio_min"),
-                    exact
-                        .iter()
-                        .filter_map(|e| real_results::stats::damage_ratio(e[0], e[1], e[2]))
-                        .reduce(f64::min),
-                );
-            }
-            row.maybe(
-                "robust_optimum",
-                c.standard
-                    .iter()
-                    .chain(&c.real)
-                    .find_map(|p| p.exact)
-                    .map(|e| e[3]),
-            );
+            row.exact_columns(c);
             rows.push(row.render());
         }
         rows.push(self.pooled_row(&strata, protocol).render());
@@ -409,6 +385,37 @@ impl Fig1 {
 struct Row(std::collections::BTreeMap<String, String>);
 
 impl Row {
+    /// The exact attack values of a cell's arms (where the oracle gives them): the mean
+    /// best-response and trained-attacker values, the smallest damage ratio, and the robust
+    /// optimum.
+    fn exact_columns(&mut self, c: &Cell) {
+        for (training, prefix) in [(Training::Standard, "b"), (Training::Real, "c")] {
+            let exact: Vec<[f64; 4]> = c.arm(training).iter().filter_map(|p| p.exact).collect();
+            let mean_of = |k: usize| {
+                (!exact.is_empty()).then(|| {
+                    real_results::stats::mean(&exact.iter().map(|e| e[k]).collect::<Vec<_>>())
+                })
+            };
+            self.maybe(&format!("{prefix}_exact_best_response_mean"), mean_of(1));
+            self.maybe(&format!("{prefix}_exact_trained_attacker_mean"), mean_of(2));
+            self.maybe(
+                &format!("{prefix}_damage_ratio_min"),
+                exact
+                    .iter()
+                    .filter_map(|e| real_results::stats::damage_ratio(e[0], e[1], e[2]))
+                    .reduce(f64::min),
+            );
+        }
+        self.maybe(
+            "robust_optimum",
+            c.standard
+                .iter()
+                .chain(&c.real)
+                .find_map(|p| p.exact)
+                .map(|e| e[3]),
+        );
+    }
+
     fn set(&mut self, column: &str, value: impl ToString) {
         assert!(SUMMARY_COLUMNS.contains(&column), "no column {column}");
         self.0.insert(column.to_string(), value.to_string());
