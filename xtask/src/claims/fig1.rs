@@ -400,23 +400,7 @@ pub(super) fn fig1c_real_lmcdqn(
     let (verdict, adjusted) = verdict::all_members(&members, claim.direction, protocol);
     let level = 1.0 - protocol.alpha;
     let level_m = holm_level(protocol, members.len());
-    let shown: Vec<String> = cells
-        .iter()
-        .zip(&strata)
-        .zip(&adjusted)
-        .map(|((c, s), a)| {
-            let d = newcombe_difference(*s, level);
-            format!(
-                "N = {}: standard {} -> REAL {}, {} (p = {}, Holm p = {})",
-                c.n,
-                count(s.comparison),
-                count(s.arm),
-                d.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
-                p(fisher_exact(*s)),
-                p(*a)
-            )
-        })
-        .collect();
+    let shown = per_n_rows(&cells, &strata, &adjusted, level);
     let detect: Vec<String> = cells
         .iter()
         .zip(&strata)
@@ -452,4 +436,26 @@ pub(super) fn fig1c_real_lmcdqn(
             shown.join("; ")
         ),
     )])
+}
+
+/// Per chain length, the headline strategy's solve counts standard -> REAL, the Newcombe
+/// difference, and Fisher's p before and after Holm's adjustment.
+fn per_n_rows(cells: &[&Cell], strata: &[Stratum], adjusted: &[f64], level: f64) -> Vec<String> {
+    cells
+        .iter()
+        .zip(strata)
+        .zip(adjusted)
+        .map(|((c, s), a)| {
+            let d = newcombe_difference(*s, level);
+            format!(
+                "N = {}: standard {} -> REAL {}, {} (p = {}, Holm p = {})",
+                c.n,
+                count(s.comparison),
+                count(s.arm),
+                d.map_or("-".into(), |d| signed(d.value, d.low, d.high)),
+                p(fisher_exact(*s)),
+                p(*a)
+            )
+        })
+        .collect()
 }
