@@ -29,6 +29,8 @@ use crate::plots::{OrderedX, line_of, strategy_label};
 use crate::tables::{column_pairs, dirs_with, write_table};
 use crate::{repo, run_plan};
 
+mod tuning;
+
 /// A classic control task: `kind` in configs, Gymnasium's id, the return a solved run
 /// reaches (Gymnasium's `reward_threshold` for CartPole and Acrobot; MountainCar's -110 is
 /// beyond DQN's published numbers, so the bar there is the issue's -200, CleanRL's level).
@@ -127,6 +129,10 @@ pub struct BenchmarkArgs {
     /// Only write the tables, figure and README from the runs that exist.
     #[arg(long)]
     no_run: bool,
+    /// Run the tuning sweeps of the strategies that have a grid (see `tuning.rs`) instead,
+    /// and write `tuning.csv`.
+    #[arg(long)]
+    tune: bool,
     /// The benchmark's folder (sweeps, tables, figure, README).
     #[arg(long, default_value = "results/benchmarks")]
     results: PathBuf,
@@ -186,12 +192,24 @@ pub fn benchmark(args: &BenchmarkArgs) -> Result<()> {
     if !args.no_run {
         let mut plan = String::new();
         for e in &entries {
+            let (grid, seeds, out) = match (args.tune, tuning::tuning_of(&e.algo)) {
+                (false, _) => (
+                    Vec::new(),
+                    args.seeds.as_str(),
+                    results.join("sweeps").join(e.name()),
+                ),
+                (true, Some(t)) => (
+                    t.grid(),
+                    tuning::TUNING_SEEDS,
+                    tuning::sweep_dir(&results, e),
+                ),
+                (true, None) => continue,
+            };
             let _ = write!(
                 plan,
-                "[[sweep]]\nconfig = {:?}\nseeds = {:?}\nout = {:?}\n\n",
+                "[[sweep]]\nconfig = {:?}\ngrid = {grid:?}\nseeds = {seeds:?}\nout = {:?}\n\n",
                 e.config.display().to_string(),
-                args.seeds,
-                results.join("sweeps").join(e.name()).display().to_string()
+                out.display().to_string()
             );
         }
         let complete = run_plan(&root, &results.join("sweeps/plan.toml"), &plan, args.jobs)?;
@@ -202,7 +220,10 @@ pub fn benchmark(args: &BenchmarkArgs) -> Result<()> {
             );
         }
     }
-    write(&results, &entries)
+    match args.tune {
+        true => tuning::write(&results, &entries),
+        false => write(&results, &entries),
+    }
 }
 
 /// One finished seed: its greedy and training scores and its two learning curves.

@@ -1,0 +1,178 @@
+//! The tuning sweeps behind the classic-control configs of the strategies without published
+//! hyperparameters (`cargo xtask benchmark --tune`).
+//!
+//! DQN runs CleanRL's published settings untouched. Adam LMCDQN, Bootstrapped DQN and
+//! NoisyNet DQN share every setting with it except their exploration, and each tunes the
+//! learning rate and one knob of its own exploration on a 2 x 2 grid, on every task, over
+//! the tuning seeds 101-103 (disjoint from the benchmark's 1-10, so that the benchmark does
+//! not score the seeds it was chosen on). The pick is the grid point with the highest mean
+//! greedy score; a tie goes to the higher training score, then to the first in grid order.
+//! Writes `<results>/tuning.csv`, a row per grid point; a test checks that every config
+//! holds its task's pick.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use real_results::layout::{RUNS, combination_dir_name, combination_label};
+use real_results::stats::mean_ci;
+
+use super::{Entry, seed_runs};
+use crate::tables::write_table;
+
+/// A strategy's tuning grid: every combination of the axes' values (dotted config keys,
+/// values as written in TOML).
+pub(super) struct Tuning {
+    pub algo: &'static str,
+    pub axes: &'static [(&'static str, &'static [&'static str])],
+}
+
+pub(super) const TUNING: [Tuning; 3] = [
+    Tuning {
+        algo: "bootstrapped",
+        axes: &[
+            ("agent.lr", &["2.5e-4", "1e-3"]),
+            ("agent.bootstrapped.n_heads", &["5", "10"]),
+        ],
+    },
+    Tuning {
+        algo: "lmcdqn",
+        axes: &[
+            ("agent.lr", &["2.5e-4", "1e-3"]),
+            ("agent.lmcdqn.noise_scale", &["1e-3", "1e-2"]),
+        ],
+    },
+    Tuning {
+        algo: "noisynet",
+        axes: &[
+            ("agent.lr", &["2.5e-4", "1e-3"]),
+            ("agent.noisynet.sigma0", &["0.1", "0.5"]),
+        ],
+    },
+];
+
+/// The seeds every grid point trains on.
+pub(super) const TUNING_SEEDS: &str = "101..103";
+
+/// The tuning grid of `algo`, if it has one.
+pub(super) fn tuning_of(algo: &str) -> Option<&'static Tuning> {
+    TUNING.iter().find(|t| t.algo == algo)
+}
+
+impl Tuning {
+    /// The sweep's `grid` entries (`key=v1,v2`).
+    pub(super) fn grid(&self) -> Vec<String> {
+        self.axes
+            .iter()
+            .map(|(key, values)| format!("{key}={}", values.join(",")))
+            .collect()
+    }
+
+    /// Every grid point, in the sweep's order (the last axis varies fastest).
+    pub(super) fn points(&self) -> Vec<Vec<(&'static str, &'static str)>> {
+        let mut points = vec![Vec::new()];
+        for (key, values) in self.axes {
+            points = points
+                .into_iter()
+                .flat_map(|point| {
+                    values.iter().map(move |v| {
+                        let mut p = point.clone();
+                        p.push((*key, *v));
+                        p
+                    })
+                })
+                .collect();
+        }
+        points
+    }
+}
+
+/// The tuning sweep's folder of a benchmark config.
+pub(super) fn sweep_dir(results: &Path, e: &Entry) -> PathBuf {
+    results.join("sweeps").join(format!("tune-{}", e.name()))
+}
+
+/// One grid point's scores over the tuning seeds.
+pub(super) struct PointScore {
+    /// `key=value` per axis, space-separated.
+    pub setting: String,
+    pub greedy: Vec<f64>,
+    pub training: Vec<f64>,
+}
+
+impl PointScore {
+    fn means(&self) -> (f64, f64) {
+        (
+            real_results::stats::mean(&self.greedy),
+            real_results::stats::mean(&self.training),
+        )
+    }
+}
+
+/// The pick among `points` (in grid order): the highest mean greedy score, then the highest
+/// mean training score, then the first.
+pub(super) fn pick(points: &[PointScore]) -> Option<usize> {
+    let mut best: Option<usize> = None;
+    for (i, p) in points.iter().enumerate() {
+        let better = best.is_none_or(|b| {
+            let (g, t) = p.means();
+            let (bg, bt) = points[b].means();
+            g > bg || (g == bg && t > bt)
+        });
+        if better {
+            best = Some(i);
+        }
+    }
+    best
+}
+
+/// Writes `<results>/tuning.csv` from the tuning runs that exist; says each pick.
+pub(super) fn write(results: &Path, entries: &[Entry]) -> Result<()> {
+    let mut rows =
+        vec!["algo,env,setting,seeds,greedy_mean,greedy_low,greedy_high,training_mean,pick,greedy_by_seed".to_string()];
+    for e in entries {
+        let Some(tuning) = tuning_of(&e.algo) else {
+            continue;
+        };
+        let mut scores = Vec::new();
+        for point in tuning.points() {
+            let dir = sweep_dir(results, e)
+                .join(RUNS)
+                .join(combination_dir_name(&combination_label(&point)));
+            let seeds = seed_runs(&dir)?;
+            if seeds.is_empty() {
+                continue;
+            }
+            let setting: Vec<String> = point.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            scores.push(PointScore {
+                setting: setting.join(" "),
+                greedy: seeds.iter().map(|s| s.greedy).collect(),
+                training: seeds.iter().map(|s| s.training).collect(),
+            });
+        }
+        let chosen = pick(&scores);
+        for (i, s) in scores.iter().enumerate() {
+            let (m, lo, hi) = mean_ci(&s.greedy).unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+            let by_seed: Vec<String> = s.greedy.iter().map(|g| format!("{g:.2}")).collect();
+            rows.push(format!(
+                "{},{},{},{},{m},{lo},{hi},{},{},{}",
+                e.algo,
+                e.task.kind,
+                s.setting,
+                s.greedy.len(),
+                s.means().1,
+                chosen == Some(i),
+                by_seed.join(" ")
+            ));
+        }
+        if let Some(i) = chosen {
+            println!("{}: pick {}", e.name(), scores[i].setting);
+        }
+    }
+    if rows.len() == 1 {
+        bail!(
+            "no finished tuning run under {}",
+            results.join("sweeps").display()
+        );
+    }
+    write_table(&results.join("tuning.csv"), &rows).context("writing the tuning table")
+}
