@@ -261,6 +261,9 @@ fn write(results: &Path, protocol: &Protocol) -> Result<()> {
     Ok(())
 }
 
+/// A configuration's table row, learning curve and best constant `(Hz, reward per step)`.
+type VariantResult = (String, Line, (f64, f64));
+
 /// One configuration's row of the study table, its learning-curve line and the best
 /// constant stimulation `(Hz, reward per step)` it is judged against; `None` without runs.
 fn variant_result(
@@ -269,7 +272,7 @@ fn variant_result(
     protocol: &Protocol,
     algo: &str,
     v: &Variant,
-) -> Result<Option<(String, Line, (f64, f64))>> {
+) -> Result<Option<VariantResult>> {
     let seeds = seed_tests(dir)?;
     if seeds.is_empty() {
         return Ok(None);

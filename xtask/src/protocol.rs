@@ -23,6 +23,7 @@ pub struct Protocol {
     pub nchain: NChain,
     pub dbs: Dbs,
     pub delay: Delay,
+    pub classic: Classic,
     #[serde(rename = "claim")]
     pub claims: Vec<Claim>,
 }
@@ -71,6 +72,16 @@ pub struct Dbs {
 pub struct Delay {
     /// The no-harm margin on the solve rate.
     pub solve_rate_margin: f64,
+}
+
+/// The CartPole robustness test (beyond the paper).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Classic {
+    /// Seeds per arm.
+    pub seeds: u64,
+    /// The adversary probability of REAL's training and of the attack test.
+    pub p: f64,
 }
 
 /// One claim: its primary statistic, test, rule and the paper's direction.
@@ -147,21 +158,26 @@ impl Protocol {
             );
         }
         let s = &self.seeds;
-        if s.nchain == 0 || s.nchain_headline == 0 || s.dbs == 0 || s.delay == 0 {
+        if s.nchain == 0
+            || s.nchain_headline == 0
+            || s.dbs == 0
+            || s.delay == 0
+            || self.classic.seeds == 0
+        {
             bail!("[seeds]: every arm needs at least one seed");
         }
+        if !open(self.classic.p) {
+            bail!("[classic] p = {} is not in (0, 1)", self.classic.p);
+        }
         // Each arm's seeds are its own.
+        let widest = s
+            .nchain
+            .max(s.nchain_headline)
+            .max(s.dbs)
+            .max(self.classic.seeds);
         let arms = [
-            (
-                "standard_first",
-                s.standard_first,
-                s.nchain.max(s.nchain_headline).max(s.dbs),
-            ),
-            (
-                "real_first",
-                s.real_first,
-                s.nchain.max(s.nchain_headline).max(s.dbs),
-            ),
+            ("standard_first", s.standard_first, widest),
+            ("real_first", s.real_first, widest),
             ("delay_standard_first", s.delay_standard_first, s.delay),
             ("delay_real_first", s.delay_real_first, s.delay),
         ];

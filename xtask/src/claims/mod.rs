@@ -25,9 +25,12 @@ use crate::tables::{
 };
 use crate::verdict::{self, Judgement, MemberTest, Verdict};
 
+mod classic;
 mod delay;
 mod fig1;
 mod fig3;
+
+pub use classic::{ArmReturns, cartpole_sentence};
 
 use delay::delay_sentences;
 use fig1::{
@@ -293,6 +296,7 @@ mod tests {
             include_str!("fig1.rs"),
             include_str!("delay.rs"),
             include_str!("fig3.rs"),
+            include_str!("classic.rs"),
         ]
         .iter()
         .map(|s| s.split("#[cfg(test)]").next().unwrap())
@@ -360,6 +364,7 @@ mod tests {
             ("claims/fig1.rs", include_str!("fig1.rs")),
             ("claims/delay.rs", include_str!("delay.rs")),
             ("claims/fig3.rs", include_str!("fig3.rs")),
+            ("claims/classic.rs", include_str!("classic.rs")),
             ("verdict.rs", include_str!("../verdict.rs")),
             ("fig1.rs", include_str!("../fig1.rs")),
         ] {
