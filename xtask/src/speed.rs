@@ -1,10 +1,14 @@
-//! `cargo xtask speed`: env steps per CPU-second and peak RSS of `real train` on N-Chain, per
-//! strategy and backend, one seed and ten seeds batched, into `results/speed.csv`; with
-//! `--against-jax <script>`, each Adam LMCDQN run side by side with a JAX implementation of
-//! the same agent on the same chain (`<script> --n N --steps S --seeds K --lr --a --noise`,
-//! printing `env steps/s (summed over seeds): W per wall-s, C per cpu-s`), both started at
-//! once and each pinned to its own core with `taskset`, so that both see the same machine
-//! load; the table then holds both rates and their ratio in the same row.
+//! `cargo xtask speed`: env steps per CPU-second and peak RSS of `real train` per strategy and
+//! backend, one seed and ten seeds batched: on N-Chain (`configs/nchain/<algo>.toml`, into
+//! `results/speed.csv`) or on CartPole-v1 (`--task cartpole`,
+//! `configs/classic/<algo>-cartpole.toml`, into `results/benchmarks/speed.csv`). With
+//! `--against-jax <script>`, each run of the strategy the peer implements (Adam LMCDQN on
+//! N-Chain, DQN on CartPole) runs side by side with a JAX implementation of the same agent
+//! on the same task (N-Chain: `<script> --n N --steps S --seeds K --lr --a --noise`;
+//! CartPole: `<script> --steps S --seeds K --lr`; both printing `env steps/s (summed over
+//! seeds): W per wall-s, C per cpu-s` and `mean score X`), both started at once and each
+//! pinned to its own core with `taskset`, so that both see the same machine load; the table
+//! then holds both rates and their ratio in the same row.
 //!
 //! Absolute rates drift on a shared machine from one run to the next; the ratio of two
 //! processes measured at the same time on two cores of one machine is what can be compared.
@@ -19,8 +23,51 @@ use real_results::layout::{SUMMARY, seed_dir_name};
 
 use crate::{real_binary, repo, tables};
 
-/// The strategy a JAX peer implements.
-const JAX_ALGO: &str = "lmcdqn";
+/// A task `speed` measures on.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Task {
+    Nchain,
+    Cartpole,
+}
+
+impl Task {
+    fn name(self) -> &'static str {
+        match self {
+            Task::Nchain => "nchain",
+            Task::Cartpole => "cartpole",
+        }
+    }
+
+    /// The strategy its JAX peer implements.
+    fn jax_algo(self) -> &'static str {
+        match self {
+            Task::Nchain => "lmcdqn",
+            Task::Cartpole => "dqn",
+        }
+    }
+
+    fn config(self, root: &Path, algo: &str) -> PathBuf {
+        match self {
+            Task::Nchain => root.join(format!("configs/nchain/{algo}.toml")),
+            Task::Cartpole => root.join(format!("configs/classic/{algo}-cartpole.toml")),
+        }
+    }
+
+    fn table(self, root: &Path) -> PathBuf {
+        match self {
+            Task::Nchain => root.join("results/speed.csv"),
+            Task::Cartpole => root.join("results/benchmarks/speed.csv"),
+        }
+    }
+
+    /// Env steps per run unless given: N-Chain's config length, CleanRL's 500k on CartPole.
+    fn env_steps(self) -> u64 {
+        match self {
+            Task::Nchain => 100_000,
+            Task::Cartpole => 500_000,
+        }
+    }
+}
 
 /// The cores the two sides of a comparison run on.
 const REAL_CORE: &str = "0";
@@ -28,13 +75,16 @@ const PEER_CORE: &str = "1";
 
 #[derive(clap::Args)]
 pub struct SpeedArgs {
-    /// Chain length.
+    /// The task: N-Chain or CartPole-v1.
+    #[arg(long, value_enum, default_value = "nchain")]
+    task: Task,
+    /// Chain length (N-Chain).
     #[arg(long, default_value_t = 25)]
     n: usize,
-    /// Env steps per run (per seed).
-    #[arg(long, default_value_t = 100_000)]
-    env_steps: u64,
-    /// Strategies (configs/nchain/<algo>.toml), comma-separated.
+    /// Env steps per run (per seed); default 100k on N-Chain, 500k on CartPole.
+    #[arg(long)]
+    env_steps: Option<u64>,
+    /// Strategies (their configs of the task), comma-separated.
     #[arg(
         long,
         value_delimiter = ',',
@@ -44,7 +94,7 @@ pub struct SpeedArgs {
     /// Backends, comma-separated (flex builds `real` with its `flex` feature).
     #[arg(long, value_delimiter = ',', default_value = "ndarray,flex")]
     backends: Vec<String>,
-    /// A JAX implementation of Adam LMCDQN on N-Chain to run beside each Adam LMCDQN run
+    /// A JAX implementation of the task's peer strategy to run beside each of its runs
     /// (see the module documentation for its interface).
     #[arg(long, value_name = "SCRIPT")]
     against_jax: Option<PathBuf>,
@@ -90,22 +140,24 @@ pub fn speed(args: &SpeedArgs) -> Result<()> {
          final_return,jax_env_steps_per_cpu_s,jax_peak_rss_mb,jax_mean_score,ratio_to_jax"
             .to_string(),
     ];
+    let env_steps = args.env_steps.unwrap_or(args.task.env_steps());
     for algo in &args.algos {
         for backend in &args.backends {
             for lanes in [1, 10] {
-                let config = root.join(format!("configs/nchain/{algo}.toml"));
+                let config = args.task.config(&root, algo);
                 let peer = match &args.against_jax {
-                    Some(script) if algo == JAX_ALGO => Some(start_peer(
-                        &args.python,
-                        script,
-                        &config,
-                        args.n,
-                        args.env_steps,
-                        lanes,
-                    )?),
+                    Some(script) if algo == args.task.jax_algo() => {
+                        Some(start_peer(args, script, &config, env_steps, lanes)?)
+                    }
                     _ => None,
                 };
-                let ours = run_real(&real, &config, algo, backend, lanes, args, peer.is_some());
+                let run = Run {
+                    algo,
+                    backend,
+                    lanes,
+                    env_steps,
+                };
+                let ours = run_real(&real, &config, &run, args, peer.is_some());
                 // Wait for the peer even if ours failed, so that no process is left behind.
                 let theirs = peer.map(finish_peer).transpose()?;
                 let ours = ours?;
@@ -131,19 +183,31 @@ pub fn speed(args: &SpeedArgs) -> Result<()> {
         }
     }
     // Temp file and rename: an interrupted task never leaves a half-written table.
-    tables::write_table(&root.join("results/speed.csv"), &rows)
+    tables::write_table(&args.task.table(&root), &rows)
 }
 
-/// `real train` of `algo` on `lanes` seeds, pinned to its core when `pinned`.
+/// One measured run: strategy, backend, seeds batched, env steps per seed.
+struct Run<'a> {
+    algo: &'a str,
+    backend: &'a str,
+    lanes: u64,
+    env_steps: u64,
+}
+
+/// `real train` of `run`, pinned to its core when `pinned`.
 fn run_real(
     real: &Path,
     config: &Path,
-    algo: &str,
-    backend: &str,
-    lanes: u64,
+    run: &Run,
     args: &SpeedArgs,
     pinned: bool,
 ) -> Result<RealRun> {
+    let Run {
+        algo,
+        backend,
+        lanes,
+        env_steps,
+    } = *run;
     let seeds = match lanes {
         1 => "1".to_string(),
         k => format!("1..{k}"),
@@ -158,17 +222,18 @@ fn run_real(
         }
         false => Command::new(real),
     };
-    let output = command
+    command
         .arg("train")
         .arg("--config")
         .arg(config)
         .args(["--seeds", &seeds, "--out"])
         .arg(&out)
-        .args(["--set", &format!("{}={}", tables::CHAIN_LENGTH, args.n)])
-        .args(["--set", &format!("train.env_steps={}", args.env_steps)])
-        .args(["--set", &format!("backend={backend}")])
-        .output()
-        .context("cannot start `real train`")?;
+        .args(["--set", &format!("train.env_steps={env_steps}")])
+        .args(["--set", &format!("backend={backend}")]);
+    if args.task == Task::Nchain {
+        command.args(["--set", &format!("{}={}", tables::CHAIN_LENGTH, args.n)]);
+    }
+    let output = command.output().context("cannot start `real train`")?;
     if !output.status.success() {
         bail!(
             "real train failed: {}",
@@ -177,7 +242,7 @@ fn run_real(
     }
     let summary_dir = match lanes {
         1 => out.clone(),
-        _ => out.join(seed_dir_name(&format!("nchain-{algo}"), 1)),
+        _ => out.join(seed_dir_name(&format!("{}-{algo}", args.task.name()), 1)),
     };
     let path = summary_dir.join(SUMMARY);
     let text = std::fs::read_to_string(&path)
@@ -194,13 +259,12 @@ fn run_real(
     })
 }
 
-/// Starts the JAX peer on the agent of `config` (its SGLD step size, bias factor and noise
-/// scale), pinned to its core.
+/// Starts the JAX peer on the agent of `config` (its learning rate; on N-Chain also the
+/// bias factor and noise scale), pinned to its core.
 fn start_peer(
-    python: &Path,
+    args: &SpeedArgs,
     script: &Path,
     config: &Path,
-    n: usize,
     env_steps: u64,
     lanes: u64,
 ) -> Result<Child> {
@@ -217,26 +281,38 @@ fn start_peer(
             .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
             .with_context(|| format!("{}: no number at `{}`", config.display(), path.join(".")))
     };
-    let flags = [
-        ("--lr", number(&["agent", "lr"])?),
-        ("--a", number(&["agent", "lmcdqn", "a"])?),
-        ("--noise", number(&["agent", "lmcdqn", "noise_scale"])?),
-    ];
+    let mut flags = vec![("--lr", number(&["agent", "lr"])?.to_string())];
+    if args.task == Task::Nchain {
+        flags.extend([
+            ("--n", args.n.to_string()),
+            ("--a", number(&["agent", "lmcdqn", "a"])?.to_string()),
+            (
+                "--noise",
+                number(&["agent", "lmcdqn", "noise_scale"])?.to_string(),
+            ),
+        ]);
+    }
     let mut command = Command::new("taskset");
     command
         .args(["-c", PEER_CORE])
-        .arg(python)
+        .arg(&args.python)
         .arg(script)
-        .args(["--n", &n.to_string(), "--steps", &env_steps.to_string()])
+        .args(["--steps", &env_steps.to_string()])
         .args(["--seeds", &lanes.to_string()]);
     for (flag, value) in flags {
-        command.args([flag, &value.to_string()]);
+        command.args([flag, &value]);
     }
     command
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .with_context(|| format!("cannot start {} {}", python.display(), script.display()))
+        .with_context(|| {
+            format!(
+                "cannot start {} {}",
+                args.python.display(),
+                script.display()
+            )
+        })
 }
 
 /// Waits for the peer, following its peak RSS, and reads its rate and score.
@@ -316,6 +392,10 @@ mod tests {
             run (excl. compile): wall 171.50s  cpu(process_time) 171.49s\n\
             env steps/s (summed over seeds): 5831 per wall-s, 5830 per cpu-s\n";
         assert_eq!(parse_peer(report).unwrap(), (5830.0, 9.012));
+        let cartpole = "CartPole-v1 DQN steps=500000 seeds=10 lr=0.00025\n\
+            mean score 487.310; mean training return 451.220\n\
+            env steps/s (summed over seeds): 20011 per wall-s, 19987 per cpu-s\n";
+        assert_eq!(parse_peer(cartpole).unwrap(), (19987.0, 487.31));
         let e = parse_peer("mean score 9.0; x\n").unwrap_err().to_string();
         assert!(e.contains("per cpu-s"), "{e}");
     }

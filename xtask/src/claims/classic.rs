@@ -150,11 +150,17 @@ mod tests {
         let high = [300.0, 280.0, 320.0, 310.0, 290.0];
         let (v, text) = verdict_of(&low, &high);
         assert_eq!(v, Verdict::Reproduced, "{text}");
-        assert!(text.contains("standard 105.0 [") && text.contains("REAL 300.0 ["), "{text}");
+        assert!(
+            text.contains("standard 105.0 [") && text.contains("REAL 300.0 ["),
+            "{text}"
+        );
         assert!(text.contains("REAL - standard +195.0"), "{text}");
         assert_eq!(verdict_of(&high, &low).0, Verdict::Contradicted);
         let (v, text) = verdict_of(&low, &[95.0, 125.0, 100.0, 105.0, 110.0]);
         assert_eq!(v, Verdict::NotDecided);
-        assert!(text.contains("it could detect a difference of >= "), "{text}");
+        assert!(
+            text.contains("it could detect a difference of >= "),
+            "{text}"
+        );
     }
 }
