@@ -176,3 +176,35 @@ pub(super) fn write(results: &Path, entries: &[Entry]) -> Result<()> {
     }
     write_table(&results.join("tuning.csv"), &rows).context("writing the tuning table")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_points_follow_the_sweeps_order() {
+        let t = tuning_of("lmcdqn").unwrap();
+        let labels: Vec<String> = t.points().iter().map(|p| combination_label(p)).collect();
+        assert_eq!(
+            labels[..2],
+            [
+                "agent.lr=2.5e-4,agent.lmcdqn.noise_scale=1e-3",
+                "agent.lr=2.5e-4,agent.lmcdqn.noise_scale=1e-2"
+            ]
+        );
+        assert_eq!(labels.len(), 4);
+        let score = |g: &[f64], t: &[f64]| PointScore {
+            setting: String::new(),
+            greedy: g.to_vec(),
+            training: t.to_vec(),
+        };
+        // The greedy mean first, the training mean on a tie, then the first.
+        let points = [
+            score(&[1.0, 3.0], &[0.0]),
+            score(&[2.0, 2.0], &[1.0]),
+            score(&[2.0], &[1.0]),
+        ];
+        assert_eq!(pick(&points), Some(1));
+        assert_eq!(pick(&[]), None);
+    }
+}
