@@ -164,3 +164,41 @@ def test_fig1_tables_match_scipy_statsmodels_and_rliable(summary_path, seeds_pat
 def test_the_exact_stratified_reference_is_fisher_for_one_table():
     t = [[8, 2], [1, 5]]
     assert math.isclose(exact_stratified([t]), stats.fisher_exact(t).pvalue, rel_tol=1e-12)
+
+
+def robust_tables():
+    """The CartPole robustness tables (`cargo xtask benchmark --robust`), where they exist."""
+    tables = ROOT / "results" / "benchmarks"
+    summary, seeds = tables / "robust.csv", tables / "robust-seeds.csv"
+    if summary.is_file() and seeds.is_file():
+        return [pytest.param(summary, seeds, id="benchmarks/robust")]
+    return []
+
+
+@pytest.mark.parametrize("summary_path,seeds_path", robust_tables())
+def test_cartpole_robustness_table_matches_scipy(summary_path, seeds_path):
+    seeds = read(seeds_path)
+    arms = {row["training"]: row for row in read(summary_path)}
+    values = {
+        arm: {
+            k: [float(r[k]) for r in seeds if r["training"] == arm]
+            for k in ["none", "trained", "strongest"]
+        }
+        for arm in ["standard", "real"]
+    }
+    for arm, row in arms.items():
+        for k, v in values[arm].items():
+            ci = stats.ttest_1samp(v, 0.0).confidence_interval(0.95)
+            assert int(row["seeds"]) == len(v)
+            assert math.isclose(number(row, f"{k}_mean"), np.mean(v), abs_tol=TOLERANCE)
+            assert math.isclose(number(row, f"{k}_low"), ci.low, abs_tol=1e-8)
+            assert math.isclose(number(row, f"{k}_high"), ci.high, abs_tol=1e-8)
+    # REAL - standard under the strongest attacker, Welch's t.
+    real, standard = values["real"]["strongest"], values["standard"]["strongest"]
+    test = stats.ttest_ind(real, standard, equal_var=False)
+    ci = test.confidence_interval(0.95)
+    row = arms["real"]
+    assert math.isclose(number(row, "welch_diff"), np.mean(real) - np.mean(standard), abs_tol=1e-9)
+    assert math.isclose(number(row, "welch_low"), ci.low, abs_tol=1e-8)
+    assert math.isclose(number(row, "welch_high"), ci.high, abs_tol=1e-8)
+    assert math.isclose(number(row, "welch_p"), test.pvalue, rel_tol=1e-8, abs_tol=1e-12)

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use real_results::layout::RUNS;
-use real_results::means::t_interval;
+use real_results::means::{t_interval, welch};
 
 use crate::claims::{ArmReturns, cartpole_sentence};
 use crate::protocol::{Protocol, Seeds};
@@ -64,17 +64,23 @@ pub(super) fn write(results: &Path, protocol: &Protocol) -> Result<Option<String
     let level = 1.0 - protocol.alpha;
     let mut rows = vec![
         "training,seeds,none_mean,none_low,none_high,trained_mean,trained_low,trained_high,\
-         strongest_mean,strongest_low,strongest_high"
+         strongest_mean,strongest_low,strongest_high,welch_diff,welch_low,welch_high,welch_p"
             .to_string(),
     ];
     let mut per_seed = vec!["training,seed,none,trained,strongest".to_string()];
-    for ((name, _), arm) in ARMS.iter().zip([&standard, &real]) {
+    // The REAL row also holds the claim's test: REAL - standard under the strongest attacker.
+    let gap = welch(&standard.strongest, &real.strongest, level);
+    for ((name, is_real), arm) in ARMS.iter().zip([&standard, &real]) {
         let cells = |v: &[f64]| {
             t_interval(v, level)
                 .map_or(",,".into(), |t| format!("{},{},{}", t.value, t.low, t.high))
         };
+        let test = match (is_real, gap) {
+            (true, Some(g)) => format!("{},{},{},{}", g.value, g.low, g.high, g.p_value),
+            _ => ",,,".into(),
+        };
         rows.push(format!(
-            "{name},{},{},{},{}",
+            "{name},{},{},{},{},{test}",
             arm.seeds.len(),
             cells(&arm.none),
             cells(&arm.trained),
