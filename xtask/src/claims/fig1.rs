@@ -226,13 +226,7 @@ pub(super) fn leads(
     Ok(vec![Sentence::judged(
         claim,
         setting,
-        &Judgement {
-            verdict,
-            could_detect: Some(format!(
-                "at the Holm level it could detect {}",
-                detect.join(", ")
-            )),
-        },
+        &holm_judgement(verdict, &detect),
         format!(
             "{figure}{} [`{}`]: the paper finds {} {what}. Solve rate of the {} protagonists \
              against the runner-up (the other strategy with the most solves), Fisher, Holm over \
@@ -421,13 +415,7 @@ pub(super) fn fig1c_real_lmcdqn(
     Ok(vec![Sentence::judged(
         claim,
         setting,
-        &Judgement {
-            verdict,
-            could_detect: Some(format!(
-                "at the Holm level it could detect {}",
-                detect.join(", ")
-            )),
-        },
+        &holm_judgement(verdict, &detect),
         format!(
             "Fig. 1 (c) at {setting} [`{}`]: the paper finds REAL with {} consistently robust. Solve \
              rate, REAL against standard training (Fisher, Holm over the N): {}",
@@ -458,4 +446,16 @@ fn per_n_rows(cells: &[&Cell], strata: &[Stratum], adjusted: &[f64], level: f64)
             )
         })
         .collect()
+}
+
+/// A per-N family's judgement: its verdict, and what each member could detect at its
+/// Holm level.
+fn holm_judgement(verdict: Verdict, detect: &[String]) -> Judgement {
+    Judgement {
+        verdict,
+        could_detect: Some(format!(
+            "at the Holm level it could detect {}",
+            detect.join(", ")
+        )),
+    }
 }
