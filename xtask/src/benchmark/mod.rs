@@ -457,6 +457,15 @@ fn write_readme(results: &Path, rows: &[String], robust: Option<&str>) -> Result
          and IQM intervals; the IQM interval is rliable's stratified percentile bootstrap, \
          which covers less than 95% at 10 seeds), `benchmark-seeds.csv` (every seed).\n",
     );
+    if results.join("tuning.csv").is_file() {
+        out.push_str(
+            "\nAdam LMCDQN, Bootstrapped DQN and NoisyNet DQN share DQN's settings but their \
+             exploration; each one's learning rate and one exploration knob come from \
+             `tuning.csv` (`cargo xtask benchmark --tune`: a 2 x 2 grid per strategy and task \
+             over seeds 101-103, apart from the benchmark's; the pick has the highest mean \
+             greedy score).\n",
+        );
+    }
     if let Some(sentence) = robust {
         let _ = write!(
             out,
