@@ -458,12 +458,14 @@ fn write_readme(results: &Path, rows: &[String], robust: Option<&str>) -> Result
          which covers less than 95% at 10 seeds), `benchmark-seeds.csv` (every seed).\n",
     );
     if results.join("tuning.csv").is_file() {
-        out.push_str(
+        let _ = write!(
+            out,
             "\nAdam LMCDQN, Bootstrapped DQN and NoisyNet DQN share DQN's settings but their \
              exploration; each one's learning rate and one exploration knob come from \
              `tuning.csv` (`cargo xtask benchmark --tune`: a 2 x 2 grid per strategy and task \
-             over seeds 101-103, apart from the benchmark's; the pick has the highest mean \
-             greedy score).\n",
+             over seeds {}, apart from the benchmark's; the pick has the highest mean greedy \
+             score).\n",
+            tuning::TUNING_SEEDS.replace("..", "-")
         );
     }
     if let Some(sentence) = robust {
