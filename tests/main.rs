@@ -6,6 +6,7 @@ mod common;
 
 mod bgm;
 mod classic;
+mod configs;
 mod dbs;
 mod robust;
 mod slurm;

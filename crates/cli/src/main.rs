@@ -9,6 +9,7 @@ mod dbs;
 mod eval;
 mod landscape;
 mod output;
+mod show_config;
 mod sweep;
 mod train;
 
@@ -54,6 +55,9 @@ enum Command {
     /// Write a random-action trajectory of a Gymnasium classic control environment with its
     /// exact state before every step, for replay in Gymnasium.
     ClassicTrace(classic_trace::ClassicTraceArgs),
+    /// Print a config as a run would use it (its `extends` and overrides applied, every
+    /// default filled in), or the error that names what is wrong with it.
+    ShowConfig(show_config::ShowConfigArgs),
 }
 
 fn main() -> ExitCode {
@@ -66,6 +70,7 @@ fn main() -> ExitCode {
         Command::Bgm(args) => bgm::run(args),
         Command::DbsLandscape(args) => landscape::run(args),
         Command::ClassicTrace(args) => classic_trace::run(args),
+        Command::ShowConfig(args) => show_config::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
