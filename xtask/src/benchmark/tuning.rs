@@ -180,6 +180,31 @@ pub(super) fn write(results: &Path, entries: &[Entry]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::tables::split_csv_line;
+
+    /// The value at a dotted `key` of a config file, following its `extends` chain.
+    fn config_value(path: &Path, key: &str) -> Option<toml::Value> {
+        let text = std::fs::read_to_string(path).unwrap();
+        let table: toml::Table = toml::from_str(&text).unwrap();
+        let mut value = Some(&table);
+        let mut parts = key.split('.').peekable();
+        while let Some(part) = parts.next() {
+            let v = value.and_then(|t| t.get(part));
+            match (v, parts.peek()) {
+                (Some(v), None) => return Some(v.clone()),
+                (Some(toml::Value::Table(t)), Some(_)) => value = Some(t),
+                _ => break,
+            }
+        }
+        let base = table.get("extends")?.as_str()?;
+        config_value(&path.parent().unwrap().join(base), key)
+    }
+
+    fn number(v: &toml::Value) -> f64 {
+        v.as_float()
+            .or_else(|| v.as_integer().map(|i| i as f64))
+            .unwrap()
+    }
 
     #[test]
     fn grid_points_follow_the_sweeps_order() {
@@ -206,5 +231,53 @@ mod tests {
         ];
         assert_eq!(pick(&points), Some(1));
         assert_eq!(pick(&[]), None);
+    }
+
+    /// Every tuned config whose grid `tuning.csv` holds in full keeps its pick, and the
+    /// table's picks follow the rule; CartPole's three are tuned.
+    #[test]
+    fn each_tuned_config_holds_its_pick() {
+        let root = crate::repo();
+        let text = std::fs::read_to_string(root.join("results/benchmarks/tuning.csv")).unwrap();
+        let mut lines = text.lines();
+        let header = split_csv_line(lines.next().unwrap());
+        let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+        let rows: Vec<Vec<String>> = lines.map(split_csv_line).collect();
+        let entries = super::super::entries(&root, &[]).unwrap();
+        let mut checked = 0;
+        for e in entries.iter().filter(|e| tuning_of(&e.algo).is_some()) {
+            let mine: Vec<&Vec<String>> = rows
+                .iter()
+                .filter(|r| r[col("algo")] == e.algo && r[col("env")] == e.task.kind)
+                .collect();
+            if mine.len() < tuning_of(&e.algo).unwrap().points().len() {
+                continue; // its grid has not finished
+            }
+            let scores: Vec<PointScore> = mine
+                .iter()
+                .map(|r| PointScore {
+                    setting: r[col("setting")].clone(),
+                    greedy: vec![r[col("greedy_mean")].parse().unwrap()],
+                    training: vec![r[col("training_mean")].parse().unwrap()],
+                })
+                .collect();
+            let chosen = pick(&scores).unwrap();
+            for (i, r) in mine.iter().enumerate() {
+                assert_eq!(r[col("pick")] == "true", i == chosen, "{}", e.name());
+            }
+            for kv in scores[chosen].setting.split(' ') {
+                let (key, value) = kv.split_once('=').unwrap();
+                let configured = config_value(&e.config, key)
+                    .unwrap_or_else(|| panic!("{} has no {key}", e.config.display()));
+                assert_eq!(
+                    number(&configured),
+                    value.parse::<f64>().unwrap(),
+                    "{}: {key} is not the tuning's pick",
+                    e.config.display()
+                );
+            }
+            checked += 1;
+        }
+        assert!(checked >= 3, "only {checked} tuned configs checked");
     }
 }
