@@ -342,7 +342,7 @@ fn learning_panel(algo: &str, mut lines: Vec<Line>, (hz, reward): (f64, f64)) ->
     });
     Panel {
         title: format!(
-            "{} at C = {COST}: learning curves (converged seeds)",
+            "{} at C = {COST}: all seeds (converged of them)",
             strategy_label(algo)
         ),
         x_label: "env steps".into(),
