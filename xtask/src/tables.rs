@@ -106,6 +106,16 @@ pub fn write_rows(path: &Path, rows: &[String]) -> Result<()> {
     Ok(())
 }
 
+/// Writes a README (any text file) through a temp file and a rename, and says so.
+pub fn write_text(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot move {} into place", path.display()))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
 /// One `real sweep` table.csv: header and rows, by column name. The values this task reads
 /// hold no commas (a status with one is quoted and only compared to "ok").
 pub struct SweepTable {

@@ -477,11 +477,5 @@ fn write_readme(results: &Path, rows: &[String], robust: Option<&str>) -> Result
             robust::CONFIG
         );
     }
-    let path = results.join("README.md");
-    let tmp = results.join(".README.md.tmp");
-    std::fs::write(&tmp, out).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path)
-        .with_context(|| format!("cannot move {} into place", path.display()))?;
-    eprintln!("wrote {}", path.display());
-    Ok(())
+    crate::tables::write_text(&results.join("README.md"), &out)
 }

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::ValueEnum;
 use real_results::layout::{RUNS, SUMMARY};
 
@@ -118,13 +118,7 @@ pub(super) fn write_readme(
         out,
         "Tuning sweeps, speed and cost measurements and other tables: `NOTES.md`."
     );
-    let path = results.join("README.md");
-    let tmp = results.join(".README.md.tmp");
-    std::fs::write(&tmp, out).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path)
-        .with_context(|| format!("cannot move {} into place", path.display()))?;
-    eprintln!("wrote {}", path.display());
-    Ok(())
+    crate::tables::write_text(&results.join("README.md"), &out)
 }
 
 const QUICK_WARNING: &str = "**This is the quick profile: a smoke test of the whole pipeline \
