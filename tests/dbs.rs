@@ -2,6 +2,7 @@
 //! calibration is computed once per model configuration and cached; runs write the usual
 //! outputs plus the Fig. 3 time lines; a trained controller beats constant stimulation.
 
+use real_results::layout::{EVALS, attackers};
 use std::path::Path;
 use std::process::Output;
 
@@ -86,7 +87,7 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
     // The same seed draws the same episodes: every warm-up was read, none added, and the
     // run's numbers are the first run's.
     assert_eq!(files_in("results/cache/warmups"), warmups);
-    for file in ["evals.csv", "timeline-agent.csv"] {
+    for file in [EVALS, "timeline-agent.csv"] {
         let [a, b] = ["a", "b"].map(|run| std::fs::read(tmp.path().join(run).join(file)).unwrap());
         assert!(a == b, "{file} differs between the runs");
     }
@@ -97,7 +98,7 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
     // After training, the final controller's time line (no attack test: unattacked only).
     let timelines = s["timeline"].as_array().unwrap();
     assert_eq!(timelines.len(), 1);
-    assert_eq!(timelines[0]["adversary"], "none");
+    assert_eq!(timelines[0]["adversary"], attackers::NONE);
     assert_eq!(timelines[0]["timelines"], 1);
     assert!(timelines[0].get("per_timeline").is_none());
     let rows = std::fs::read_to_string(tmp.path().join("b/timeline-agent.csv")).unwrap();
@@ -349,9 +350,12 @@ fn real_with_delayed_feedback_trains_on_the_dbs_gym() {
         .iter()
         .map(|a| a["attacker"].as_str().unwrap())
         .collect();
-    let mut expected = vec!["none".to_string(), "random".to_string()];
+    let mut expected = vec![attackers::NONE.to_string(), attackers::RANDOM.to_string()];
     expected.extend((0..12).map(|a| format!("constant-{a}")));
-    expected.extend(["trained".to_string(), "strongest".to_string()]);
+    expected.extend([
+        attackers::TRAINED.to_string(),
+        attackers::STRONGEST.to_string(),
+    ]);
     assert_eq!(attackers, expected);
     // The strongest is the trained attacker or the best constant one, whichever did more
     // damage on the same test episodes.
@@ -363,7 +367,10 @@ fn real_with_delayed_feedback_trains_on_the_dbs_gym() {
     let best_constant = (0..12)
         .map(|a| mean(&format!("constant-{a}")))
         .fold(f64::INFINITY, f64::min);
-    assert_eq!(mean("strongest"), mean("trained").min(best_constant));
+    assert_eq!(
+        mean(attackers::STRONGEST),
+        mean(attackers::TRAINED).min(best_constant)
+    );
     // The attacker had the best constant one's damage to reach on its evaluation episodes.
     assert!(
         s["attacker"]["target_return"].as_f64().is_some(),
@@ -379,9 +386,13 @@ fn real_with_delayed_feedback_trains_on_the_dbs_gym() {
         .collect();
     assert_eq!(
         timelines,
-        [("none", 0.0), ("trained", 0.1), ("strongest", 0.1)]
+        [
+            (attackers::NONE, 0.0),
+            (attackers::TRAINED, 0.1),
+            (attackers::STRONGEST, 0.1)
+        ]
     );
-    for stem in ["trained", "strongest"] {
+    for stem in [attackers::TRAINED, attackers::STRONGEST] {
         let path = tmp
             .path()
             .join(format!("run/timeline-agent-{stem}-p0.1.csv"));
@@ -421,7 +432,7 @@ fn short_lmcdqn_command(dir: &Path, out: &str, extra: &[&str]) -> std::process::
 /// The outputs of one seed's run folder that depend on its numbers.
 fn lane_outputs(dir: &Path) -> (String, String) {
     let read = |file: &str| std::fs::read_to_string(dir.join(file)).unwrap();
-    (read("evals.csv"), read("timeline-agent.csv"))
+    (read(EVALS), read("timeline-agent.csv"))
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! `real train` with `[robust]` and `[delay]`, and `real eval`, end to end.
 
 use crate::common::{real, summary, train};
+use real_results::layout::{ATTACK, EVALS, attackers};
 
 /// Short N = 10 runs with a small attack budget.
 const SHORT: &[&str] = &[
@@ -31,8 +32,8 @@ fn p_zero_gives_exactly_the_standard_run() {
             &[SHORT, &["--set", "robust.p=0"]].concat(),
         );
         assert_eq!(
-            std::fs::read(standard.join("evals.csv")).unwrap(),
-            std::fs::read(robust.join("evals.csv")).unwrap(),
+            std::fs::read(standard.join(EVALS)).unwrap(),
+            std::fs::read(robust.join(EVALS)).unwrap(),
             "{algo}"
         );
         let s = summary(&robust);
@@ -59,7 +60,7 @@ fn a_real_seed_in_a_batch_equals_the_seed_alone() {
         &alone,
         &[&args[..], &["--seed", "2"]].concat(),
     );
-    for file in ["evals.csv", "attack.csv"] {
+    for file in [EVALS, ATTACK] {
         assert_eq!(
             std::fs::read(group.join("nchain-real-dqn-seed2").join(file)).unwrap(),
             std::fs::read(alone.join(file)).unwrap(),
@@ -79,7 +80,7 @@ fn p_one_executes_only_adversary_actions() {
     );
     let s = summary(tmp.path());
     assert_eq!(s["adversary_takeovers"], 3000, "{s}");
-    let attack = std::fs::read_to_string(tmp.path().join("attack.csv")).unwrap();
+    let attack = std::fs::read_to_string(tmp.path().join(ATTACK)).unwrap();
     let lines: Vec<&str> = attack.lines().collect();
     assert_eq!(lines.len(), 2, "header + one seed:\n{attack}");
     assert!(
@@ -114,7 +115,14 @@ fn delays_are_logged_and_eval_reads_a_saved_run() {
     let out = real()
         .args(["eval", "--run"])
         .arg(&run)
-        .args(["--adversary", "random", "--p", "0.5", "--episodes", "7"])
+        .args([
+            "--adversary",
+            attackers::RANDOM,
+            "--p",
+            "0.5",
+            "--episodes",
+            "7",
+        ])
         .output()
         .unwrap();
     assert!(

@@ -1,5 +1,6 @@
 //! `real sweep`: combinations, skipping finished runs, per-combination failures, the table.
 
+use real_results::layout::attackers;
 use std::path::Path;
 
 use crate::common::{config, final_return, real};
@@ -215,14 +216,14 @@ fn runs_with_an_attack_test_tabulate_it_per_attacker() {
                 .as_array()
                 .unwrap()
                 .iter()
-                .find(|a| a["attacker"] == "trained")
+                .find(|a| a["attacker"] == attackers::TRAINED)
                 .expect("a trained attacker was tested");
             trained["mean_return"].as_f64().unwrap()
         })
         .collect();
     let mean: f64 = rows[0][col("attack_trained_mean")].parse().unwrap();
     assert!((mean - (per_seed[0] + per_seed[1]) / 2.0).abs() < 1e-12);
-    for name in ["none", "random"] {
+    for name in [attackers::NONE, attackers::RANDOM] {
         assert!(!rows[0][col(&format!("attack_{name}_mean"))].is_empty());
     }
 }

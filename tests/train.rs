@@ -2,6 +2,7 @@
 //! (every strategy's lane invariance and resume: `strategies.rs`).
 
 use crate::common::{assert_solves_short_chain, real, train};
+use real_results::layout::EVALS;
 
 /// Short N = 10 runs used by several tests.
 const SHORT: &[&str] = &[
@@ -23,8 +24,8 @@ fn same_config_and_seed_give_identical_evals() {
         );
         train(&format!("nchain/{algo}.toml"), &a, SHORT);
         train(&format!("nchain/{algo}.toml"), &b, SHORT);
-        let csv_a = std::fs::read(a.join("evals.csv")).unwrap();
-        assert_eq!(csv_a, std::fs::read(b.join("evals.csv")).unwrap(), "{algo}");
+        let csv_a = std::fs::read(a.join(EVALS)).unwrap();
+        assert_eq!(csv_a, std::fs::read(b.join(EVALS)).unwrap(), "{algo}");
         assert_eq!(
             String::from_utf8(csv_a).unwrap().lines().count(),
             5,
@@ -186,7 +187,7 @@ fn a_diverged_run_is_an_error_and_writes_nothing_non_finite() {
         assert_eq!(failure["kind"], "diverged");
         assert_eq!(failure["env_step"], 50);
         assert_eq!(failure["seed"], 1);
-        let evals = std::fs::read_to_string(dir.join("evals.csv")).unwrap();
+        let evals = std::fs::read_to_string(dir.join(EVALS)).unwrap();
         assert_eq!(
             evals.lines().count(),
             3,

@@ -1,5 +1,6 @@
 //! Shared harness for the integration tests: run the `real` binary, read its outputs.
 
+use real_results::layout::{EVALS, SUMMARY};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -44,7 +45,7 @@ pub fn train(config_rel: &str, out: &Path, args: &[&str]) -> Output {
 }
 
 pub fn summary(dir: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json exists");
+    let text = std::fs::read_to_string(dir.join(SUMMARY)).expect("summary.json exists");
     serde_json::from_str(&text).expect("summary.json is JSON")
 }
 
@@ -77,7 +78,7 @@ pub fn alone_evals(config_rel: &str, out: &Path, args: &[&str], seed: u64) -> Ve
         out,
         &[args, &["--seed", &seed.to_string()]].concat(),
     );
-    std::fs::read(out.join("evals.csv")).unwrap()
+    std::fs::read(out.join(EVALS)).unwrap()
 }
 
 /// Starts `command` (its stderr discarded) and kills it as soon as `marker` exists.
@@ -126,13 +127,13 @@ pub fn uninterrupted_and_resumed(
         &cut.join("checkpoint.bin"),
     );
     assert!(
-        !cut.join("summary.json").exists(),
+        !cut.join(SUMMARY).exists(),
         "the run was stopped before its end"
     );
     assert!(resume(&cut).status.success());
     (
-        std::fs::read(full.join("evals.csv")).unwrap(),
-        std::fs::read(cut.join("evals.csv")).unwrap(),
+        std::fs::read(full.join(EVALS)).unwrap(),
+        std::fs::read(cut.join(EVALS)).unwrap(),
     )
 }
 
