@@ -271,16 +271,7 @@ fn leads_rows(
             p(fisher_exact(*stratum)),
             p(*holm_p)
         ));
-        detect.push(format!(
-            "{} at N = {n}",
-            could_detect_gain(
-                (stratum.arm.trials, stratum.comparison.trials),
-                stratum.comparison.rate(),
-                level_m,
-                protocol,
-                direction
-            )
-        ));
+        detect.push(detect_at_n(*stratum, *n, level_m, protocol, direction));
     }
     (shown, detect)
 }
@@ -398,19 +389,7 @@ pub(super) fn fig1c_real_lmcdqn(
     let detect: Vec<String> = cells
         .iter()
         .zip(&strata)
-        .map(|(c, s)| {
-            format!(
-                "{} at N = {}",
-                could_detect_gain(
-                    (s.arm.trials, s.comparison.trials),
-                    s.comparison.rate(),
-                    level_m,
-                    protocol,
-                    claim.direction
-                ),
-                c.n
-            )
-        })
+        .map(|(c, s)| detect_at_n(*s, c.n, level_m, protocol, claim.direction))
         .collect();
     Ok(vec![Sentence::judged(
         claim,
@@ -458,4 +437,22 @@ fn holm_judgement(verdict: Verdict, detect: &[String]) -> Judgement {
             detect.join(", ")
         )),
     }
+}
+
+/// What a per-N member's Fisher test could detect from its comparison arm's rate.
+fn detect_at_n(
+    s: Stratum,
+    n: usize,
+    level: f64,
+    protocol: &Protocol,
+    direction: Direction,
+) -> String {
+    let gain = could_detect_gain(
+        (s.arm.trials, s.comparison.trials),
+        s.comparison.rate(),
+        level,
+        protocol,
+        direction,
+    );
+    format!("{gain} at N = {n}")
 }
