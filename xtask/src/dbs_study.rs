@@ -2,12 +2,14 @@
 //! reward pays for, and which configuration learns it.
 //!
 //! DQN and Adam LMCDQN at C = 0.09 over the same 5 training seeds, standard training, one
-//! sweep per (strategy, configuration): training length, discount, target sync, learning
-//! rate, exploration, replay size and the observation history, each changed from a base on
-//! its own or with the discount that the first stage favours. A controller has converged
-//! when its final test reward per step (the Fig. 3 time lines after switch-on, 10 test
-//! networks) is within the protocol's `converged_share` of the best constant stimulation's
-//! (the reward landscape at the same C and reading); the goal is 4 of 5 seeds per strategy.
+//! sweep per (strategy, configuration). Stage 1 changes one thing at a time from the base:
+//! discount, target sync, learning rate, exploration, replay size, observation history.
+//! Stage 2 trains longer, on its own and with stage 1's discounts, and builds on the
+//! learning rate that helped most in stage 1 (3e-4): with a slower target, lower still, and
+//! for longer. A controller has converged when its final test reward per step (the Fig. 3
+//! time lines after switch-on, 10 test networks) is within the protocol's `converged_share`
+//! of the best constant stimulation's (the reward landscape at the same C and reading); the
+//! goal is 4 of 5 seeds per strategy.
 //! Writes `results/tables/dbs-study.csv` (a row per strategy and configuration) and
 //! `results/figures/dbs-study.png` (each configuration's learning curve: the greedy test
 //! reward per step over training, mean and t 95% band over seeds, the best constant
@@ -50,8 +52,9 @@ struct Variant {
 const LONG: [&str; 2] = ["train.eval_every=5000", "train.checkpoint_every=5000"];
 
 /// The study. Stage 1: one change at a time at the configs' 20k env steps. Stage 2: longer
-/// training, with the discount of stage 1 where it helped.
-const VARIANTS: [Variant; 12] = [
+/// training, on its own and with stage 1's discounts, and stage 1's best learning rate
+/// combined with the other changes that steady the target.
+const VARIANTS: [Variant; 15] = [
     Variant {
         name: "base",
         stage: 1,
@@ -133,6 +136,27 @@ const VARIANTS: [Variant; 12] = [
         name: "100k",
         stage: 2,
         set: &["train.env_steps=100000", LONG[0], LONG[1]],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "lr3e-4-sync1000",
+        stage: 2,
+        set: &["agent.lr=3e-4", "agent.target_sync_every=1000"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "lr1e-4",
+        stage: 2,
+        set: &["agent.lr=1e-4"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "lr3e-4-50k",
+        stage: 2,
+        set: &["agent.lr=3e-4", "train.env_steps=50000", LONG[0], LONG[1]],
         dqn: &[],
         lmcdqn: &[],
     },
