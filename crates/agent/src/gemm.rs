@@ -10,7 +10,7 @@
 //! `alpha * ab + 0` with `alpha = 1`, changes nothing: an accumulator that starts at +0 never
 //! holds -0. So the products are identical, which the tests check against `general_mat_mul`
 //! on every shape the networks use. (Wider, 512-bit versions were tried and were slower:
-//! `docs/performance-log.md`.)
+//! `docs/experiment-log.md`.)
 
 use std::mem::MaybeUninit;
 

@@ -4,7 +4,7 @@
 //! network-second.
 //!
 //! The figures measured with it, and the targets they were measured against, are in
-//! `docs/performance-log.md`.
+//! `docs/experiment-log.md`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use real_env::bgm::{

@@ -23,7 +23,7 @@
 //! a rejected lane finished by rand_distr on the spot. Every lane draws one normal per
 //! iteration, so the lanes stay in lockstep and each stream is consumed as one lane alone
 //! consumes it. (Measurements, and a four-lane AVX2 version that did not pay:
-//! `docs/performance-log.md`.)
+//! `docs/experiment-log.md`.)
 
 use std::convert::Infallible;
 use std::sync::OnceLock;

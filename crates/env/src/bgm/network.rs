@@ -28,7 +28,7 @@
 //! STN, GPe and GPi loops must vectorise across elements (8 per register). Check with
 //! `objdump -d` that each loop still has its `vdivpd` on `zmm` registers after a change to a
 //! loop body. The restructurings tried for speed, and why none was kept, are in
-//! `docs/performance-log.md`.
+//! `docs/experiment-log.md`.
 //!
 //! The gating functions are the published ones, rewritten to share exponentials where two
 //! differ only by a constant factor (`exp((V+84)/4) = exp((V+41)/4) e^10.75`) and to divide
@@ -40,7 +40,7 @@
 //! functions, the four nucleus loops and the per-instruction-set compiled step are one
 //! kernel. rustc partitions a crate into codegen units by module; kept in one module, what
 //! LLVM inlines and vectorises (the `objdump` check above, the speed recorded in
-//! `docs/performance-log.md`) does not depend on how the release build splits the crate.
+//! `docs/experiment-log.md`) does not depend on how the release build splits the crate.
 
 use serde::{Deserialize, Serialize};
 
