@@ -125,7 +125,8 @@ pub(super) fn pick(points: &[PointScore]) -> Option<usize> {
     best
 }
 
-/// Writes `<results>/tuning.csv` from the tuning runs that exist; says each pick.
+/// Writes `<results>/tuning.csv` from the tuning runs that exist; says each pick (of a
+/// complete grid).
 pub(super) fn write(results: &Path, entries: &[Entry]) -> Result<()> {
     let mut rows =
         vec!["algo,env,setting,seeds,greedy_mean,greedy_low,greedy_high,training_mean,pick,greedy_by_seed".to_string()];
@@ -149,7 +150,9 @@ pub(super) fn write(results: &Path, entries: &[Entry]) -> Result<()> {
                 training: seeds.iter().map(|s| s.training).collect(),
             });
         }
-        let chosen = pick(&scores);
+        // A pick only once every grid point has run: a partial grid names none.
+        let complete = scores.len() == tuning.points().len();
+        let chosen = pick(&scores).filter(|_| complete);
         for (i, s) in scores.iter().enumerate() {
             let (m, lo, hi) = mean_ci(&s.greedy).unwrap_or((f64::NAN, f64::NAN, f64::NAN));
             let by_seed: Vec<String> = s.greedy.iter().map(|g| format!("{g:.2}")).collect();
@@ -233,8 +236,8 @@ mod tests {
         assert_eq!(pick(&[]), None);
     }
 
-    /// Every tuned config whose grid `tuning.csv` holds in full keeps its pick, and the
-    /// table's picks follow the rule; CartPole's three are tuned.
+    /// Every tuned config whose grid `tuning.csv` holds in full keeps its pick, the table's
+    /// picks follow the rule, and a partial grid has none; CartPole's three are tuned.
     #[test]
     fn each_tuned_config_holds_its_pick() {
         let root = crate::repo();
@@ -251,7 +254,13 @@ mod tests {
                 .filter(|r| r[col("algo")] == e.algo && r[col("env")] == e.task.kind)
                 .collect();
             if mine.len() < tuning_of(&e.algo).unwrap().points().len() {
-                continue; // its grid has not finished
+                // Its grid has not finished, so nothing is picked yet.
+                assert!(
+                    mine.iter().all(|r| r[col("pick")] == "false"),
+                    "{}",
+                    e.name()
+                );
+                continue;
             }
             let scores: Vec<PointScore> = mine
                 .iter()
