@@ -237,7 +237,7 @@ mod tests {
     }
 
     /// Every tuned config whose grid `tuning.csv` holds in full keeps its pick, the table's
-    /// picks follow the rule, and a partial grid has none; CartPole's three are tuned.
+    /// picks follow the rule, and a partial grid has none; every grid is complete.
     #[test]
     fn each_tuned_config_holds_its_pick() {
         let root = crate::repo();
@@ -287,6 +287,13 @@ mod tests {
             }
             checked += 1;
         }
-        assert!(checked >= 3, "only {checked} tuned configs checked");
+        let tuned = entries
+            .iter()
+            .filter(|e| tuning_of(&e.algo).is_some())
+            .count();
+        assert_eq!(
+            checked, tuned,
+            "a config's grid is not in tuning.csv in full"
+        );
     }
 }
