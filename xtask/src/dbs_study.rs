@@ -52,8 +52,8 @@ struct Variant {
 const LONG: [&str; 2] = ["train.eval_every=5000", "train.checkpoint_every=5000"];
 
 /// The study. Stage 1: one change at a time at the configs' 20k env steps. Stage 2: longer
-/// training, on its own and with stage 1's discounts, and stage 1's best learning rate
-/// combined with the other changes that steady the target.
+/// training, on its own and with stage 1's discounts; stage 1's best learning rate with a
+/// slower target sync or longer training, and a lower rate still.
 const VARIANTS: [Variant; 15] = [
     Variant {
         name: "base",
@@ -233,7 +233,11 @@ pub fn study(args: &StudyArgs) -> Result<()> {
                     set.join(", "),
                     sweep_dir(&results, algo, v.name).display().to_string(),
                     // Longer runs first, so that the queue does not end on one.
-                    if v.stage == 2 { 1 } else { 0 }
+                    if v.set.iter().any(|s| s.starts_with("train.env_steps=")) {
+                        1
+                    } else {
+                        0
+                    }
                 );
             }
         }
