@@ -335,10 +335,16 @@ fn write(results: &Path, entries: &[Entry], protocol: &Protocol) -> Result<()> {
             &by_step(&seeds, |s| binned(&s.episodes, 10_000.0)),
         ));
     }
+    // The robustness tables first: a folder of robustness runs alone still gets them.
+    let robust = robust::write(results, protocol)?;
     if readme_rows.is_empty() {
         bail!(
-            "no finished benchmark run under {}",
-            results.join("sweeps").display()
+            "no finished benchmark run under {}{}",
+            results.join("sweeps").display(),
+            match robust {
+                Some(_) => " (robust.csv and robust-seeds.csv are written)",
+                None => "",
+            }
         );
     }
     write_table(&results.join("benchmark.csv"), &rows)?;
@@ -361,7 +367,6 @@ fn write(results: &Path, entries: &[Entry], protocol: &Protocol) -> Result<()> {
         }
     }
     crate::figures::render(&results.join("benchmark.png"), &panels, 2)?;
-    let robust = robust::write(results, protocol)?;
     write_readme(results, &readme_rows, robust.as_deref())
 }
 
