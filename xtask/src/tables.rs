@@ -97,22 +97,26 @@ pub fn write_table(path: &Path, rows: &[String]) -> Result<()> {
 /// [`write_table`] without saying so: for the ledger, which a running reproduction rewrites
 /// every minute.
 pub fn write_rows(path: &Path, rows: &[String]) -> Result<()> {
-    let tmp = path.with_extension("csv.tmp");
-    std::fs::create_dir_all(path.parent().expect("tables live in a folder"))?;
-    std::fs::write(&tmp, rows.join("\n") + "\n")
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot move {} into place", path.display()))?;
-    Ok(())
+    write_atomically(path, &(rows.join("\n") + "\n"))
 }
 
 /// Writes a README (any text file) through a temp file and a rename, and says so.
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp");
+    write_atomically(path, text)?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+/// `text` into `path` through `<path>.tmp` and a rename, so that an interrupted task never
+/// leaves a half-written file.
+fn write_atomically(path: &Path, text: &str) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::create_dir_all(path.parent().expect("results live in a folder"))?;
     std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path)
         .with_context(|| format!("cannot move {} into place", path.display()))?;
-    eprintln!("wrote {}", path.display());
     Ok(())
 }
 
