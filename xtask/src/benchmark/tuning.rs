@@ -247,8 +247,12 @@ mod tests {
         let col = |name: &str| header.iter().position(|h| h == name).unwrap();
         let rows: Vec<Vec<String>> = lines.map(split_csv_line).collect();
         let entries = super::super::entries(&root, &[]).unwrap();
+        let tuned: Vec<&Entry> = entries
+            .iter()
+            .filter(|e| tuning_of(&e.algo).is_some())
+            .collect();
         let mut checked = 0;
-        for e in entries.iter().filter(|e| tuning_of(&e.algo).is_some()) {
+        for e in &tuned {
             let mine: Vec<&Vec<String>> = rows
                 .iter()
                 .filter(|r| r[col("algo")] == e.algo && r[col("env")] == e.task.kind)
@@ -287,12 +291,9 @@ mod tests {
             }
             checked += 1;
         }
-        let tuned = entries
-            .iter()
-            .filter(|e| tuning_of(&e.algo).is_some())
-            .count();
         assert_eq!(
-            checked, tuned,
+            checked,
+            tuned.len(),
             "a config's grid is not in tuning.csv in full"
         );
     }
