@@ -467,8 +467,8 @@ fn write_readme(results: &Path, rows: &[String], robust: Option<&str>) -> Result
             out,
             "\nAdam LMCDQN, Bootstrapped DQN and NoisyNet DQN share DQN's settings but their \
              exploration: they act uniformly at random until learning starts (where DQN's \
-             epsilon is near 1), then by their own exploration; each one's learning rate and one exploration knob come from \
-             `tuning.csv` (`cargo xtask benchmark --tune`: a 2 x 2 grid per strategy and task \
+             epsilon is near 1), then by their own exploration; each one's learning rate and \
+             one exploration knob come from `tuning.csv` (`cargo xtask benchmark --tune`: a 2 x 2 grid per strategy and task \
              over seeds {}, apart from the benchmark's; the pick has the highest mean greedy \
              score).\n",
             tuning::TUNING_SEEDS.replace("..", "-")
