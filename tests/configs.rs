@@ -3,6 +3,7 @@
 //! break a run unnoticed; and a bad value is an error naming its key.
 
 use std::path::{Path, PathBuf};
+use std::process::Output;
 
 use crate::common::{real, repo};
 
@@ -20,16 +21,22 @@ fn configs(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
+/// `real show-config --config <config>` with `--set` for each of `overrides`.
+fn show_config(config: &Path, overrides: &[&str]) -> Output {
+    let mut command = real();
+    command.args(["show-config", "--config"]).arg(config);
+    for o in overrides {
+        command.args(["--set", o]);
+    }
+    command.output().unwrap()
+}
+
 #[test]
 fn every_shipped_config_resolves() {
     let all = configs(&repo().join("configs"));
     assert!(all.len() >= 30, "{} configs", all.len());
     for path in all {
-        let out = real()
-            .args(["show-config", "--config"])
-            .arg(&path)
-            .output()
-            .unwrap();
+        let out = show_config(&path, &[]);
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success(),
@@ -47,23 +54,13 @@ fn every_shipped_config_resolves() {
 #[test]
 fn show_config_applies_extends_and_overrides_and_names_a_bad_key() {
     let config = repo().join("configs/classic/lmcdqn-cartpole.toml");
-    let out = real()
-        .args(["show-config", "--config"])
-        .arg(&config)
-        .args(["--set", "agent.lr=1e-3"])
-        .output()
-        .unwrap();
+    let out = show_config(&config, &["agent.lr=1e-3"]);
     let text = String::from_utf8_lossy(&out.stdout);
     // From the DQN config it extends, its own strategy, and the override.
     assert!(text.contains("kind = \"cartpole\""), "{text}");
     assert!(text.contains("algo = \"lmcdqn\""), "{text}");
     assert!(text.contains("lr = 0.001"), "{text}");
-    let out = real()
-        .args(["show-config", "--config"])
-        .arg(&config)
-        .args(["--set", "agent.batch_size=0"])
-        .output()
-        .unwrap();
+    let out = show_config(&config, &["agent.batch_size=0"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("agent.batch_size"), "{err}");
