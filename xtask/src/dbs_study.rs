@@ -175,6 +175,10 @@ pub struct StudyArgs {
     /// on few cores can run its likeliest configurations first.
     #[arg(long = "variant", value_name = "NAME")]
     variants: Vec<String>,
+    /// Run only this strategy's sweeps (`dqn` or `lmcdqn`), e.g. once the other has reached
+    /// the goal.
+    #[arg(long)]
+    algo: Option<String>,
     /// Only write the table and figure from the runs that exist.
     #[arg(long)]
     no_run: bool,
@@ -208,6 +212,12 @@ pub fn study(args: &StudyArgs) -> Result<()> {
             names.join(", ")
         );
     }
+    if let Some(algo) = args.algo.as_deref().filter(|a| !ALGOS.contains(a)) {
+        bail!(
+            "--algo {algo:?}: not a strategy of the study (one of {})",
+            ALGOS.join(", ")
+        );
+    }
     if !args.no_run {
         let mut plan = String::new();
         for v in VARIANTS
@@ -215,7 +225,11 @@ pub fn study(args: &StudyArgs) -> Result<()> {
             .filter(|v| args.stage.is_none_or(|s| s == v.stage))
             .filter(|v| args.variants.is_empty() || args.variants.iter().any(|n| n == v.name))
         {
-            for algo in ALGOS {
+            for algo in ALGOS
+                .iter()
+                .copied()
+                .filter(|a| args.algo.as_deref().is_none_or(|x| x == *a))
+            {
                 let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
                 let set: Vec<String> = v
                     .set
