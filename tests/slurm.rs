@@ -11,6 +11,8 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use real_results::layout::{CHECKPOINT, RUNS, group_dir_name};
+
 use crate::common::{config, real};
 
 /// Whether a SLURM node is up to run tasks; if not, says why the test is skipped, or fails
@@ -51,16 +53,22 @@ fn slurm_ready() -> bool {
     false
 }
 
-/// `real sweep` of 2 learning rates x 2 seeds of DQN on a 6-state chain into `out`, on
-/// `executor`. 20000 env steps (a few seconds) leave time to cancel a running task.
+/// The sweep's two combinations: a short run, and a long one that is cancelled. The long
+/// one checkpoints every 10000 of its 100000 env steps, so that once its first checkpoint
+/// exists nine tenths of it (seconds, even on a loaded machine) are still to run.
+const SHORT: &str = "train.env_steps=20000";
+const LONG: &str = "train.env_steps=100000";
+
+/// `real sweep` of [`SHORT`] and [`LONG`] x 2 seeds of DQN on a 6-state chain into `out`, on
+/// `executor`.
 fn sweep_command(executor: &str, out: &Path) -> Command {
     let mut command = real();
     command
         .arg("sweep")
         .arg("--config")
         .arg(config("nchain/dqn.toml"))
-        .args(["--set", "env.n=6", "--set", "train.env_steps=20000"])
-        .args(["--grid", "agent.lr=1e-3,3e-3", "--seeds", "1..2"])
+        .args(["--set", "env.n=6", "--set", "train.checkpoint_every=10000"])
+        .args(["--grid", "train.env_steps=20000,100000", "--seeds", "1..2"])
         .args(["--executor", executor, "--out"])
         .arg(out);
     command
@@ -94,8 +102,11 @@ fn without_throughput(table: &str) -> String {
     out
 }
 
-/// Runs the SLURM sweep into `out` and cancels task 1 of its array as soon as SLURM runs
-/// it; returns the array's job id and the sweep's output.
+/// Runs the SLURM sweep into `out` and cancels task 1 of its array (the [`LONG`] run) once
+/// it has written its first checkpoint; returns the array's job id and the sweep's output.
+/// Cancelling as soon as SLURM says the task runs is a race: on a loaded machine a short
+/// run can finish its work before `scancel` lands, and the next invocation rightly skips
+/// it as complete.
 fn sweep_cancelling_task_1(out: &Path) -> (String, Output) {
     let mut child = sweep_command("slurm", out)
         .stdout(Stdio::piped())
@@ -116,6 +127,11 @@ fn sweep_cancelling_task_1(out: &Path) -> (String, Output) {
         }
     };
     let task = format!("{job}_1");
+    let checkpoint = out
+        .join(RUNS)
+        .join(LONG)
+        .join(group_dir_name("nchain-dqn", &[1, 2]))
+        .join(CHECKPOINT);
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let queue = Command::new("squeue")
@@ -123,14 +139,18 @@ fn sweep_cancelling_task_1(out: &Path) -> (String, Output) {
             .output()
             .unwrap();
         let queue = String::from_utf8_lossy(&queue.stdout);
-        if queue.lines().any(|l| l.trim() == "1 RUNNING") {
+        if queue.lines().any(|l| l.trim() == "1 RUNNING") && checkpoint.exists() {
             break;
         }
         assert!(
             queue.lines().any(|l| l.starts_with("1 ")),
             "task {task} ended before it could be cancelled: {queue}"
         );
-        assert!(Instant::now() < deadline, "task {task} never ran");
+        assert!(
+            Instant::now() < deadline,
+            "task {task} never wrote {}",
+            checkpoint.display()
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     assert!(
@@ -168,9 +188,9 @@ fn a_slurm_sweep_equals_the_local_one_and_redoes_a_cancelled_task() {
     assert!(stderr.contains("1 of 2 combinations"), "{stderr}");
     let text = table(&cluster);
     let rows: Vec<&str> = text.lines().skip(1).collect();
-    assert!(rows[0].starts_with("1e-3,ok,2,"), "{}", rows[0]);
+    assert!(rows[0].starts_with("20000,ok,2,"), "{}", rows[0]);
     assert!(
-        rows[1].starts_with(&format!("3e-3,failed: SLURM task {job}_1 CANCELLED: ")),
+        rows[1].starts_with(&format!("100000,failed: SLURM task {job}_1 CANCELLED: ")),
         "{}",
         rows[1]
     );
@@ -181,18 +201,18 @@ fn a_slurm_sweep_equals_the_local_one_and_redoes_a_cancelled_task() {
     assert!(second.status.success(), "{stderr}");
     assert_eq!(stderr.matches("complete, skipped").count(), 1, "{stderr}");
     assert!(
-        stderr.contains("agent.lr=1e-3: complete, skipped"),
+        stderr.contains(&format!("{SHORT}: complete, skipped")),
         "{stderr}"
     );
-    assert!(stderr.contains("agent.lr=3e-3: done"), "{stderr}");
+    assert!(stderr.contains(&format!("{LONG}: done")), "{stderr}");
 
     // The same runs, byte for byte: every seed's evaluations (the cancelled one resumed or
     // restarted) and the table, but for the measured throughput.
-    for combination in ["agent.lr=1e-3", "agent.lr=3e-3"] {
+    for combination in [SHORT, LONG] {
         for seed in [1, 2] {
             let evals = |root: &Path| {
                 std::fs::read(
-                    root.join("runs")
+                    root.join(RUNS)
                         .join(combination)
                         .join(format!("nchain-dqn-seed{seed}/evals.csv")),
                 )
