@@ -29,7 +29,8 @@ use crate::landscape::Reference;
 use crate::plots::{OrderedX, line_of, strategy_label};
 use crate::protocol::Protocol;
 use crate::tables::{
-    STIMULATION_COST, UNATTACKED, combination_dir, dirs_with, split_csv_line, write_table,
+    STIMULATION_COST, SweepTable, UNATTACKED, combination_dir, dirs_with, split_csv_line,
+    write_table,
 };
 use crate::{repo, run_plan};
 
@@ -230,12 +231,8 @@ pub fn study(args: &StudyArgs) -> Result<()> {
                 .copied()
                 .filter(|a| args.algo.as_deref().is_none_or(|x| x == *a))
             {
-                let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
-                let set: Vec<String> = v
-                    .set
-                    .iter()
-                    .copied()
-                    .chain(own.iter().copied())
+                let set: Vec<String> = overrides(algo, v)
+                    .into_iter()
                     .chain(args.set.iter().map(String::as_str))
                     .map(|s| format!("{s:?}"))
                     .collect();
@@ -267,47 +264,174 @@ pub fn study(args: &StudyArgs) -> Result<()> {
     write(&results, &protocol)
 }
 
-/// The study's table and figure from the runs that exist.
+/// The study table's columns.
+const HEADER: &str = "algo,variant,stage,overrides,seeds,converged,converged_low,converged_high,\
+                      reward_mean,reward_low,reward_high,regret_mean,ei_mean,hz_mean,effective,\
+                      best_constant_hz,best_constant_reward,rewards";
+/// The learning curves' table: per configuration and evaluation, every seed's greedy test
+/// reward per step, so that the figure can be drawn again without the runs.
+const CURVES_HEADER: &str = "algo,variant,env_step,rewards";
+
+/// The study's table and figure. A configuration with runs under `results` is computed
+/// from them; one without keeps its row and curve from the committed tables, if their
+/// overrides are still the configuration's: a study spread over machines or sessions adds
+/// to its table instead of losing what ran elsewhere.
 fn write(results: &Path, protocol: &Protocol) -> Result<()> {
     let reference = Reference::find(results)?.context(
         "the study needs the reward landscape (`cargo xtask reproduce-figures --only landscape`)",
     )?;
-    let mut rows = vec![
-        "algo,variant,stage,overrides,seeds,converged,converged_low,converged_high,reward_mean,\
-         reward_low,reward_high,regret_mean,ei_mean,hz_mean,effective,best_constant_hz,\
-         best_constant_reward,rewards"
-            .to_string(),
-    ];
-    let mut panels = Vec::new();
+    let tables = results.join("tables");
+    let earlier = Earlier::read(&tables)?;
+    let (mut rows, mut curves) = (vec![HEADER.to_string()], vec![CURVES_HEADER.to_string()]);
+    let (mut panels, mut without_curve) = (Vec::new(), Vec::new());
     for (algo, stage) in ALGOS.iter().flat_map(|a| [(*a, 1), (*a, 2)]) {
         let mut lines = Vec::new();
         let mut best_line = None;
         for v in VARIANTS.iter().filter(|v| v.stage == stage) {
             let dir = combination_dir(&sweep_dir(results, algo, v.name), STIMULATION_COST, COST);
-            if let Some((row, line, best)) = variant_result(&dir, &reference, protocol, algo, v)? {
-                rows.push(row);
-                lines.push(line);
-                best_line = Some(best);
+            let result = match variant_result(&dir, &reference, protocol, algo, v)? {
+                Some(result) => result,
+                None => match earlier.result(algo, v)? {
+                    Some(result) => {
+                        eprintln!("{algo} {}: no runs here, kept from {TABLE}", v.name);
+                        result
+                    }
+                    None => continue,
+                },
+            };
+            if result.curve.is_empty() {
+                without_curve.push(format!("{algo} {}", v.name));
             }
+            for (x, rewards) in &result.curve {
+                curves.push(format!("{algo},{},{},{}", v.name, x.0, joined(rewards)));
+            }
+            lines.push(line_of(
+                &format!("{} ({}/{})", v.name, result.converged, result.seeds),
+                &result.curve,
+            ));
+            rows.push(result.row);
+            best_line = Some(result.best);
         }
         if let Some(best) = best_line {
             panels.push(learning_panel(algo, lines, best));
         }
     }
-    write_table(&results.join("tables/dbs-study.csv"), &rows)?;
-    if !panels.is_empty() {
-        let path = results.join("figures/dbs-study.png");
+    write_table(&tables.join(TABLE), &rows)?;
+    write_table(&tables.join(CURVES), &curves)?;
+    let path = results.join("figures/dbs-study.png");
+    if !without_curve.is_empty() {
+        // A figure without them would drop configurations the table has.
+        eprintln!(
+            "{} not rewritten: no learning curve for {} (rerun them)",
+            path.display(),
+            without_curve.join(", ")
+        );
+    } else if !panels.is_empty() {
         crate::figures::render(&path, &panels, 2)?;
         println!("wrote {}", path.display());
     }
     Ok(())
 }
 
-/// A configuration's table row, learning curve and best constant `(Hz, reward per step)`.
-type VariantResult = (String, Line, (f64, f64));
+const TABLE: &str = "dbs-study.csv";
+const CURVES: &str = "dbs-study-curves.csv";
 
-/// One configuration's row of the study table, its learning-curve line and the best
-/// constant stimulation `(Hz, reward per step)` it is judged against; `None` without runs.
+/// Values as the table holds them: 4 decimals, space-separated.
+fn joined(values: &[f64]) -> String {
+    values
+        .iter()
+        .map(|r| format!("{r:.4}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// A configuration's table row, learning curve (per evaluation step, every seed's reward
+/// per step), converged and trained seeds, and the best constant `(Hz, reward per step)` it
+/// is judged against.
+struct VariantResult {
+    row: String,
+    curve: BTreeMap<OrderedX, Vec<f64>>,
+    converged: u64,
+    seeds: u64,
+    best: (f64, f64),
+}
+
+/// The committed study tables, for the configurations with no runs here.
+struct Earlier {
+    table: Option<SweepTable>,
+    curves: Option<SweepTable>,
+}
+
+impl Earlier {
+    fn read(tables: &Path) -> Result<Self> {
+        Ok(Self {
+            table: SweepTable::read(&tables.join(TABLE))?,
+            curves: SweepTable::read(&tables.join(CURVES))?,
+        })
+    }
+
+    /// `v`'s committed row and curve for `algo`, if the table has it with `v`'s overrides.
+    fn result(&self, algo: &str, v: &Variant) -> Result<Option<VariantResult>> {
+        let Some(table) = &self.table else {
+            return Ok(None);
+        };
+        let of = |t: &SweepTable, r: &[String]| -> Result<bool> {
+            Ok(t.cell(r, "algo")? == algo && t.cell(r, "variant")? == v.name)
+        };
+        let mut found = None;
+        for row in &table.rows {
+            if of(table, row).with_context(|| format!("tables/{TABLE}"))? {
+                found = Some(row);
+            }
+        }
+        let Some(row) = found else {
+            return Ok(None);
+        };
+        let context = || format!("tables/{TABLE}, {algo} {}", v.name);
+        if table.cell(row, "overrides").with_context(context)? != overrides(algo, v).join(" ") {
+            eprintln!(
+                "{algo} {}: the committed row has other overrides; dropped (rerun it)",
+                v.name
+            );
+            return Ok(None);
+        }
+        let number = |name: &str| -> Result<f64> {
+            table
+                .number(row, name)
+                .with_context(context)?
+                .with_context(|| format!("{}: `{name}` is empty", context()))
+        };
+        let mut curve = BTreeMap::new();
+        if let Some(curves) = &self.curves {
+            for r in &curves.rows {
+                if of(curves, r).with_context(|| format!("tables/{CURVES}"))? {
+                    let x = curves.number(r, "env_step")?.unwrap_or(f64::NAN);
+                    let rewards = curves.cell(r, "rewards")?.split(' ');
+                    let rewards: Result<Vec<f64>, _> = rewards.map(str::parse).collect();
+                    let rewards =
+                        rewards.with_context(|| format!("tables/{CURVES}, {algo} {}", v.name))?;
+                    curve.insert(OrderedX(x), rewards);
+                }
+            }
+        }
+        Ok(Some(VariantResult {
+            row: row.join(","),
+            curve,
+            converged: number("converged")? as u64,
+            seeds: number("seeds")? as u64,
+            best: (number("best_constant_hz")?, number("best_constant_reward")?),
+        }))
+    }
+}
+
+/// The overrides of `v` for `algo`: the shared ones, then the strategy's own.
+fn overrides(algo: &str, v: &Variant) -> Vec<&'static str> {
+    let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
+    v.set.iter().chain(own).copied().collect()
+}
+
+/// One configuration's row of the study table, its learning curve and the best constant
+/// stimulation it is judged against; `None` without runs.
 fn variant_result(
     dir: &Path,
     reference: &Reference,
@@ -337,13 +461,11 @@ fn variant_result(
     let (low, high) = wilson_cc(converged, level);
     let reward = t_interval(&rewards, level);
     let mean = |v: &[f64]| real_results::stats::mean(v);
-    let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
-    let overrides: Vec<&str> = v.set.iter().chain(own).copied().collect();
     let row = format!(
         "{algo},{},{},{},{},{},{low},{high},{},{},{},{},{},{},{},{},{},{}",
         v.name,
         v.stage,
-        overrides.join(" "),
+        overrides(algo, v).join(" "),
         rewards.len(),
         converged.successes,
         mean(&rewards),
@@ -355,17 +477,15 @@ fn variant_result(
         effective.successes,
         best.0,
         best.1,
-        rewards
-            .iter()
-            .map(|r| format!("{r:.4}"))
-            .collect::<Vec<_>>()
-            .join(" "),
+        joined(&rewards),
     );
-    let line = line_of(
-        &format!("{} ({}/{})", v.name, converged.successes, converged.trials),
-        &reward_curve(dir)?,
-    );
-    Ok(Some((row, line, best)))
+    Ok(Some(VariantResult {
+        row,
+        curve: reward_curve(dir)?,
+        converged: converged.successes,
+        seeds: converged.trials,
+        best,
+    }))
 }
 
 /// One strategy and stage's panel: each configuration's learning curve and the best
@@ -453,5 +573,46 @@ mod tests {
         names.dedup();
         assert_eq!(names.len(), VARIANTS.len());
         assert!(VARIANTS.iter().all(|v| v.stage == 1 || v.stage == 2));
+    }
+
+    /// A configuration with no runs here keeps its committed row and curve, unless its
+    /// overrides have changed since.
+    #[test]
+    fn a_committed_row_is_kept_only_for_the_same_overrides() {
+        let dir = tempfile::tempdir().unwrap();
+        let row = "lmcdqn,lr1e-4,2,agent.lr=1e-4,5,3,0.1,0.9,-0.9,-1,-0.8,0.1,0.2,90,2,120,-0.8,\
+                   -0.8 -0.9 -1.0 -0.8 -0.9";
+        std::fs::write(dir.path().join(TABLE), format!("{HEADER}\n{row}\n")).unwrap();
+        std::fs::write(
+            dir.path().join(CURVES),
+            format!(
+                "{CURVES_HEADER}\nlmcdqn,lr1e-4,2000,-1 -1.1\nlmcdqn,lr1e-4,4000,-0.9 -0.8\n\
+                 dqn,lr1e-4,2000,-5 -5\n"
+            ),
+        )
+        .unwrap();
+        let earlier = Earlier::read(dir.path()).unwrap();
+        let variant = |name| VARIANTS.iter().find(|v| v.name == name).unwrap();
+        let kept = earlier
+            .result("lmcdqn", variant("lr1e-4"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(kept.row, row);
+        assert_eq!(
+            (kept.converged, kept.seeds, kept.best),
+            (3, 5, (120.0, -0.8))
+        );
+        let curve: Vec<(f64, Vec<f64>)> = kept.curve.into_iter().map(|(x, r)| (x.0, r)).collect();
+        assert_eq!(
+            curve,
+            [(2000.0, vec![-1.0, -1.1]), (4000.0, vec![-0.9, -0.8])]
+        );
+        assert!(earlier.result("dqn", variant("lr1e-4")).unwrap().is_none());
+        // The same name with other overrides is another configuration.
+        let other = Variant {
+            set: &["agent.lr=2e-4"],
+            ..*variant("lr1e-4")
+        };
+        assert!(earlier.result("lmcdqn", &other).unwrap().is_none());
     }
 }
