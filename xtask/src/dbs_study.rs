@@ -5,8 +5,8 @@
 //! sweep per (strategy, configuration). Stage 1 changes one thing at a time from the base:
 //! discount, target sync, learning rate, exploration, replay size, observation history.
 //! Stage 2 trains longer, on its own and with stage 1's discounts, and builds on the
-//! learning rate that helped most in stage 1 (3e-4): with a slower target, lower still, and
-//! for longer. A controller has converged when its final test reward per step (the Fig. 3
+//! learning rate that helped most in stage 1 (3e-4): with a slower target, with less
+//! Langevin noise (Adam LMCDQN), lower still, and for longer. A controller has converged when its final test reward per step (the Fig. 3
 //! time lines after switch-on, 10 test networks) is within the protocol's `converged_share`
 //! of the best constant stimulation's (the reward landscape at the same C and reading); the
 //! goal is 4 of 5 seeds per strategy.
@@ -54,8 +54,10 @@ const LONG: [&str; 2] = ["train.eval_every=5000", "train.checkpoint_every=5000"]
 
 /// The study. Stage 1: one change at a time at the configs' 20k env steps. Stage 2: longer
 /// training, on its own and with stage 1's discounts; stage 1's best learning rate with a
-/// slower target sync or longer training, and a lower rate still.
-const VARIANTS: [Variant; 15] = [
+/// slower target sync, less Langevin noise or longer training, and a lower rate still. A
+/// configuration that is, for one strategy, an earlier one's (less noise, for DQN) is not
+/// run twice.
+const VARIANTS: [Variant; 16] = [
     Variant {
         name: "base",
         stage: 1,
@@ -155,6 +157,13 @@ const VARIANTS: [Variant; 15] = [
         lmcdqn: &[],
     },
     Variant {
+        name: "lr3e-4-noise1e-3",
+        stage: 2,
+        set: &["agent.lr=3e-4"],
+        dqn: &[],
+        lmcdqn: &["agent.lmcdqn.noise_scale=1e-3"],
+    },
+    Variant {
         name: "lr3e-4-50k",
         stage: 2,
         set: &["agent.lr=3e-4", "train.env_steps=50000", LONG[0], LONG[1]],
@@ -230,6 +239,7 @@ pub fn study(args: &StudyArgs) -> Result<()> {
                 .iter()
                 .copied()
                 .filter(|a| args.algo.as_deref().is_none_or(|x| x == *a))
+                .filter(|a| !repeats_an_earlier(a, v))
             {
                 let set: Vec<String> = overrides(algo, v)
                     .into_iter()
@@ -424,6 +434,14 @@ impl Earlier {
     }
 }
 
+/// Whether `v` is, for `algo`, a configuration listed before it.
+fn repeats_an_earlier(algo: &str, v: &Variant) -> bool {
+    VARIANTS
+        .iter()
+        .take_while(|e| e.name != v.name)
+        .any(|e| overrides(algo, e) == overrides(algo, v))
+}
+
 /// The overrides of `v` for `algo`: the shared ones, then the strategy's own.
 fn overrides(algo: &str, v: &Variant) -> Vec<&'static str> {
     let own = if algo == "dqn" { v.dqn } else { v.lmcdqn };
@@ -573,6 +591,17 @@ mod tests {
         names.dedup();
         assert_eq!(names.len(), VARIANTS.len());
         assert!(VARIANTS.iter().all(|v| v.stage == 1 || v.stage == 2));
+        // Each configuration runs for at least one strategy; less noise is LMCDQN's alone.
+        assert!(
+            VARIANTS
+                .iter()
+                .all(|v| ALGOS.iter().any(|a| !repeats_an_earlier(a, v)))
+        );
+        let quiet = VARIANTS
+            .iter()
+            .find(|v| v.name == "lr3e-4-noise1e-3")
+            .unwrap();
+        assert!(repeats_an_earlier("dqn", quiet) && !repeats_an_earlier("lmcdqn", quiet));
     }
 
     /// A configuration with no runs here keeps its committed row and curve, unless its
