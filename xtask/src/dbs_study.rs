@@ -39,6 +39,10 @@ const ALGOS: [&str; 2] = ["dqn", "lmcdqn"];
 const COST: &str = "0.09";
 const SEEDS: &str = "1..5";
 
+/// The settings of `configs/dbs/{dqn,lmcdqn}.toml` the study started from and varies, set on
+/// every run: the configs' adopting a result of the study changes none of its rows.
+const STARTED_FROM: [&str; 2] = ["agent.lr=1e-3", "agent.target_sync_every=100"];
+
 /// One configuration: its name, the stage it belongs to, and its overrides of
 /// `configs/dbs/<algo>.toml` (for both strategies, then per strategy).
 struct Variant {
@@ -241,9 +245,8 @@ pub fn study(args: &StudyArgs) -> Result<()> {
                 .filter(|a| args.algo.as_deref().is_none_or(|x| x == *a))
                 .filter(|a| !repeats_an_earlier(a, v))
             {
-                let set: Vec<String> = overrides(algo, v)
-                    .into_iter()
-                    .chain(args.set.iter().map(String::as_str))
+                let set: Vec<String> = run_settings(algo, v, &args.set)
+                    .iter()
                     .map(|s| format!("{s:?}"))
                     .collect();
                 plan += &format!(
@@ -434,6 +437,16 @@ impl Earlier {
     }
 }
 
+/// The `--set` overrides of `v`'s runs for `algo`, in order (a later one wins): where the
+/// study started from, `v`'s own, then `extra`.
+fn run_settings<'a>(algo: &str, v: &Variant, extra: &'a [String]) -> Vec<&'a str> {
+    STARTED_FROM
+        .into_iter()
+        .chain(overrides(algo, v))
+        .chain(extra.iter().map(String::as_str))
+        .collect()
+}
+
 /// Whether `v` is, for `algo`, a configuration listed before it.
 fn repeats_an_earlier(algo: &str, v: &Variant) -> bool {
     VARIANTS
@@ -602,6 +615,21 @@ mod tests {
             .find(|v| v.name == "lr3e-4-noise1e-3")
             .unwrap();
         assert!(repeats_an_earlier("dqn", quiet) && !repeats_an_earlier("lmcdqn", quiet));
+    }
+
+    #[test]
+    fn runs_start_from_the_pinned_settings_and_the_variant_wins() {
+        let variant = VARIANTS.iter().find(|v| v.name == "lr1e-4").unwrap();
+        let extra = ["train.env_steps=200".to_string()];
+        assert_eq!(
+            run_settings("lmcdqn", variant, &extra),
+            [
+                "agent.lr=1e-3",
+                "agent.target_sync_every=100",
+                "agent.lr=1e-4",
+                "train.env_steps=200"
+            ]
+        );
     }
 
     /// A configuration with no runs here keeps its committed row and curve, unless its
