@@ -11,6 +11,7 @@ mod landscape;
 mod ledger;
 mod plots;
 mod protocol;
+mod records;
 mod reproduce;
 mod speed;
 mod tables;
@@ -120,7 +121,10 @@ fn main() -> Result<()> {
         } => reproduce::reproduce(profile, jobs, only, &executor),
         Task::Fig3Table { algos } => {
             let protocol = protocol::Protocol::load(&repo())?;
-            fig3::fig3_table(&repo().join("results"), &algos, &protocol).map(drop)
+            let results = repo().join("results");
+            records::restore(&results)?;
+            fig3::fig3_table(&results, &algos, &protocol)?;
+            records::save(&results).map(drop)
         }
     }
 }
@@ -155,6 +159,7 @@ fn fig1_tables(
 
 /// The tables, then every figure whose runs exist; returns the PNGs written.
 pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
+    records::restore(results)?;
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let (fig1_algos, fig3_algos) = (owned(&FIG1_ALGOS), owned(&FIG3_ALGOS));
     let protocol = protocol::Protocol::load(&repo())?;
@@ -200,6 +205,8 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
         println!("wrote {}", path.display());
         written.push(path);
     }
+    // The baselines the Fig. 3 tables recorded on a chosen checkpoint.
+    records::save(results)?;
     Ok(written)
 }
 

@@ -248,10 +248,20 @@ pub struct DbsChoice {
 }
 
 /// The folder under the combination folder `combination` whose checkpoint holds the most
-/// seeds (by its seeds.json), if any.
+/// seeds (by its seeds.json), if any; a folder restored from the run records (without its
+/// checkpoint) counts if it holds every baseline.
 pub fn checkpoint_dir(combination: &Path) -> Result<Option<PathBuf>> {
     let mut best: Option<(usize, PathBuf)> = None;
-    for dir in dirs_with(combination, CHECKPOINT) {
+    let recorded = |dir: &PathBuf| {
+        BASELINES
+            .iter()
+            .all(|(name, _)| dir.join(format!("{}.json", baseline_stem(name))).is_file())
+    };
+    let mut dirs = dirs_with(combination, CHECKPOINT);
+    let restored = dirs_with(combination, SEEDS).into_iter().filter(recorded);
+    dirs.extend(restored.filter(|d| !d.join(CHECKPOINT).is_file()));
+    dirs.sort();
+    for dir in dirs {
         let path = dir.join(SEEDS);
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("cannot read {}", path.display()))?;
@@ -705,7 +715,16 @@ mod tests {
         folder("dbs-seed1", Some("[1]"));
         let group = folder("dbs-seeds2_3_4", Some("[2,3,4]"));
         std::fs::create_dir_all(tmp.path().join("dbs-seed5")).unwrap();
+        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), Some(group.clone()));
+        // A group restored from the run records: no checkpoint, but the baselines.
+        let restored = tmp.path().join("dbs-seeds6_7_8_9");
+        std::fs::create_dir_all(&restored).unwrap();
+        std::fs::write(restored.join(SEEDS), "[6,7,8,9]").unwrap();
         assert_eq!(checkpoint_dir(tmp.path()).unwrap(), Some(group));
+        for (name, _) in BASELINES {
+            std::fs::write(restored.join(format!("{}.json", baseline_stem(name))), "").unwrap();
+        }
+        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), Some(restored));
         folder("dbs-broken", None);
         let e = format!("{:#}", checkpoint_dir(tmp.path()).unwrap_err());
         assert!(e.contains("dbs-broken") && e.contains(SEEDS), "{e}");

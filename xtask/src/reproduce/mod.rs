@@ -101,6 +101,7 @@ fn run_sweeps(
             Ok(line) => line.context("cannot read the output of `real sweep`")?,
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
                 invocation.update(cpu_so_far(), false)?;
+                crate::records::save(results)?;
                 continue;
             }
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
@@ -110,6 +111,7 @@ fn run_sweeps(
             continue;
         };
         invocation.update(cpu_so_far(), false)?;
+        crate::records::save(results)?;
         let Some(i) = waiting.iter().position(|(_, t)| t == Path::new(table)) else {
             continue;
         };
@@ -167,6 +169,8 @@ pub fn reproduce(
         None => root.join(scale.results),
     };
     let sweeps = results.join("sweeps");
+    // Before anything looks at the sweeps: a recorded seed is one the sweep need not train.
+    crate::records::restore(&results)?;
     let mut invocation = start_invocation(&results, profile, only)?;
     // A reading's folder holds its Fig. 3 and nothing else.
     let only = match reading {
