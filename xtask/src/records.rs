@@ -4,7 +4,8 @@
 //!
 //! A record mirrors a run folder of `<results>/sweeps/` (the same relative path) with every
 //! file but the network weights (`*.bin`: checkpoint, attacker, megabytes each), which
-//! nothing reads once a seed has finished. [`restore`] copies the records into the sweeps
+//! nothing reads once a seed has finished, and the per-step traces of the time-line tests
+//! no figure draws (random, strongest and constant adversaries: their reports are kept). [`restore`] copies the records into the sweeps
 //! where a file is missing; `real sweep` then counts a recorded seed as done (its summary and
 //! config are there) and trains only the others, and the tables read recorded and fresh
 //! seeds alike. [`save`] records every finished seed that has no record yet, and the files a
@@ -15,7 +16,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use real_results::layout::{RUNS, SEEDS, SUMMARY};
+use real_results::layout::{RUNS, SEEDS, SUMMARY, attackers};
 
 use crate::FIG3_ALGOS;
 use crate::fig3::{real_sweep, tuning_sweep};
@@ -34,9 +35,22 @@ fn recorded_sweeps(sweeps: &Path) -> Vec<PathBuf> {
 }
 
 /// Whether a file of a run folder goes into its record: not the weights (`.bin`), nor a
-/// file being written (`.tmp`).
+/// file being written (`.tmp`), nor the per-step trace of a test no figure draws (tens of
+/// kB per test; its statistics are in the test's report, which is kept).
 fn kept(path: &Path) -> bool {
-    !path.extension().is_some_and(|e| e == "bin" || e == "tmp")
+    let name = path
+        .file_name()
+        .map_or(String::new(), |n| n.to_string_lossy().into());
+    let undrawn_trace = name.starts_with("timeline-")
+        && name.ends_with(".csv")
+        && [
+            format!("-{}-p", attackers::RANDOM),
+            format!("-{}-p", attackers::STRONGEST),
+            format!("-{}", attackers::CONSTANT),
+        ]
+        .iter()
+        .any(|adversary| name.contains(adversary.as_str()));
+    !undrawn_trace && !path.extension().is_some_and(|e| e == "bin" || e == "tmp")
 }
 
 /// Copies every recorded file missing under `<results>/sweeps` into place; returns how many.
@@ -203,7 +217,19 @@ mod tests {
             combination.join("dbs-real-dqn-seeds1_2"),
         );
         for (dir, files) in [
-            (&done, &[CONFIG, EVALS, SUMMARY, "timeline-agent.csv"][..]),
+            (
+                &done,
+                &[
+                    CONFIG,
+                    EVALS,
+                    SUMMARY,
+                    "timeline-agent.csv",
+                    "timeline-agent-trained-p0.1.csv",
+                    "timeline-agent-strongest-p0.1.csv",
+                    "timeline-agent-strongest-p0.1.json",
+                    "timeline-agent-constant-120-p0.1.csv",
+                ][..],
+            ),
             (&running, &[CONFIG, EVALS][..]),
             (&group, &[CONFIG, SEEDS, CHECKPOINT][..]),
         ] {
@@ -219,12 +245,14 @@ mod tests {
             "{}",
         );
 
-        assert_eq!(save(results).unwrap(), 7);
+        assert_eq!(save(results).unwrap(), 9);
         let c = "dbs-c-dqn/runs/env.stimulation_cost=0.09";
         let expected = [
             format!("{c}/dbs-real-dqn-seed1/config.toml"),
             format!("{c}/dbs-real-dqn-seed1/evals.csv"),
             format!("{c}/dbs-real-dqn-seed1/summary.json"),
+            format!("{c}/dbs-real-dqn-seed1/timeline-agent-strongest-p0.1.json"),
+            format!("{c}/dbs-real-dqn-seed1/timeline-agent-trained-p0.1.csv"),
             format!("{c}/dbs-real-dqn-seed1/timeline-agent.csv"),
             format!("{c}/dbs-real-dqn-seeds1_2/config.toml"),
             format!("{c}/dbs-real-dqn-seeds1_2/seeds.json"),
@@ -238,7 +266,7 @@ mod tests {
 
         // A fresh machine: the sweeps hold only what the records restore.
         std::fs::remove_dir_all(&sweeps).unwrap();
-        assert_eq!(restore(results).unwrap(), 7);
+        assert_eq!(restore(results).unwrap(), 9);
         assert_eq!(listing(&sweeps), expected);
         assert_eq!(std::fs::read_to_string(&table).unwrap(), "seeds 1 and 2");
         assert_eq!(
