@@ -362,3 +362,58 @@ fn plans_from_stdin_join_the_running_queue_by_priority() {
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("missing.toml"), "{stderr}");
 }
+
+/// `--seeds-per-run`: a combination's seeds in several processes (here 3 seeds, at most 2
+/// to a process), each seed's evaluations byte for byte those of the one batched process,
+/// and the same table but for the measured throughput.
+#[test]
+fn seeds_split_over_processes_compute_what_one_process_does() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
+    for (out, extra) in [(&whole, &[][..]), (&split, &["--seeds-per-run", "2"][..])] {
+        let run = real()
+            .arg("sweep")
+            .arg("--config")
+            .arg(config("nchain/dqn.toml"))
+            .args(["--set", "env.n=6", "--set", "train.env_steps=2000"])
+            .args(["--seeds", "1..3", "--jobs", "2", "--out"])
+            .arg(out)
+            .args(extra)
+            .output()
+            .expect("the real binary runs");
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    let combination = |out: &Path| out.join("runs/base");
+    // Two processes: seeds 1 and 2 together, seed 3 alone.
+    assert!(combination(&split).join("nchain-dqn-seeds1_2").is_dir());
+    assert!(!combination(&split).join("nchain-dqn-seeds1_2_3").exists());
+    assert!(combination(&whole).join("nchain-dqn-seeds1_2_3").is_dir());
+    for seed in 1..=3 {
+        let evals = |out: &Path| {
+            std::fs::read(combination(out).join(format!("nchain-dqn-seed{seed}/evals.csv")))
+                .unwrap()
+        };
+        assert!(evals(&whole) == evals(&split), "seed {seed}");
+    }
+    let without_throughput = |out: &Path| {
+        let (header, rows) = table(out);
+        let col = header
+            .iter()
+            .position(|h| h == "env_steps_per_cpu_s")
+            .unwrap();
+        let rows: Vec<Vec<String>> = rows
+            .into_iter()
+            .map(|mut r| {
+                r[col].clear();
+                r
+            })
+            .collect();
+        rows
+    };
+    assert_eq!(without_throughput(&whole).len(), 1);
+    assert_eq!(without_throughput(&whole), without_throughput(&split));
+}

@@ -48,9 +48,14 @@ pub struct SweepArgs {
     /// Output folder (default results/sweeps/<name>).
     #[arg(long, conflicts_with = "plan")]
     out: Option<PathBuf>,
+    /// At most N seeds of a combination per `real train` process (default: all its seeds
+    /// in one batched process): shorter processes, so that a machine that goes away loses
+    /// less. Each seed computes the same either way.
+    #[arg(long, value_name = "N", conflicts_with = "plan", value_parser = clap::value_parser!(u64).range(1..))]
+    seeds_per_run: Option<u64>,
     /// Several sweeps as one queue of jobs, `--jobs` at once: a TOML file of `[[sweep]]`
-    /// tables with the keys `config`, `grid`, `set`, `seeds` and `out` of the flags above
-    /// (paths relative to the current folder), and optionally `priority` (an integer,
+    /// tables with the keys `config`, `grid`, `set`, `seeds`, `out` and `seeds_per_run` of
+    /// the flags above (paths relative to the current folder), and optionally `priority` (an integer,
     /// default 0: the queue always starts a job of the highest priority next, in plan order
     /// among equals). Each sweep writes its own table as soon as its last job ends, and
     /// prints `table: <path>` on stdout.
@@ -94,6 +99,7 @@ impl SweepArgs {
                 set: self.set.clone(),
                 out: self.out.clone(),
                 priority: 0,
+                seeds_per_run: self.seeds_per_run.map(|n| n as usize),
             }]);
         };
         read_plan(path)

@@ -21,7 +21,15 @@ pub(super) struct SweepSpec {
     pub(super) out: PathBuf,
     /// The queue starts jobs of higher priority first ([`Priority`]).
     pub(super) priority: Priority,
+    /// At most this many seeds of a combination per process (`real sweep`'s
+    /// `seeds_per_run`; none: all at once).
+    pub(super) seeds_per_run: Option<usize>,
 }
+
+/// Seeds per process of the DBS sweeps: a 10-seed DBS combination with its attack tests is
+/// hours of one core, so it runs as two processes, each of which a machine's session can
+/// finish (and `records` keep) on its own.
+const DBS_SEEDS_PER_RUN: usize = 5;
 
 /// The queue's order of the experiments: longest jobs first, so that the queue does not end
 /// on one long job with the other cores idle.
@@ -42,8 +50,11 @@ impl SweepSpec {
             let items: Vec<String> = v.iter().map(|s| quote(s)).collect();
             format!("[{}]", items.join(", "))
         };
+        let per_run = self
+            .seeds_per_run
+            .map_or(String::new(), |n| format!("seeds_per_run = {n}\n"));
         format!(
-            "[[sweep]]\nconfig = {}\ngrid = {}\nset = {}\nseeds = {}\nout = {}\npriority = {}\n\n",
+            "[[sweep]]\nconfig = {}\ngrid = {}\nset = {}\nseeds = {}\nout = {}\npriority = {}\n{per_run}\n",
             quote(&self.config),
             list(&self.grid),
             list(&self.set),
@@ -88,6 +99,7 @@ pub(super) fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<Sw
                     seeds: scale.nchain_seeds(algo, adversarial),
                     out: sweeps.join(fig1_sweep(prefix, setting, algo)),
                     priority: Priority::NChain,
+                    seeds_per_run: None,
                 });
             }
         }
@@ -103,6 +115,7 @@ pub(super) fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<Sw
                 seeds: scale.dbs_seeds(false),
                 out: tuning_sweep(sweeps, algo),
                 priority: Priority::DbsTuning,
+                seeds_per_run: Some(DBS_SEEDS_PER_RUN),
             });
         }
     }
@@ -124,6 +137,7 @@ pub(super) fn stage1(scale: &Scale, only: Option<Only>, sweeps: &Path) -> Vec<Sw
                 seeds: scale.delay_seeds(real),
                 out: sweeps.join(name),
                 priority: Priority::NChain,
+                seeds_per_run: None,
             });
         }
     }
@@ -145,6 +159,7 @@ pub(super) fn stage2(scale: &Scale, sweeps: &Path, algo: &str) -> Result<Option<
         seeds: scale.dbs_seeds(true),
         out: real_sweep(sweeps, algo),
         priority: Priority::DbsReal,
+        seeds_per_run: Some(DBS_SEEDS_PER_RUN),
     }))
 }
 

@@ -27,6 +27,10 @@ pub(super) struct SweepSpec {
     /// The queue starts jobs of higher priority first.
     #[serde(default)]
     pub(super) priority: i64,
+    /// At most this many seeds of a combination per `real train` process (default: all in
+    /// one): smaller processes end sooner, so less is lost when a machine goes away.
+    #[serde(default)]
+    pub(super) seeds_per_run: Option<usize>,
 }
 
 /// `--plan`: several sweeps.
@@ -88,9 +92,8 @@ impl Combination {
     }
 }
 
-/// What one combination still needs.
+/// What one process of a combination does.
 pub(super) enum Work {
-    Complete,
     /// Train these seeds from scratch.
     Fresh(Vec<u64>),
     /// Continue from the checkpoint in this folder.
@@ -238,10 +241,17 @@ pub(super) fn seed_dir(dir: &Path, config: &RunConfig, seed: u64) -> PathBuf {
     dir.join(seed_dir_name(&config.name, seed))
 }
 
-/// Which seeds still need training, and whether a checkpoint of exactly them can resume.
-/// A seed counts as done only if its summary exists and its recorded config is this one, so
+/// Which seeds still need training, as the processes that train them: the missing seeds
+/// in order, `per_run` at most to a process (all at once without), each resuming from a
+/// checkpoint of exactly its seeds if there is one. Empty when every seed is done. A seed
+/// counts as done only if its summary exists and its recorded config is this one, so
 /// editing the base config never silently reuses stale results.
-pub(super) fn work(config: &RunConfig, dir: &Path, seeds: &[u64]) -> Result<Work> {
+pub(super) fn work(
+    config: &RunConfig,
+    dir: &Path,
+    seeds: &[u64],
+    per_run: Option<usize>,
+) -> Vec<Work> {
     let mut missing = Vec::new();
     for &seed in seeds {
         let sdir = seed_dir(dir, config, seed);
@@ -252,17 +262,21 @@ pub(super) fn work(config: &RunConfig, dir: &Path, seeds: &[u64]) -> Result<Work
             missing.push(seed);
         }
     }
-    if missing.is_empty() {
-        return Ok(Work::Complete);
-    }
-    let ckpt_dir = match missing.as_slice() {
-        [seed] => seed_dir(dir, config, *seed),
-        many => dir.join(group_dir_name(&config.name, many)),
-    };
-    if ckpt_dir.join(CHECKPOINT).exists() && records(&ckpt_dir, config, missing[0]) {
-        return Ok(Work::Resume(ckpt_dir));
-    }
-    Ok(Work::Fresh(missing))
+    let per_run = per_run.unwrap_or(missing.len()).max(1);
+    missing
+        .chunks(per_run)
+        .map(|seeds| {
+            let ckpt_dir = match seeds {
+                [seed] => seed_dir(dir, config, *seed),
+                many => dir.join(group_dir_name(&config.name, many)),
+            };
+            if ckpt_dir.join(CHECKPOINT).exists() && records(&ckpt_dir, config, seeds[0]) {
+                Work::Resume(ckpt_dir)
+            } else {
+                Work::Fresh(seeds.to_vec())
+            }
+        })
+        .collect()
 }
 
 /// Whether `dir/config.toml` records `config` with `seed`: compared as parsed, resolved

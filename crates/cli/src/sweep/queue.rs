@@ -49,9 +49,12 @@ impl Scheduler {
             let label = sweep.label(combo, self.named);
             match &combo.config {
                 Err(e) => eprintln!("{label}: invalid config: {e}"),
-                Ok(config) => match work(config, &combo.dir, &sweep.seeds)? {
-                    Work::Complete => eprintln!("{label}: complete, skipped"),
-                    work => {
+                Ok(config) => {
+                    let jobs = work(config, &combo.dir, &sweep.seeds, sweep.spec.seeds_per_run);
+                    if jobs.is_empty() {
+                        eprintln!("{label}: complete, skipped");
+                    }
+                    for work in jobs {
                         self.queue.push(Job {
                             priority: sweep.spec.priority,
                             sweep: s,
@@ -60,7 +63,7 @@ impl Scheduler {
                         });
                         queued += 1;
                     }
-                },
+                }
             }
         }
         self.sweeps.push(sweep);
@@ -209,7 +212,6 @@ pub(super) fn train_args(sweep: &Sweep, combo: &Combination, work: &Work) -> Vec
                 args.extend(["--set".into(), item.into()]);
             }
         }
-        Work::Complete => unreachable!("complete combinations are not queued"),
     }
     args
 }
@@ -307,10 +309,21 @@ fn next_tasks(scheduler: &mut Scheduler, free: usize) -> Vec<Task> {
         };
         let sweep = &scheduler.sweeps[job.sweep];
         let combo = &sweep.combos[job.combo];
+        let mut label = sweep.label(combo, scheduler.named);
+        if sweep.spec.seeds_per_run.is_some() {
+            // A combination has several processes: say which.
+            label += &match &job.work {
+                Work::Fresh(seeds) => {
+                    let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+                    format!(" (seeds {})", list.join(","))
+                }
+                Work::Resume(dir) => format!(" ({})", dir.display()),
+            };
+        }
         tasks.push(Task {
             sweep: job.sweep,
             combo: job.combo,
-            label: sweep.label(combo, scheduler.named),
+            label,
             args: train_args(sweep, combo, &job.work),
         });
     }
