@@ -6,12 +6,17 @@ use std::path::Path;
 use crate::common::{config, final_return, real};
 
 fn sweep(out: &Path, extra: &[&str]) -> std::process::Output {
+    sweep_seeds(out, "1..2", extra)
+}
+
+/// `real sweep` of DQN on a 6-state chain, 2000 env steps, `seeds`, into `out`.
+fn sweep_seeds(out: &Path, seeds: &str, extra: &[&str]) -> std::process::Output {
     real()
         .arg("sweep")
         .arg("--config")
         .arg(config("nchain/dqn.toml"))
         .args(["--set", "env.n=6", "--set", "train.env_steps=2000"])
-        .args(["--seeds", "1..2", "--jobs", "2", "--out"])
+        .args(["--seeds", seeds, "--jobs", "2", "--out"])
         .arg(out)
         .args(extra)
         .output()
@@ -371,16 +376,7 @@ fn seeds_split_over_processes_compute_what_one_process_does() {
     let tmp = tempfile::tempdir().unwrap();
     let (whole, split) = (tmp.path().join("whole"), tmp.path().join("split"));
     for (out, extra) in [(&whole, &[][..]), (&split, &["--seeds-per-run", "2"][..])] {
-        let run = real()
-            .arg("sweep")
-            .arg("--config")
-            .arg(config("nchain/dqn.toml"))
-            .args(["--set", "env.n=6", "--set", "train.env_steps=2000"])
-            .args(["--seeds", "1..3", "--jobs", "2", "--out"])
-            .arg(out)
-            .args(extra)
-            .output()
-            .expect("the real binary runs");
+        let run = sweep_seeds(out, "1..3", extra);
         assert!(
             run.status.success(),
             "{}",

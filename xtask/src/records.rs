@@ -127,59 +127,41 @@ fn copy(from: &Path, to: &Path) -> Result<()> {
     std::fs::rename(&tmp, to).with_context(|| format!("cannot move {} into place", to.display()))
 }
 
-/// The folders directly in `dir`, sorted; none if `dir` does not exist.
+/// The entries directly in `dir`, sorted; none if `dir` does not exist.
+fn entries(dir: &Path) -> Result<Vec<PathBuf>> {
+    let Ok(listing) = std::fs::read_dir(dir) else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for entry in listing {
+        out.push(
+            entry
+                .with_context(|| format!("cannot list {}", dir.display()))?
+                .path(),
+        );
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The folders directly in `dir`, sorted.
 fn subdirs(dir: &Path) -> Result<Vec<PathBuf>> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Ok(Vec::new());
-    };
-    let mut out = Vec::new();
-    for entry in entries {
-        let path = entry
-            .with_context(|| format!("cannot list {}", dir.display()))?
-            .path();
-        if path.is_dir() {
-            out.push(path);
-        }
-    }
-    out.sort();
-    Ok(out)
+    Ok(entries(dir)?.into_iter().filter(|p| p.is_dir()).collect())
 }
 
-/// The kept files directly in `dir`, sorted; none if `dir` does not exist.
+/// The kept files directly in `dir`, sorted.
 fn files_in(dir: &Path) -> Result<Vec<PathBuf>> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Ok(Vec::new());
-    };
-    let mut out = Vec::new();
-    for entry in entries {
-        let path = entry
-            .with_context(|| format!("cannot list {}", dir.display()))?
-            .path();
-        if path.is_file() && kept(&path) {
-            out.push(path);
-        }
-    }
-    out.sort();
-    Ok(out)
+    let files = entries(dir)?.into_iter();
+    Ok(files.filter(|p| p.is_file() && kept(p)).collect())
 }
 
-/// Every file under `dir`, at any depth, sorted; none if `dir` does not exist.
+/// Every file under `dir`, at any depth, sorted.
 fn files_under(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&d) else {
-            continue;
-        };
-        for entry in entries {
-            let path = entry
-                .with_context(|| format!("cannot list {}", d.display()))?
-                .path();
-            if path.is_dir() {
-                stack.push(path);
-            } else {
-                out.push(path);
-            }
+    for path in entries(dir)? {
+        match path.is_dir() {
+            true => out.extend(files_under(&path)?),
+            false => out.push(path),
         }
     }
     out.sort();
