@@ -16,7 +16,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use real_results::layout::{RUNS, SEEDS, SUMMARY, attackers};
+use real_results::layout::{RUNS, SEEDS, SUMMARY, TABLE, attackers};
 
 use crate::FIG3_ALGOS;
 use crate::fig3::{real_sweep, tuning_sweep};
@@ -35,12 +35,14 @@ fn recorded_sweeps(sweeps: &Path) -> Vec<PathBuf> {
 }
 
 /// Whether a file of a run folder goes into its record: not the weights (`.bin`), nor a
-/// file being written (`.tmp`), nor the per-step trace of a test no figure draws (tens of
-/// kB per test; its statistics are in the test's report, which is kept).
+/// file being written (`<name>.tmp`, `.<name>.tmp-<pid>`), nor the per-step trace of a test
+/// no figure draws (tens of kB per test; its statistics are in the test's report, which is
+/// kept).
 fn kept(path: &Path) -> bool {
     let name = path
         .file_name()
         .map_or(String::new(), |n| n.to_string_lossy().into());
+    let being_written = name.starts_with('.') || name.ends_with(".tmp");
     let undrawn_trace = name.starts_with("timeline-")
         && name.ends_with(".csv")
         && [
@@ -50,7 +52,7 @@ fn kept(path: &Path) -> bool {
         ]
         .iter()
         .any(|adversary| name.contains(adversary.as_str()));
-    !undrawn_trace && !path.extension().is_some_and(|e| e == "bin" || e == "tmp")
+    !being_written && !undrawn_trace && !name.ends_with(".bin")
 }
 
 /// Copies every recorded file missing under `<results>/sweeps` into place; returns how many.
@@ -80,12 +82,14 @@ pub fn save(results: &Path) -> Result<usize> {
     let (records, sweeps) = (dir(results), results.join("sweeps"));
     let mut copied = 0;
     for sweep in recorded_sweeps(&sweeps) {
-        // The sweep's own files (its table, its provenance) change as seeds finish: the
-        // record keeps the latest.
-        for file in files_in(&sweep)? {
-            let target = records.join(file.strip_prefix(&sweeps).expect("under sweeps"));
-            if std::fs::read(&target).ok() != Some(std::fs::read(&file)?) {
-                copy(&file, &target)?;
+        // The sweep's table changes as seeds finish: the record keeps the latest. (Its
+        // `sweep.json`, provenance with this machine's paths, is written anew by every
+        // sweep.)
+        let table = sweep.join(TABLE);
+        if table.is_file() {
+            let target = records.join(table.strip_prefix(&sweeps).expect("under sweeps"));
+            if std::fs::read(&target).ok() != Some(std::fs::read(&table)?) {
+                copy(&table, &target)?;
                 copied += 1;
             }
         }
@@ -147,12 +151,6 @@ fn entries(dir: &Path) -> Result<Vec<PathBuf>> {
 /// The folders directly in `dir`, sorted.
 fn subdirs(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(entries(dir)?.into_iter().filter(|p| p.is_dir()).collect())
-}
-
-/// The kept files directly in `dir`, sorted.
-fn files_in(dir: &Path) -> Result<Vec<PathBuf>> {
-    let files = entries(dir)?.into_iter();
-    Ok(files.filter(|p| p.is_file() && kept(p)).collect())
 }
 
 /// Every file under `dir`, at any depth, sorted.
@@ -221,6 +219,9 @@ mod tests {
         }
         let table = tuning_sweep(&sweeps, "dqn").join("table.csv");
         write(&table, "seed 1");
+        write(&tuning_sweep(&sweeps, "dqn").join("sweep.json"), "{}");
+        write(&done.join(".summary.json.tmp-17"), "half");
+        write(&done.join("evals.csv.tmp"), "half");
         // Not a DBS stage: never recorded.
         write(
             &sweeps.join("fig1b-dqn/runs/env.n=25/seed1").join(SUMMARY),
