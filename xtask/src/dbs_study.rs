@@ -6,10 +6,10 @@
 //! discount, target sync, learning rate, exploration, replay size, observation history.
 //! Stage 2 trains longer, on its own and with stage 1's discounts, and builds on the
 //! learning rate that helped most in stage 1 (3e-4): with a slower target, with less
-//! Langevin noise (Adam LMCDQN), lower still, and for longer. A controller has converged when its final test reward per step (the Fig. 3
-//! time lines after switch-on, 10 test networks) is within the protocol's `converged_share`
-//! of the best constant stimulation's (the reward landscape at the same C and reading); the
-//! goal is 4 of 5 seeds per strategy.
+//! Langevin noise (Adam LMCDQN), lower still, and for longer. A controller has converged
+//! when its final test reward per step (the Fig. 3 time lines after switch-on, 10 test
+//! networks) is within the protocol's `converged_share` of the best constant stimulation's
+//! (the reward landscape at the same C and reading); the goal is 4 of 5 seeds per strategy.
 //! Writes `results/tables/dbs-study.csv` (a row per strategy and configuration) and
 //! `results/figures/dbs-study.png` (each configuration's learning curve: the greedy test
 //! reward per step over training, mean and t 95% band over seeds, the best constant

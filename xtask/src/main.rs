@@ -112,7 +112,11 @@ fn main() -> Result<()> {
             }
             Ok(())
         }
-        Task::Figures { results } => render_figures(&repo().join(results), &FIG1_NS).map(drop),
+        Task::Figures { results } => {
+            let results = repo().join(results);
+            records::restore(&results)?;
+            render_figures(&results, &FIG1_NS).map(drop)
+        }
         Task::ReproduceFigures {
             profile,
             jobs,
@@ -159,7 +163,6 @@ fn fig1_tables(
 
 /// The tables, then every figure whose runs exist; returns the PNGs written.
 pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
-    records::restore(results)?;
     let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let (fig1_algos, fig3_algos) = (owned(&FIG1_ALGOS), owned(&FIG3_ALGOS));
     let protocol = protocol::Protocol::load(&repo())?;

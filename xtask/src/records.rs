@@ -5,10 +5,11 @@
 //! A record mirrors a run folder of `<results>/sweeps/` (the same relative path) with every
 //! file but the network weights (`*.bin`: checkpoint, attacker, megabytes each), which
 //! nothing reads once a seed has finished, and the per-step traces of the time-line tests
-//! no figure draws (random, strongest and constant adversaries: their reports are kept). [`restore`] copies the records into the sweeps
-//! where a file is missing; `real sweep` then counts a recorded seed as done (its summary and
-//! config are there) and trains only the others, and the tables read recorded and fresh
-//! seeds alike. [`save`] records every finished seed that has no record yet, and the files a
+//! no figure draws (random, strongest and constant adversaries: their reports are kept).
+//! [`restore`] copies the records into the sweeps where a file is missing, once at the start
+//! of an invocation; `real sweep` then counts a recorded seed as done (its summary and config
+//! are there) and trains only the others, and the tables read recorded and fresh seeds
+//! alike. [`save`] records every finished seed that has no record yet, and the files a
 //! table added since (the open-loop baselines, recorded once on a chosen checkpoint).
 //! A run is a function of its config and seed, so a seed trained on either machine has the
 //! same record.
@@ -22,7 +23,7 @@ use crate::FIG3_ALGOS;
 use crate::fig3::{real_sweep, tuning_sweep};
 
 /// The records folder of a results folder.
-pub fn dir(results: &Path) -> PathBuf {
+fn dir(results: &Path) -> PathBuf {
     results.join("records")
 }
 
