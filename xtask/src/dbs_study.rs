@@ -6,7 +6,8 @@
 //! discount, target sync, learning rate, exploration, replay size, observation history.
 //! Stage 2 trains longer, on its own and with stage 1's discounts, and builds on the
 //! learning rate that helped most in stage 1 (3e-4): with a slower target, with less
-//! Langevin noise (Adam LMCDQN), lower still, and for longer. A controller has converged
+//! Langevin noise (Adam LMCDQN), for longer, and lower still (1e-4: on its own, with the
+//! slower target, for longer). A controller has converged
 //! when its final test reward per step (the Fig. 3 time lines after switch-on, 10 test
 //! networks) is within the protocol's `converged_share` of the best constant stimulation's
 //! (the reward landscape at the same C and reading); the goal is 4 of 5 seeds per strategy.
@@ -58,10 +59,11 @@ const LONG: [&str; 2] = ["train.eval_every=5000", "train.checkpoint_every=5000"]
 
 /// The study. Stage 1: one change at a time at the configs' 20k env steps. Stage 2: longer
 /// training, on its own and with stage 1's discounts; stage 1's best learning rate with a
-/// slower target sync, less Langevin noise or longer training, and a lower rate still. A
+/// slower target sync, less Langevin noise or longer training, and a lower rate still, on
+/// its own, with the slower target sync and for longer. A
 /// configuration that is, for one strategy, an earlier one's (less noise, for DQN) is not
 /// run twice.
-const VARIANTS: [Variant; 16] = [
+const VARIANTS: [Variant; 18] = [
     Variant {
         name: "base",
         stage: 1,
@@ -171,6 +173,20 @@ const VARIANTS: [Variant; 16] = [
         name: "lr3e-4-50k",
         stage: 2,
         set: &["agent.lr=3e-4", "train.env_steps=50000", LONG[0], LONG[1]],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "lr1e-4-sync1000",
+        stage: 2,
+        set: &["agent.lr=1e-4", "agent.target_sync_every=1000"],
+        dqn: &[],
+        lmcdqn: &[],
+    },
+    Variant {
+        name: "lr1e-4-50k",
+        stage: 2,
+        set: &["agent.lr=1e-4", "train.env_steps=50000", LONG[0], LONG[1]],
         dqn: &[],
         lmcdqn: &[],
     },
