@@ -80,6 +80,18 @@ impl Fig3Seeds {
     }
 }
 
+/// The most training seeds any Fig. 3 controller of `results` has (0 without the table):
+/// what tells two generations of Fig. 3 apart.
+pub(super) fn seeds_per_controller(results: &Path) -> Result<usize> {
+    let seeds = Fig3Seeds::read(&results.join("tables/fig3-seeds.csv"))?;
+    let mut per_controller: std::collections::BTreeMap<_, std::collections::BTreeSet<u64>> =
+        Default::default();
+    for (key, seed, _) in &seeds.0 {
+        per_controller.entry(key).or_default().insert(*seed);
+    }
+    Ok(per_controller.values().map(|s| s.len()).max().unwrap_or(0))
+}
+
 /// The values of the seeds that both `a` and `b` have, in seed order.
 fn paired_by_seed(a: &[(u64, f64)], b: &[(u64, f64)]) -> (Vec<f64>, Vec<f64>) {
     a.iter()
@@ -529,4 +541,30 @@ fn baseline_text(results: &Path) -> Result<String> {
         true => String::new(),
         false => format!(" ({}, on the same seeds' test networks)", parts.join(", ")),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two generations of Fig. 3 are told apart by their seeds per controller: the most
+    /// any controller has, whichever test or training its rows are of.
+    #[test]
+    fn seeds_per_controller_is_the_most_any_controller_has() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(seeds_per_controller(dir.path()).unwrap(), 0);
+        std::fs::create_dir_all(dir.path().join("tables")).unwrap();
+        let rows = [
+            "stimulation,training,test,seed,ei",
+            "dqn,standard,none,1,0.3",
+            "dqn,standard,none,2,0.1",
+            "dqn,standard,strongest,1,0.3",
+            "dqn,real,none,3,0.2",
+            "dqn,real,none,4,0.2",
+            "dqn,real,none,5,0.2",
+            "lmcdqn,standard,none,1,0.05",
+        ];
+        std::fs::write(dir.path().join("tables/fig3-seeds.csv"), rows.join("\n")).unwrap();
+        assert_eq!(seeds_per_controller(dir.path()).unwrap(), 3);
+    }
 }

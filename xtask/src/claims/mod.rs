@@ -144,6 +144,7 @@ pub fn sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Result<
     }
     out.extend(delay_sentences(results, delay_n, protocol)?);
     out.extend(fig3_sentences(results, protocol)?);
+    let seeds_here = fig3::seeds_per_controller(results)?;
     for (_, folder, _, description) in crate::experiments::FIG3_READINGS {
         let reading = fig3_sentences(&results.join(folder), protocol)?;
         if reading.is_empty() {
@@ -152,12 +153,23 @@ pub fn sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Result<
                  reproduce-figures --only {folder}`)."
             )));
         }
+        // A sensitivity analysis compares with the default reading only if both are one
+        // generation of runs; a folder left from an earlier one says so.
+        let seeds_there = fig3::seeds_per_controller(&results.join(folder))?;
+        let generation = if seeds_there == seeds_here {
+            String::new()
+        } else {
+            format!(
+                ", an earlier generation of runs with {seeds_there} training seeds per \
+                 controller (the default reading's: {seeds_here}), not yet rerun with it"
+            )
+        };
         out.extend(reading.into_iter().map(|s| Sentence {
             claim: s.claim.map(|(id, setting)| (id, format!("{setting}, {folder}"))),
             verdict: s.verdict,
             text: format!(
                 "Sensitivity analysis of an unstated choice, not a tuning toward the paper: with \
-                 {description} (`--only {folder}`, {folder}/README.md): {}",
+                 {description} (`--only {folder}`, {folder}/README.md{generation}): {}",
                 s.text
             ),
         }));
