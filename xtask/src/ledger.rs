@@ -2,9 +2,10 @@
 //! results folder, with its wall and CPU time, so that a reproduction finished over several
 //! invocations (each resuming what the last left) reports what it cost in total.
 //!
-//! The results a folder holds are those of the invocations since the last one that began
-//! with no finished run in it (`fresh`): run folders are not committed, so a fresh clone's
-//! first invocation starts a new total. An invocation writes its row when it starts and
+//! The results a folder holds are those of the invocations that no later one started over:
+//! an invocation that began with no finished run in the folder (`fresh`: run folders are
+//! not committed, so a fresh clone's first invocation is one) starts its experiments over,
+//! every one without `--only`, its own with it. An invocation writes its row when it starts and
 //! rewrites it whenever a sweep ends and every minute, with the CPU time of the runs still
 //! going, so one that is killed leaves its time up to then (`ended` false).
 
@@ -151,11 +152,34 @@ impl Invocation {
     }
 }
 
-/// The invocations behind the current results: from the last fresh one on (all of them if
-/// none was fresh).
-pub fn current(entries: &[Entry]) -> &[Entry] {
-    let start = entries.iter().rposition(|e| e.fresh).unwrap_or(0);
-    &entries[start..]
+/// The invocations behind the current results: each one that no later fresh invocation
+/// started over. A fresh one without `--only` starts every experiment over; one with `--only
+/// X` only X, so the invocations of the other experiments still count (and one without
+/// `--only` counts until a fresh one without).
+pub fn current(entries: &[Entry]) -> Vec<Entry> {
+    entries
+        .iter()
+        .enumerate()
+        .filter(|(i, e)| {
+            !entries[i + 1..]
+                .iter()
+                .any(|later| later.fresh && (later.only.is_empty() || later.only == e.only))
+        })
+        .map(|(_, e)| e.clone())
+        .collect()
+}
+
+/// CPU seconds of `invocations` per experiment (`only`, empty for all), in order of first
+/// appearance.
+pub fn cpu_by_experiment(invocations: &[Entry]) -> Vec<(String, f64)> {
+    let mut out: Vec<(String, f64)> = Vec::new();
+    for e in invocations {
+        match out.iter_mut().find(|(only, _)| *only == e.only) {
+            Some((_, cpu_s)) => *cpu_s += e.cpu_s,
+            None => out.push((e.only.clone(), e.cpu_s)),
+        }
+    }
+    out
 }
 
 /// CPU seconds of this process and of its children that have ended and been waited for
@@ -302,6 +326,38 @@ mod tests {
         // No fresh invocation: every row counts.
         assert_eq!(walls(&all[2..]), [3.0]);
         assert_eq!(walls(&[entry(4.0, false), entry(5.0, false)]), [4.0, 5.0]);
+    }
+
+    /// A fresh `--only` invocation starts its own experiment over and no other; a fresh one
+    /// without `--only` starts them all over.
+    #[test]
+    fn a_fresh_only_invocation_starts_over_its_experiment_alone() {
+        let only = |only: &str, wall_s: f64, fresh: bool| Entry {
+            only: only.into(),
+            ..entry(wall_s, fresh)
+        };
+        let entries = [
+            only("", 1.0, true),
+            only("fig1", 2.0, true),
+            only("fig3", 3.0, true),
+            only("fig1", 4.0, false),
+            only("fig3", 5.0, true),
+            only("fig3", 6.0, false),
+        ];
+        let kept: Vec<f64> = current(&entries).iter().map(|e| e.wall_s).collect();
+        assert_eq!(kept, [1.0, 2.0, 4.0, 5.0, 6.0]);
+        let by = cpu_by_experiment(&current(&entries));
+        assert_eq!(
+            by,
+            [
+                ("".into(), 2.0),
+                ("fig1".into(), 12.0),
+                ("fig3".into(), 22.0)
+            ]
+        );
+        let mut again = entries.to_vec();
+        again.push(only("", 7.0, true));
+        assert_eq!(current(&again).len(), 1);
     }
 
     #[test]

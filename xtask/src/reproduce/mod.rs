@@ -218,7 +218,7 @@ pub fn reproduce(
         &results,
         profile,
         &figures,
-        invocations,
+        &invocations,
         &claims,
         protocol_change.as_ref(),
     )?;

@@ -528,6 +528,7 @@ fn every_figure_renders_from_a_synthetic_results_folder() {
         readme.contains("from 2 invocation(s)")
             && readme.contains("took 1 h 0 min of wall time in total")
             && readme.contains("and 2 h 0 min of CPU time")
+            && readme.contains("by experiment: all experiments 2 h 0 min)")
             && readme.contains("the last took 10 min 12 s"),
         "{readme}"
     );
