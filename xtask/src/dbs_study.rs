@@ -335,14 +335,17 @@ fn write(results: &Path, protocol: &Protocol) -> Result<()> {
                 curves.push(format!("{algo},{},{},{}", v.name, x.0, joined(rewards)));
             }
             lines.push(line_of(
-                &format!("{} ({}/{})", v.name, result.converged, result.seeds),
+                &format!(
+                    "{} ({} of {} converged)",
+                    v.name, result.converged, result.seeds
+                ),
                 &result.curve,
             ));
             rows.push(result.row);
             best_line = Some(result.best);
         }
         if let Some(best) = best_line {
-            panels.push(learning_panel(algo, lines, best));
+            panels.push(learning_panel(algo, stage, lines, best));
         }
     }
     write_table(&tables.join(TABLE), &rows)?;
@@ -535,9 +538,9 @@ fn variant_result(
     }))
 }
 
-/// One strategy and stage's panel: each configuration's learning curve and the best
-/// constant stimulation's reward as a flat line.
-fn learning_panel(algo: &str, mut lines: Vec<Line>, (hz, reward): (f64, f64)) -> Panel {
+/// One strategy and stage's panel: each configuration's learning curve (its legend says how
+/// many seeds converged) and the best constant stimulation's reward as a flat line.
+fn learning_panel(algo: &str, stage: u8, mut lines: Vec<Line>, (hz, reward): (f64, f64)) -> Panel {
     let last = lines
         .iter()
         .flat_map(|l| l.x.last().copied())
@@ -551,7 +554,7 @@ fn learning_panel(algo: &str, mut lines: Vec<Line>, (hz, reward): (f64, f64)) ->
     });
     Panel {
         title: format!(
-            "{} at C = {COST}: all seeds (converged of them)",
+            "{} at C = {COST}, stage {stage}: mean and t 95% band over seeds",
             strategy_label(algo)
         ),
         x_label: "env steps".into(),
