@@ -154,14 +154,14 @@ pub fn sentences(results: &Path, delay_n: usize, protocol: &Protocol) -> Result<
             )));
         }
         // A sensitivity analysis compares with the default reading only if both are one
-        // generation of runs; a folder left from an earlier one says so.
+        // generation of runs; a folder from another one says so.
         let seeds_there = fig3::seeds_per_controller(&results.join(folder))?;
         let generation = if seeds_there == seeds_here {
             String::new()
         } else {
             format!(
-                ", an earlier generation of runs with {seeds_there} training seeds per \
-                 controller (the default reading's: {seeds_here}), not yet rerun with it"
+                ", another generation of runs: {seeds_there} training seeds per controller \
+                 against the default reading's {seeds_here}"
             )
         };
         out.extend(reading.into_iter().map(|s| Sentence {
