@@ -566,7 +566,14 @@ fn fig3_under_another_reading_has_its_own_folder_and_its_sentences_reach_the_mai
     assert_eq!(shown.len(), own.len() - 1, "{main:#?}");
     assert!(shown[0].text.ends_with(own[1].text.as_str()) && shown[0].text.contains(description));
     assert_eq!(shown[0].claim.as_ref().unwrap().1, ", fig3-potential");
-    // The default reading's own Fig. 3 has not run there.
+    // The default reading's own Fig. 3 has not run there: its runs are another generation.
+    assert!(
+        shown[0]
+            .text
+            .contains("another generation of runs: 2 training seeds per controller against the default reading's 0"),
+        "{}",
+        shown[0].text
+    );
     assert!(
         !main.iter().any(|s| s.text.starts_with("Fig. 3 (a, b)")),
         "{main:#?}"
