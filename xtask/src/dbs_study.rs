@@ -7,10 +7,10 @@
 //! Stage 2 trains longer, on its own and with stage 1's discounts, and builds on the
 //! learning rate that helped most in stage 1 (3e-4): with a slower target, with less
 //! Langevin noise (Adam LMCDQN), for longer, and lower still (1e-4: on its own, with the
-//! slower target, for longer). A controller has converged
-//! when its final test reward per step (the Fig. 3 time lines after switch-on, 10 test
-//! networks) is within the protocol's `converged_share` of the best constant stimulation's
-//! (the reward landscape at the same C and reading); the goal is 4 of 5 seeds per strategy.
+//! slower target, for longer). A controller has converged when its final test reward per
+//! step (the Fig. 3 time lines after switch-on, 10 test networks) is within the protocol's
+//! `converged_share` of the best constant stimulation's (the reward landscape at the same C
+//! and reading); the goal is 4 of 5 seeds per strategy.
 //! Writes `results/tables/dbs-study.csv` (a row per strategy and configuration) and
 //! `results/figures/dbs-study.png` (each configuration's learning curve: the greedy test
 //! reward per step over training, mean and t 95% band over seeds, the best constant
@@ -57,10 +57,7 @@ struct Variant {
 /// Evaluations every 2000 env steps for 20k, every 5000 beyond.
 const LONG: [&str; 2] = ["train.eval_every=5000", "train.checkpoint_every=5000"];
 
-/// The study. Stage 1: one change at a time at the configs' 20k env steps. Stage 2: longer
-/// training, on its own and with stage 1's discounts; stage 1's best learning rate with a
-/// slower target sync, less Langevin noise or longer training, and a lower rate still, on
-/// its own, with the slower target sync and for longer. A
+/// The study's configurations, stage by stage as the module's doc lists them. A
 /// configuration that is, for one strategy, an earlier one's (less noise, for DQN) is not
 /// run twice.
 const VARIANTS: [Variant; 18] = [
