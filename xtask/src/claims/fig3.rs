@@ -202,14 +202,15 @@ impl Fig3<'_> {
 
     /// `fig3-lmcdqn-lowest`: the headline strategy's effective share against the runner-up.
     fn lowest(&self) -> Result<Vec<Sentence>> {
-        let protocol = self.protocol;
-        let results = self.results;
-        let headline = self.headline;
-        let algos = &self.algos;
+        let Fig3 {
+            protocol,
+            results,
+            headline,
+            algos,
+            ..
+        } = self;
         let level = 1.0 - protocol.alpha;
         let effective_ei = protocol.dbs.effective_ei;
-        let effective = |a: &str, t: &str, x: &str| self.effective(a, t, x);
-        let controller = |a: &str, t: &str, x: &str| self.controller(a, t, x);
         let mut out = Vec::new();
         let claim = protocol.claim(
             "fig3-lmcdqn-lowest",
@@ -217,14 +218,14 @@ impl Fig3<'_> {
             "fisher",
             Rule::AllMembers,
         )?;
-        let own = effective(headline, "standard", UNATTACKED);
+        let own = self.effective(headline, "standard", UNATTACKED);
         let runner = algos.iter().filter(|a| *a != headline).max_by(|a, b| {
-            effective(a, "standard", UNATTACKED)
+            self.effective(a, "standard", UNATTACKED)
                 .rate()
-                .total_cmp(&effective(b, "standard", UNATTACKED).rate())
+                .total_cmp(&self.effective(b, "standard", UNATTACKED).rate())
         });
         if let (Some(runner), true) = (runner, own.trials > 0) {
-            let other = effective(runner, "standard", UNATTACKED);
+            let other = self.effective(runner, "standard", UNATTACKED);
             let stratum = Stratum::new(own, other);
             let member = MemberTest {
                 p_value: fisher_exact(stratum),
@@ -234,7 +235,7 @@ impl Fig3<'_> {
             let ei_gap = self.ei_gap(level);
             let listed: Vec<String> = algos
                 .iter()
-                .map(|a| controller(a, "standard", UNATTACKED))
+                .map(|a| self.controller(a, "standard", UNATTACKED))
                 .collect();
             let baselines = baseline_text(results)?;
             let d = newcombe_difference(stratum, level);
@@ -337,11 +338,14 @@ impl Fig3<'_> {
 
     /// `fig3-attack-raises`: every controller, attacked against unattacked, paired by seed.
     fn attack_raises(&self) -> Result<Vec<Sentence>> {
-        let seeds = &self.seeds;
-        let protocol = self.protocol;
-        let attacked = self.attacked;
-        let attack_words = self.attack_words;
-        let algos = &self.algos;
+        let Fig3 {
+            seeds,
+            protocol,
+            attacked,
+            attack_words,
+            algos,
+            ..
+        } = self;
         let level = 1.0 - protocol.alpha;
         let mut out = Vec::new();
         let claim = protocol.claim("fig3-attack-raises", "ei", "paired_t", Rule::AllMembers)?;
@@ -407,14 +411,16 @@ impl Fig3<'_> {
 
     /// `fig3-real-ei`: REAL with the headline strategy keeps EI around 0.1 under attack.
     fn real_ei(&self) -> Result<Vec<Sentence>> {
-        let seeds = &self.seeds;
-        let protocol = self.protocol;
-        let attacked = self.attacked;
-        let attack_words = self.attack_words;
-        let headline = self.headline;
-        let algos = &self.algos;
+        let Fig3 {
+            seeds,
+            protocol,
+            attacked,
+            attack_words,
+            headline,
+            algos,
+            ..
+        } = self;
         let level = 1.0 - protocol.alpha;
-        let controller = |a: &str, t: &str, x: &str| self.controller(a, t, x);
         let mut out = Vec::new();
         let claim = protocol.claim("fig3-real-ei", "ei", "t", Rule::IntervalUpper)?;
         if let Some(t) = t_interval(&seeds.plain(headline, "real", attacked, "ei"), level) {
@@ -422,7 +428,7 @@ impl Fig3<'_> {
             let verdict = verdict::interval_upper(t.low, t.high, bound);
             let listed: Vec<String> = algos
                 .iter()
-                .map(|a| controller(a, "real", attacked))
+                .map(|a| self.controller(a, "real", attacked))
                 .collect();
             out.push(Sentence::judged(
                 claim,
@@ -451,13 +457,15 @@ impl Fig3<'_> {
 
     /// `fig3-real-robust`: REAL against standard training under attack, by effective share.
     fn real_robust(&self) -> Result<Vec<Sentence>> {
-        let seeds = &self.seeds;
-        let protocol = self.protocol;
-        let attacked = self.attacked;
-        let attack_words = self.attack_words;
-        let algos = &self.algos;
+        let Fig3 {
+            seeds,
+            protocol,
+            attacked,
+            attack_words,
+            algos,
+            ..
+        } = self;
         let level = 1.0 - protocol.alpha;
-        let effective = |a: &str, t: &str, x: &str| self.effective(a, t, x);
         let mut out = Vec::new();
         let claim = protocol.claim(
             "fig3-real-robust",
@@ -471,8 +479,8 @@ impl Fig3<'_> {
                 (
                     a.clone(),
                     Stratum::new(
-                        effective(a, "real", attacked),
-                        effective(a, "standard", attacked),
+                        self.effective(a, "real", attacked),
+                        self.effective(a, "standard", attacked),
                     ),
                 )
             })
