@@ -2,6 +2,7 @@
 //! every sentence about a claim of the paper ends with a [`Judgement`] made here.
 
 use real_results::multiplicity::holm;
+use real_results::proportions::{Stratum, fisher_exact};
 
 use crate::protocol::{Direction, Protocol};
 
@@ -47,6 +48,16 @@ impl Judgement {
 pub struct MemberTest {
     pub p_value: f64,
     pub effect: f64,
+}
+
+impl MemberTest {
+    /// Two proportions compared: Fisher's exact p, and the arm's rate minus the comparison's.
+    pub fn fisher(stratum: Stratum) -> Self {
+        MemberTest {
+            p_value: fisher_exact(stratum),
+            effect: stratum.arm.rate() - stratum.comparison.rate(),
+        }
+    }
 }
 
 /// Whether `effect` goes the way of `direction` (`true`), the other way (`false`), or

@@ -44,13 +44,7 @@ pub(super) fn fig1a_drop(fig1: &Fig1, protocol: &Protocol) -> Result<Vec<Sentenc
             format!("{} {}", strategy_label(algo), per_n.join(" -> "))
         })
         .collect();
-    let members: Vec<MemberTest> = strata
-        .iter()
-        .map(|&s| MemberTest {
-            p_value: fisher_exact(s),
-            effect: s.arm.rate() - s.comparison.rate(),
-        })
-        .collect();
+    let members: Vec<MemberTest> = strata.iter().map(|&s| MemberTest::fisher(s)).collect();
     let (_, adjusted) = verdict::all_members(&members, claim.direction, protocol);
     let alone = adjusted.iter().filter(|&&a| a <= protocol.alpha).count();
     let pooled = pooled_test(&strata, claim, protocol, "solve rates");
@@ -206,10 +200,7 @@ pub(super) fn leads(
             own.solved(training, protocol),
             other.solved(training, protocol),
         );
-        members.push(MemberTest {
-            p_value: fisher_exact(stratum),
-            effect: stratum.arm.rate() - stratum.comparison.rate(),
-        });
+        members.push(MemberTest::fisher(stratum));
         rows.push((n, other.algo.clone(), stratum));
     }
     if members.is_empty() {
@@ -375,13 +366,7 @@ pub(super) fn fig1c_real_lmcdqn(
         .iter()
         .map(|c| c.real_against_standard(protocol))
         .collect();
-    let members: Vec<MemberTest> = strata
-        .iter()
-        .map(|&s| MemberTest {
-            p_value: fisher_exact(s),
-            effect: s.arm.rate() - s.comparison.rate(),
-        })
-        .collect();
+    let members: Vec<MemberTest> = strata.iter().map(|&s| MemberTest::fisher(s)).collect();
     let (verdict, adjusted) = verdict::all_members(&members, claim.direction, protocol);
     let level = 1.0 - protocol.alpha;
     let level_m = holm_level(protocol, members.len());

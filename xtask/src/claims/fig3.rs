@@ -227,10 +227,7 @@ impl Fig3<'_> {
         if let (Some(runner), true) = (runner, own.trials > 0) {
             let other = self.effective(runner, "standard", UNATTACKED);
             let stratum = Stratum::new(own, other);
-            let member = MemberTest {
-                p_value: fisher_exact(stratum),
-                effect: own.rate() - other.rate(),
-            };
+            let member = MemberTest::fisher(stratum);
             let (verdict, _) = verdict::all_members(&[member], claim.direction, protocol);
             let ei_gap = self.ei_gap(level);
             let listed: Vec<String> = algos
