@@ -2,7 +2,7 @@
 //! calibration is computed once per model configuration and cached; runs write the usual
 //! outputs plus the Fig. 3 time lines; a trained controller beats constant stimulation.
 
-use real_results::layout::{EVALS, attackers};
+use real_results::layout::{CONFIG, EVALS, SEEDS, attackers};
 use std::path::Path;
 use std::process::Output;
 
@@ -152,6 +152,40 @@ fn dbs_training_calibrates_once_and_reuses_the_cache() {
     let hz = agent["frequency_hz"]["mean"].as_f64().unwrap();
     assert!((15.0..=180.0).contains(&hz), "controller frequency {hz}");
     assert_eq!(agent["per_timeline"].as_array().unwrap().len(), 2);
+
+    // A baseline reads only the run's config and seeds: a run kept without its weights (a
+    // DBS run record) records the same time line; an adversary there is an error.
+    let kept = tmp.path().join("kept");
+    std::fs::create_dir(&kept).unwrap();
+    for file in [CONFIG, SEEDS] {
+        std::fs::copy(tmp.path().join("b").join(file), kept.join(file)).unwrap();
+    }
+    let baseline = |adversary: &str| {
+        real()
+            .current_dir(tmp.path())
+            .args([
+                "eval",
+                "--run",
+                "kept",
+                "--timeline",
+                "--stimulation",
+                "130",
+            ])
+            .args(["--episodes", "2", "--adversary", adversary])
+            .output()
+            .expect("the real binary runs")
+    };
+    let out = baseline(attackers::NONE);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert_eq!(
+        std::fs::read_to_string(kept.join("timeline-130.csv")).unwrap(),
+        csv
+    );
+    let out = baseline(attackers::RANDOM);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("--adversary random"), "{stderr}");
 }
 
 #[test]

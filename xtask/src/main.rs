@@ -172,8 +172,8 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
     let choices = fig3::fig3_table(results, &fig3_algos, &protocol)?;
     let sweeps = results.join("sweeps");
     let mut figures = plots::fig1(&sweeps, &fig1_algos, ns)?;
-    // The baselines were recorded in the first chosen run's checkpoint folder.
-    if let Some(first) = choices.first().and_then(|c| c.checkpoint.as_ref()) {
+    // The baselines were recorded in the first chosen run's folder of the most seeds.
+    if let Some(first) = choices.first().and_then(|c| c.group.as_ref()) {
         let baselines: Vec<(String, PathBuf)> = fig3::BASELINES
             .iter()
             .map(|(name, label)| {
@@ -208,7 +208,7 @@ pub fn render_figures(results: &Path, ns: &[usize]) -> Result<Vec<PathBuf>> {
         println!("wrote {}", path.display());
         written.push(path);
     }
-    // The baselines the Fig. 3 tables recorded on a chosen checkpoint.
+    // The baselines the Fig. 3 tables recorded on a chosen run.
     records::save(results)?;
     Ok(written)
 }

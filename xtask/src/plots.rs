@@ -377,6 +377,29 @@ pub fn delay(
     Ok(vec![("delay".to_string(), vec![panel], 1)])
 }
 
+/// The reproduction's figures, in the order its README shows them.
+const FIGURES: [&str; 9] = [
+    "fig1a",
+    "fig1b",
+    "fig1c",
+    "fig3a",
+    "fig3b",
+    "fig3c",
+    "fig3d",
+    "delay",
+    "dbs-landscape",
+];
+
+/// The reproduction's figures present in `dir`, in README order: drawn by this invocation
+/// or kept from an earlier one whose runs are on another machine, as their tables are kept.
+pub fn figures_in(dir: &Path) -> Vec<PathBuf> {
+    FIGURES
+        .iter()
+        .map(|stem| dir.join(format!("{stem}.png")))
+        .filter(|path| path.is_file())
+        .collect()
+}
+
 /// What a figure shows, for the results README.
 pub fn caption(stem: &str) -> &'static str {
     match stem {
@@ -433,6 +456,26 @@ pub fn caption(stem: &str) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_figures_of_a_results_folder_are_its_reproduction_figures_in_order() {
+        let tmp = tempfile::tempdir().unwrap();
+        for name in [
+            "delay.png",
+            "fig3a.png",
+            "fig1b.png",
+            "dbs-study.png",
+            "fig1a.csv",
+        ] {
+            std::fs::write(tmp.path().join(name), "").unwrap();
+        }
+        let names: Vec<String> = figures_in(tmp.path())
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["fig1b.png", "fig3a.png", "delay.png"]);
+        assert!(FIGURES.iter().all(|stem| !caption(stem).is_empty()));
+    }
 
     #[test]
     fn the_interval_of_a_line_point_is_the_t_interval_of_its_samples() {

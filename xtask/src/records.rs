@@ -10,7 +10,7 @@
 //! of an invocation; `real sweep` then counts a recorded seed as done (its summary and config
 //! are there) and trains only the others, and the tables read recorded and fresh seeds
 //! alike. [`save`] records every finished seed that has no record yet, and the files a
-//! table added since (the open-loop baselines, recorded once on a chosen checkpoint).
+//! table added since (the open-loop baselines, recorded once on a chosen run).
 //! A run is a function of its config and seed, so a seed trained on either machine has the
 //! same record.
 

@@ -15,7 +15,7 @@ use real_robust::{
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::checkpoint::Checkpoint;
+use crate::checkpoint::{Checkpoint, RunLayout};
 use crate::config::{EnvConfig, EnvTask, RunConfig};
 use crate::output::{AttackSummary, outcomes_csv, write_atomic, write_timelines};
 use crate::train::attack_progress;
@@ -50,7 +50,8 @@ pub struct EvalArgs {
     timeline: bool,
     /// With --timeline, what stimulates after switch-on: `agent` (the run's controller),
     /// `untreated`, `healthy` (the healthy model, unstimulated), or an open-loop frequency in
-    /// Hz (e.g. 130). An adversary can only attack `agent`.
+    /// Hz (e.g. 130). An adversary can only attack `agent`; the others need only the run's
+    /// config.toml and seeds.json, not its checkpoint.
     #[arg(long, default_value = "agent", requires = "timeline")]
     stimulation: String,
     /// With --timeline: time from the network's start to switch-on, ms (the env's warm-up
@@ -68,7 +69,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     flush_denormals();
     let config = RunConfig::load(&args.run.join(CONFIG), &args.set)?;
     match (&config.env, args.timeline) {
-        (EnvConfig::Dbs(_), true) => timeline(&config, &args),
+        (EnvConfig::Dbs(dbs), true) => timeline(&config, dbs, &args),
         (other, true) => bail!(
             "--timeline: only DBS runs (`env.kind = \"dbs\"`) have one; this run's env is {}",
             other.label()
@@ -253,22 +254,42 @@ fn evaluate<E: VecEnv + Clone + Serialize + DeserializeOwned>(
 
 /// `real eval --timeline`: the Fig. 3 time lines of a DBS run's controller or a baseline, on
 /// the run's model and seeds.
-fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
+fn timeline(config: &RunConfig, dbs: &DbsConfig, args: &EvalArgs) -> Result<()> {
     let (p, _) = test_settings(config, args)?;
-    let LoadedRun {
-        env,
-        seeds,
-        mut protagonist,
-        attacker,
-        mut trained,
-        label: attacker_label,
-    } = load_run::<DbsVecEnv>(config, args, p)?;
+    if args.stimulation == "agent" {
+        let LoadedRun {
+            env,
+            seeds,
+            mut protagonist,
+            attacker,
+            mut trained,
+            label,
+        } = load_run::<DbsVecEnv>(config, args, p)?;
+        let tested = TimelineTest {
+            stimulation: Stimulation::Controller(protagonist.as_mut()),
+            adversary: Adversary::of(attacker, trained.as_deref_mut()),
+            attacker_label: &label,
+            model: &env,
+        };
+        return record_timelines(config, args, tested, &env, &seeds, p);
+    }
+    // A baseline stimulates without the trained network, and the run's config and seeds fix
+    // its model and test networks: it reads neither checkpoint nor attacker, so a run kept
+    // without its weights (a DBS run record) can still have its baselines recorded.
+    if args.adversary != attackers::NONE {
+        bail!(
+            "--adversary {}: an adversary attacks only `--stimulation agent`, not {}",
+            args.adversary,
+            args.stimulation
+        );
+    }
+    let seeds = RunLayout::recorded(&args.run, &config.name, config.seed)?.seeds;
+    let env = crate::dbs::calibrated_env(dbs, seeds.len())?;
     let healthy = DbsConfig {
         condition: Condition::Healthy,
-        ..env.config().clone()
+        ..dbs.clone()
     };
     let (stimulation, model) = match args.stimulation.as_str() {
-        "agent" => (Stimulation::Controller(protagonist.as_mut()), env.clone()),
         "untreated" => (Stimulation::Off, env.clone()),
         // Normalised by the Parkinsonian reference, so that healthy reads below 1.
         "healthy" => (
@@ -283,6 +304,34 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
             ),
         },
     };
+    let tested = TimelineTest {
+        stimulation,
+        adversary: Adversary::none(),
+        attacker_label: attackers::NONE,
+        model: &model,
+    };
+    record_timelines(config, args, tested, &env, &seeds, p)
+}
+
+/// What a time-line test stimulates with, who attacks it, and on which model.
+struct TimelineTest<'a> {
+    stimulation: Stimulation<'a>,
+    adversary: Adversary<'a>,
+    attacker_label: &'a str,
+    model: &'a DbsVecEnv,
+}
+
+/// Runs `test` on the test networks of `seeds` and writes its time lines and report into
+/// the run folder; `env` is the run's (Parkinsonian) env.
+fn record_timelines(
+    config: &RunConfig,
+    args: &EvalArgs,
+    test: TimelineTest,
+    env: &DbsVecEnv,
+    seeds: &[u64],
+    p: f64,
+) -> Result<()> {
+    let attacker = test.adversary.attacker;
     let run_spec = config.timeline_spec();
     let spec = TimelineSpec {
         off_ms: args.off_ms.unwrap_or(run_spec.off_ms),
@@ -290,24 +339,24 @@ fn timeline(config: &RunConfig, args: &EvalArgs) -> Result<()> {
         episodes: args.episodes.unwrap_or(run_spec.episodes),
     };
     let timelines = dbs_timelines(
-        stimulation,
-        Adversary::of(attacker, trained.as_deref_mut()),
-        &model,
-        &seeds,
+        test.stimulation,
+        test.adversary,
+        test.model,
+        seeds,
         &spec,
         p,
     )?;
     let report = TimelineReport::new(
         &args.stimulation,
         attacker,
-        &attacker_label,
+        test.attacker_label,
         p,
-        &seeds,
+        seeds,
         &timelines,
         &spec,
         env.config().ei_window_ms,
     );
-    write_timelines(&args.run, &report, &seeds, &timelines)?;
+    write_timelines(&args.run, &report, seeds, &timelines)?;
     println!("{}", report.line());
     Ok(())
 }

@@ -66,7 +66,11 @@ pub(super) fn delay_sentences(
         if arms.is_empty() || without.trials == 0 {
             if id == "delay-real-no-harm" {
                 out.push(Sentence::plain(
-                    "Delayed feedback: not run in this results folder yet (`cargo xtask reproduce-figures --only delay`).".into(),
+                    "Delayed feedback: its runs are not in this results folder (`sweeps/delay-*` \
+                     and the N = 25 Adam LMCDQN runs of Fig. 1 it compares with: `cargo xtask \
+                     reproduce-figures --only delay` where `--only fig1` ran), so its claims \
+                     are not judged here."
+                        .into(),
                 ));
             }
             continue;

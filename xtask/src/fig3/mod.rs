@@ -241,26 +241,21 @@ pub struct DbsChoice {
     pub cost: String,
     pub standard: Vec<PathBuf>,
     pub real: Vec<PathBuf>,
-    /// The folder of the standard runs' checkpoint (of the most seeds, if they were trained
-    /// in several processes): `real eval --timeline` records the baselines there, on the
-    /// test networks of each of its seeds.
-    pub checkpoint: Option<PathBuf>,
+    /// The standard runs' folder of the most seeds ([`group_dir`]): `real eval --timeline`
+    /// records the baselines there, on the test networks of each of its seeds.
+    pub group: Option<PathBuf>,
 }
 
-/// The folder under the combination folder `combination` whose checkpoint holds the most
-/// seeds (by its seeds.json), if any; a folder restored from the run records (without its
-/// checkpoint) counts if it holds every baseline.
-pub fn checkpoint_dir(combination: &Path) -> Result<Option<PathBuf>> {
+/// The run folder under the combination folder `combination` of the most seeds (by its
+/// seeds.json; of equal ones, the first by name), if any: a checkpoint folder, or one
+/// restored from the run records without its checkpoint, alike, so that every machine
+/// picks the same folder.
+pub fn group_dir(combination: &Path) -> Result<Option<PathBuf>> {
     let mut best: Option<(usize, PathBuf)> = None;
-    let recorded = |dir: &PathBuf| {
-        BASELINES
-            .iter()
-            .all(|(name, _)| dir.join(format!("{}.json", baseline_stem(name))).is_file())
-    };
     let mut dirs = dirs_with(combination, CHECKPOINT);
-    let restored = dirs_with(combination, SEEDS).into_iter().filter(recorded);
-    dirs.extend(restored.filter(|d| !d.join(CHECKPOINT).is_file()));
+    dirs.extend(dirs_with(combination, SEEDS));
     dirs.sort();
+    dirs.dedup();
     for dir in dirs {
         let path = dir.join(SEEDS);
         let text = std::fs::read_to_string(&path)
@@ -347,7 +342,7 @@ pub fn fig3_table(results: &Path, algos: &[String], protocol: &Protocol) -> Resu
     }
     let choices: Vec<DbsChoice> = chosen.into_iter().map(|(c, _)| c).collect();
     if let Some(first) = choices.first()
-        && let Some(dir) = &first.checkpoint
+        && let Some(dir) = &first.group
     {
         // Against the landscape at the first chosen run's C, per network.
         let yardstick = yardstick(&first.algo, &first.cost);
@@ -389,7 +384,7 @@ fn choose_runs(
                 algo: algo.clone(),
                 standard: seed_dirs(&sweep, STIMULATION_COST, &cost, algo, &standard),
                 real: seed_dirs(&real_dir, ADVERSARIAL_TRAINING, "true", algo, &real),
-                checkpoint: checkpoint_dir(&combination_dir(&sweep, STIMULATION_COST, &cost))?,
+                group: group_dir(&combination_dir(&sweep, STIMULATION_COST, &cost))?,
                 cost,
             };
             chosen.push((choice, [("standard", standard), ("real", real)]));
@@ -501,7 +496,7 @@ fn fig3_seed_rows(
 }
 
 /// The `fig3.csv` rows of the open-loop baselines, recorded (if missing) on the test
-/// networks of the checkpoint in `dir`: statistics over networks.
+/// networks of the run in `dir`: statistics over networks.
 fn baseline_rows(dir: &Path, yardstick: &Yardstick, seeds: &[u64]) -> Result<Vec<String>> {
     record_baselines(dir)?;
     let mut rows = Vec::new();
@@ -699,34 +694,33 @@ mod tests {
     }
 
     #[test]
-    fn the_checkpoint_folder_is_the_one_of_the_most_seeds() {
+    fn the_baselines_folder_is_the_one_of_the_most_seeds() {
         let tmp = tempfile::tempdir().unwrap();
-        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), None);
-        let folder = |name: &str, seeds: Option<&str>| {
+        assert_eq!(group_dir(tmp.path()).unwrap(), None);
+        let folder = |name: &str, seeds: Option<&str>, checkpoint: bool| {
             let dir = tmp.path().join(name);
             std::fs::create_dir_all(&dir).unwrap();
-            std::fs::write(dir.join(CHECKPOINT), "").unwrap();
+            if checkpoint {
+                std::fs::write(dir.join(CHECKPOINT), "").unwrap();
+            }
             if let Some(seeds) = seeds {
                 std::fs::write(dir.join(SEEDS), seeds).unwrap();
             }
             dir
         };
         // Seed 1 alone, then seeds 2 to 4 together (a sweep resumed with more seeds).
-        folder("dbs-seed1", Some("[1]"));
-        let group = folder("dbs-seeds2_3_4", Some("[2,3,4]"));
+        folder("dbs-seed1", Some("[1]"), true);
+        let group = folder("dbs-seeds2_3_4", Some("[2,3,4]"), true);
         std::fs::create_dir_all(tmp.path().join("dbs-seed5")).unwrap();
-        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), Some(group.clone()));
-        // A group restored from the run records: no checkpoint, but the baselines.
-        let restored = tmp.path().join("dbs-seeds6_7_8_9");
-        std::fs::create_dir_all(&restored).unwrap();
-        std::fs::write(restored.join(SEEDS), "[6,7,8,9]").unwrap();
-        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), Some(group));
-        for (name, _) in BASELINES {
-            std::fs::write(restored.join(format!("{}.json", baseline_stem(name))), "").unwrap();
-        }
-        assert_eq!(checkpoint_dir(tmp.path()).unwrap(), Some(restored));
-        folder("dbs-broken", None);
-        let e = format!("{:#}", checkpoint_dir(tmp.path()).unwrap_err());
+        assert_eq!(group_dir(tmp.path()).unwrap(), Some(group.clone()));
+        // A group restored from the run records, without its checkpoint, counts alike: of
+        // groups of as many seeds the first by name, wherever the weights are.
+        folder("dbs-seeds6_7_8", Some("[6,7,8]"), false);
+        assert_eq!(group_dir(tmp.path()).unwrap(), Some(group));
+        let restored = folder("dbs-seeds10_11_12_13", Some("[10,11,12,13]"), false);
+        assert_eq!(group_dir(tmp.path()).unwrap(), Some(restored));
+        folder("dbs-broken", None, true);
+        let e = format!("{:#}", group_dir(tmp.path()).unwrap_err());
         assert!(e.contains("dbs-broken") && e.contains(SEEDS), "{e}");
     }
 

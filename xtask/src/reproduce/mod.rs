@@ -204,7 +204,7 @@ pub fn reproduce(
     if let Some(landscape) = landscape {
         landscape.finish()?;
     }
-    let figures = render_figures(&results, &scale.ns)?;
+    render_figures(&results, &scale.ns)?;
     let entries = invocation.update(ledger::cpu_s(), true)?;
     let invocations = ledger::current(&entries);
     let claims = match reading {
@@ -217,7 +217,7 @@ pub fn reproduce(
     write_readme(
         &results,
         profile,
-        &figures,
+        &crate::plots::figures_in(&results.join("figures")),
         &invocations,
         &claims,
         protocol_change.as_ref(),
