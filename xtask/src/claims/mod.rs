@@ -33,6 +33,7 @@ mod fig3;
 pub use classic::{ArmReturns, cartpole_sentence};
 
 use delay::delay_sentences;
+pub use delay::delay_table;
 use fig1::{
     attacker, fig1a_drop, fig1b_attack_drop, fig1c_real_improves, fig1c_real_lmcdqn, leads,
 };
@@ -266,6 +267,12 @@ the attacked returns of each arm over every cell (each cell's first k seeds, k t
 cell has, so that every cell counts the same) with rliable's stratified-bootstrap 95% \
 interval. `tables/fig1-p0.1.csv` and `tables/fig1-p0.1-seeds.csv` are the same at p = 0.1 \
 (`--only fig1-p0.1`, sweeps `fig1b-p0.1-<algo>`, `fig1c-p0.1-<algo>`), where run.
+- `tables/delay-seeds.csv`: the delay experiment (`--only delay`), one row per Adam LMCDQN \
+run at its N: `training` (standard or real), the mean delay `lambda` of its Poisson episodic \
+delays (`none`: Fig. 1's runs without delay, `sweeps/fig1b-lmcdqn`, `sweeps/fig1c-lmcdqn`), \
+seed, and the return of its last greedy evaluation, which the delay claims judge. From \
+`sweeps/delay-lmcdqn` (`configs/nchain/delay-lmcdqn-poisson.toml`) and \
+`sweeps/delay-real-lmcdqn` (`configs/nchain/delay-real-lmcdqn.toml`), where run.
 - `tables/dbs-c.csv`: the DBS controllers trained without adversary at each C \
 (`configs/dbs/real-<algo>.toml --set robust.adversarial_training=false --grid \
 env.stimulation_cost=...`, `sweeps/dbs-c-<algo>`, several training seeds per C): the final \

@@ -211,7 +211,10 @@ pub fn reproduce(
         Some((_, _, _, description)) => {
             crate::claims::reading_sentences(&results, description, &protocol)?
         }
-        None => crate::claims::sentences(&results, scale.delay_n, &protocol)?,
+        None => {
+            crate::claims::delay_table(&results, scale.delay_n)?;
+            crate::claims::sentences(&results, scale.delay_n, &protocol)?
+        }
     };
     let protocol_change = crate::protocol::last_change(&root);
     write_readme(

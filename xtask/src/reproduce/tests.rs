@@ -403,6 +403,7 @@ fn every_figure_renders_from_a_synthetic_results_folder() {
 
     // A sentence per claim, each ending in one of the three words.
     let protocol = crate::protocol::Protocol::load(&repo()).unwrap();
+    crate::claims::delay_table(tmp.path(), 25).unwrap();
     let claims = crate::claims::sentences(tmp.path(), 25, &protocol).unwrap();
     let by_id = |id: &str| {
         claims
@@ -466,6 +467,25 @@ fn every_figure_renders_from_a_synthetic_results_folder() {
             .iter()
             .any(|s| s.text.starts_with("DBS reward landscape: not run"))
     );
+    // Regenerated where the runs are not (another machine), the delay table stays as it
+    // was, and the sentences judged from it with it.
+    for sweep in [
+        "delay-lmcdqn",
+        "delay-real-lmcdqn",
+        "fig1b-lmcdqn",
+        "fig1c-lmcdqn",
+    ] {
+        std::fs::remove_dir_all(tmp.path().join("sweeps").join(sweep)).unwrap();
+    }
+    crate::claims::delay_table(tmp.path(), 25).unwrap();
+    let again = crate::claims::sentences(tmp.path(), 25, &protocol).unwrap();
+    assert!(again.iter().any(|s| s.text == delay.text), "{again:#?}");
+    let table = std::fs::read_to_string(tmp.path().join("tables/delay-seeds.csv")).unwrap();
+    assert!(
+        table.starts_with("training,lambda,seed,last_return\nreal,none,"),
+        "{table}"
+    );
+    assert!(table.contains("\nstandard,5,2,0.03\n"), "{table}");
 
     // The README's time is the ledger's current invocations together.
     let entry = |wall_s: f64, fresh: bool| Entry {
