@@ -119,15 +119,13 @@ pub(super) fn delay_sentences(
                 .collect()
         };
         let without = solved(&arm(UNDELAYED));
+        // In the table's order, which [`delay_table`] wrote in increasing mean delay.
         let mut lambdas: Vec<&str> = Vec::new();
         for (t, l, _) in &table {
             if t == training && l != UNDELAYED && !lambdas.contains(&l.as_str()) {
                 lambdas.push(l);
             }
         }
-        // In increasing order of the mean delay (the table keeps the sweep's spelling).
-        let mean = |l: &str| l.parse::<f64>().unwrap_or(f64::INFINITY);
-        lambdas.sort_by(|a, b| mean(a).total_cmp(&mean(b)));
         let arms: Vec<(String, Count)> = lambdas
             .iter()
             .map(|l| (l.to_string(), solved(&arm(l))))
@@ -169,26 +167,19 @@ pub(super) fn delay_sentences(
     Ok(out)
 }
 
-/// The rows of `tables/delay-seeds.csv` (training, lambda, last return); none if it is
-/// missing.
+/// The rows of `tables/delay-seeds.csv` (training, lambda, last return), in its order; none
+/// if it is missing.
 fn read_table(path: &Path) -> Result<Vec<(String, String, f64)>> {
-    let Ok(text) = std::fs::read_to_string(path) else {
+    let Some(table) = crate::tables::SweepTable::read(path)? else {
         return Ok(Vec::new());
     };
     let mut rows = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let cells = split_csv_line(line);
-        let [training, lambda, _, value] = cells.as_slice() else {
-            bail!("{} line {}: expected 4 cells", path.display(), i + 1);
-        };
-        let value = value.parse().with_context(|| {
-            format!(
-                "{} line {}: {value:?} is not a return",
-                path.display(),
-                i + 1
-            )
-        })?;
-        rows.push((training.clone(), lambda.clone(), value));
+    for row in &table.rows {
+        let value = table
+            .number(row, "last_return")?
+            .with_context(|| format!("{}: a row without its return", path.display()))?;
+        let cell = |name| table.cell(row, name).map(str::to_string);
+        rows.push((cell("training")?, cell("lambda")?, value));
     }
     Ok(rows)
 }
